@@ -1,0 +1,47 @@
+"""The app factory: settings, store, routers, problem handlers, OpenAPI."""
+
+from __future__ import annotations
+
+import logging
+
+from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
+
+import slosh
+from slosh.settings import Settings
+from slosh.store import Store
+
+from . import problems
+from .routers import health, presets, runs, sweeps
+
+
+def create_app(settings: Settings | None = None, store: Store | None = None) -> FastAPI:
+    """A ready app; the store (SQLite file from settings.db) is opened and migrated here."""
+    settings = settings or Settings()
+    logging.basicConfig(level=settings.log_level.upper())
+    app = FastAPI(
+        title="slosh sweep service",
+        version=slosh.__version__,
+        description="Submit dispersion sweeps of slosh scenarios; pull progress, tallies and time histories.",
+    )
+    app.state.settings = settings
+    app.state.store = store or Store(settings.db)
+    problems.install(app)
+    for module in (presets, sweeps, runs, health):
+        app.include_router(module.router)
+
+    def openapi() -> dict:
+        if app.openapi_schema is None:
+            schema = get_openapi(
+                title=app.title, version=app.version, description=app.description, routes=app.routes
+            )
+            schema.setdefault("components", {}).setdefault("schemas", {})["Problem"] = (
+                problems.Problem.model_json_schema(ref_template="#/components/schemas/{model}")
+            )
+            defs = schema["components"]["schemas"]["Problem"].pop("$defs", {})
+            schema["components"]["schemas"].update(defs)
+            app.openapi_schema = schema
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
+    return app

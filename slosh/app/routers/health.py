@@ -1,0 +1,26 @@
+"""GET /v1/health."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+import slosh
+
+from ..deps import SettingsDep, StoreDep
+from ..problems import problem_responses
+from ..schemas import Health
+
+router = APIRouter(prefix="/v1", tags=["health"])
+
+
+@router.get("/health", response_model=Health, responses=problem_responses())
+def health(store: StoreDep, settings: SettingsDep) -> dict:
+    """Liveness plus what the queue and the workers are doing."""
+    window = max(settings.lease_seconds, 3 * settings.heartbeat_seconds)
+    return {
+        "status": "ok",
+        "version": slosh.__version__,
+        "schema_version": store.schema_version(),
+        "workers": store.live_workers(window),
+        "queue": store.queue_counts(),
+    }

@@ -1,0 +1,55 @@
+"""Runs: detail and time histories (columnar JSON or CSV)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Query, Request, Response
+
+from .. import service
+from ..deps import SettingsDep, StoreDep, etag_json
+from ..problems import ApiError, problem_responses
+from ..schemas import HistoryOut, RunDetail
+
+router = APIRouter(prefix="/v1/runs", tags=["runs"])
+
+
+@router.get(
+    "/{run_id}",
+    response_model=RunDetail,
+    responses={304: {"description": "Not modified"}, **problem_responses(404)},
+)
+def read_run(run_id: str, request: Request, store: StoreDep) -> Response:
+    """Resolved scenario, factor values, status, summary, error and attempts (ETag; 304)."""
+    run = store.get_run(run_id)
+    if run is None:
+        raise ApiError(404, f"no run {run_id!r}")
+    return etag_json(request, run)
+
+
+@router.get(
+    "/{run_id}/history",
+    response_model=HistoryOut,
+    responses={
+        200: {"content": {"text/csv": {"schema": {"type": "string"}}}},
+        **problem_responses(404, 409, 413, 422),
+    },
+)
+def read_history(
+    run_id: str,
+    request: Request,
+    store: StoreDep,
+    settings: SettingsDep,
+    channels: Annotated[
+        str | None, Query(max_length=1000, description="Comma-separated channel names.")
+    ] = None,
+    start: Annotated[float | None, Query(allow_inf_nan=False, description="Window start time.")] = None,
+    end: Annotated[float | None, Query(allow_inf_nan=False, description="Window end time.")] = None,
+) -> Response:
+    """Columnar JSON; `Accept: text/csv` gives CSV."""
+    history = service.select_history(
+        service.load_history(store, run_id), channels, start, end, settings.max_history_points
+    )
+    if "text/csv" in request.headers.get("accept", ""):
+        return Response(service.history_csv(history), media_type="text/csv")
+    return etag_json(request, service.history_json(run_id, history))

@@ -1,0 +1,132 @@
+"""Sweeps: create, list, get, cancel, delete; their runs, nominal baselines and tallies."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Header, Query, Request, Response
+from fastapi.responses import JSONResponse
+
+from slosh.store import ConflictError
+from slosh.sweeps import SweepRequest
+
+from .. import service
+from ..deps import ApiKey, Page, PageDep, SettingsDep, StoreDep, etag_json
+from ..problems import ApiError, problem_responses
+from ..schemas import RunPage, SweepOut, SweepPage, TallyOut
+
+router = APIRouter(prefix="/v1/sweeps", tags=["sweeps"])
+NOT_MODIFIED = {304: {"description": "Not modified (If-None-Match matched the ETag)"}}
+
+
+@router.post(
+    "",
+    status_code=202,
+    response_model=SweepOut,
+    dependencies=[ApiKey],
+    responses=problem_responses(401, 413, 422),
+)
+def create_sweep(
+    body: SweepRequest,
+    store: StoreDep,
+    settings: SettingsDep,
+    idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key", max_length=200)] = None,
+) -> JSONResponse:
+    """Expand and validate the grid, queue every run, answer 202 with the sweep's Location."""
+    resource, _ = service.submit_sweep(store, settings, body, idempotency_key)
+    return JSONResponse(resource, status_code=202, headers={"Location": f"/v1/sweeps/{resource['id']}"})
+
+
+@router.get("", response_model=SweepPage, responses=problem_responses(422))
+def list_sweeps(store: StoreDep, page: PageDep) -> dict:
+    """Newest first."""
+    rows = store.list_sweeps(before_seq=page.position, limit=page.size + 1)
+    more = len(rows) > page.size
+    rows = rows[: page.size]
+    return {
+        "sweeps": [service.sweep_resource(r) for r in rows],
+        "next_page_token": Page.token(rows[-1]["seq"]) if more else None,
+    }
+
+
+@router.get("/{sweep_id}", response_model=SweepOut, responses={**NOT_MODIFIED, **problem_responses(404)})
+def read_sweep(sweep_id: str, request: Request, store: StoreDep) -> Response:
+    """The sweep and its run counts (ETag; If-None-Match gives 304)."""
+    return etag_json(request, service.sweep_resource(service.find_sweep(store, sweep_id)))
+
+
+@router.post(
+    "/{sweep_id}/cancel",
+    response_model=SweepOut,
+    dependencies=[ApiKey],
+    responses=problem_responses(401, 404),
+)
+def cancel_sweep(sweep_id: str, store: StoreDep) -> dict:
+    """Cancel queued runs at once; running ones finish. Idempotent."""
+    if not store.cancel_sweep(sweep_id):
+        raise ApiError(404, f"no sweep {sweep_id!r}")
+    return service.sweep_resource(service.find_sweep(store, sweep_id))
+
+
+@router.delete(
+    "/{sweep_id}", status_code=204, dependencies=[ApiKey], responses=problem_responses(401, 404, 409)
+)
+def delete_sweep(sweep_id: str, store: StoreDep) -> Response:
+    """Delete the sweep with its runs and results; 409 while runs are queued or running."""
+    try:
+        found = store.delete_sweep(sweep_id)
+    except ConflictError as error:
+        raise ApiError(409, str(error)) from None
+    if not found:
+        raise ApiError(404, f"no sweep {sweep_id!r}")
+    return Response(status_code=204)
+
+
+def _runs_page(store, sweep_id: str, page: Page, *, nominal: bool, status=None, retrograde=None) -> dict:
+    row = service.find_sweep(store, sweep_id)
+    runs = store.list_runs(
+        row["seq"],
+        nominal=nominal,
+        status=status,
+        retrograde=retrograde,
+        after_index=page.position if page.position is not None else -1,
+        limit=page.size + 1,
+    )
+    more = len(runs) > page.size
+    runs = runs[: page.size]
+    return {"runs": runs, "next_page_token": Page.token(runs[-1]["index"]) if more else None}
+
+
+@router.get("/{sweep_id}/runs", response_model=RunPage, responses=problem_responses(404, 422))
+def list_runs(
+    sweep_id: str,
+    store: StoreDep,
+    page: PageDep,
+    status: Annotated[
+        Literal["queued", "running", "succeeded", "failed", "cancelled"] | None, Query()
+    ] = None,
+    retrograde: Annotated[bool | None, Query(description="Only runs whose summary says so.")] = None,
+) -> dict:
+    """The grid runs in index order, with factor levels, status and summary."""
+    return _runs_page(store, sweep_id, page, nominal=False, status=status, retrograde=retrograde)
+
+
+@router.get("/{sweep_id}/nominal", response_model=RunPage, responses=problem_responses(404, 422))
+def list_nominal(sweep_id: str, store: StoreDep, page: PageDep) -> dict:
+    """The no-slosh baseline runs (one per distinct nominal scenario) with their summaries."""
+    return _runs_page(store, sweep_id, page, nominal=True)
+
+
+@router.get(
+    "/{sweep_id}/tally", response_model=TallyOut, responses={**NOT_MODIFIED, **problem_responses(404, 422)}
+)
+def read_tally(
+    sweep_id: str,
+    request: Request,
+    store: StoreDep,
+    by: Annotated[list[str] | None, Query(description="Factor names; default all of them.")] = None,
+) -> Response:
+    """Retrograde tallies over succeeded runs: marginals, the cross table of the first two, statistics."""
+    row = service.find_sweep(store, sweep_id)
+    names = by if by else [f["name"] for f in row["factors"]]
+    return etag_json(request, service.tally(store, row, names))

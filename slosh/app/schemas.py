@@ -1,0 +1,138 @@
+"""Response models: what the OpenAPI document promises (api.md names the fields)."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, JsonValue
+
+RunStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+SweepStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+
+
+class _Open(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+
+class RunCounts(BaseModel):
+    total: int
+    queued: int
+    running: int
+    succeeded: int
+    failed: int
+    cancelled: int
+
+
+class FactorOut(BaseModel):
+    name: str
+    kind: Literal["values", "levels"]
+    levels: list[JsonValue]
+
+
+class SweepOut(_Open):
+    id: str
+    name: str | None
+    status: SweepStatus
+    runs: RunCounts
+    nominal: RunCounts
+    engine: str
+    history: Literal["full", "none"]
+    factors: list[FactorOut]
+    created_at: str
+    started_at: str | None
+    finished_at: str | None
+
+
+class SweepPage(BaseModel):
+    sweeps: list[SweepOut]
+    next_page_token: str | None
+
+
+class RunOut(_Open):
+    id: str
+    index: int
+    nominal: bool
+    factors: dict[str, JsonValue]
+    status: RunStatus
+    summary: dict[str, Any] | None
+    error: str | None
+    attempts: int
+    started_at: str | None
+    finished_at: str | None
+
+
+class RunDetail(RunOut):
+    sweep_id: str
+    scenario: dict[str, Any]
+    has_history: bool
+
+
+class RunPage(BaseModel):
+    runs: list[RunOut]
+    next_page_token: str | None
+
+
+class LevelTally(BaseModel):
+    level: JsonValue
+    runs: int
+    retrograde: int
+
+
+class CrossCell(BaseModel):
+    levels: list[JsonValue]
+    runs: int
+    retrograde: int
+
+
+class CrossTable(BaseModel):
+    factors: list[str]
+    cells: list[CrossCell]
+
+
+class Stat(BaseModel):
+    runs: int = Field(description="Runs where the quantity occurs.")
+    min: float | None
+    median: float | None
+    max: float | None
+    unit: str | None
+
+
+class TallyOut(BaseModel):
+    runs: int
+    retrograde: int
+    by: dict[str, list[LevelTally]]
+    cross: CrossTable | None
+    stats: dict[str, Stat]
+
+
+class HistoryOut(BaseModel):
+    run_id: str
+    t: list[float | None]
+    channels: dict[str, list[JsonValue]]
+    units: dict[str, str]
+    events: list[dict[str, Any]]
+
+
+class PresetSummary(BaseModel):
+    name: str
+    title: str
+    runs: int
+
+
+class PresetList(BaseModel):
+    presets: list[PresetSummary]
+
+
+class PresetOut(BaseModel):
+    name: str
+    title: str
+    scenario: dict[str, Any]
+    grid: dict[str, Any]
+
+
+class Health(BaseModel):
+    status: Literal["ok"]
+    version: str
+    schema_version: int
+    workers: int
+    queue: dict[str, int]

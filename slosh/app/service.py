@@ -1,0 +1,268 @@
+"""What the routes do, kept out of the routes: submission, resources, tallies, histories."""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import uuid
+from typing import Any
+
+import numpy as np
+from pydantic import ValidationError
+
+from slosh.presets import get_preset, preset_names
+from slosh.settings import Settings
+from slosh.store import IdempotencyMismatchError, NewRun, Store
+from slosh.store.blobs import StoredHistory, decode
+from slosh.sweeps import Grid, GridError, SweepRequest, expand
+
+from .problems import ApiError
+
+STATES = ("queued", "running", "succeeded", "failed", "cancelled")
+
+
+def _counts(by_state: dict[str, int]) -> dict[str, int]:
+    return {"total": sum(by_state.values()), **{s: by_state.get(s, 0) for s in STATES}}
+
+
+def sweep_status(row: dict) -> str:
+    """queued | running | succeeded | failed | cancelled, from the run counts of grid and nominal runs."""
+    merged = {s: row["counts"]["runs"][s] + row["counts"]["nominal"][s] for s in STATES}
+    if row["cancelled"]:
+        return "cancelled"
+    if merged["queued"] + merged["running"] == 0:
+        return "succeeded" if merged["failed"] + merged["cancelled"] == 0 else "failed"
+    if merged["running"] or merged["succeeded"] or merged["failed"]:
+        return "running"
+    return "queued"
+
+
+def sweep_resource(row: dict) -> dict:
+    """The sweep resource of api.md."""
+    return {
+        "id": row["id"],
+        "name": row["name"],
+        "status": sweep_status(row),
+        "runs": _counts(row["counts"]["runs"]),
+        "nominal": _counts(row["counts"]["nominal"]),
+        "engine": row["engine"],
+        "history": "full" if row["store_history"] else "none",
+        "factors": row["factors"],
+        "created_at": row["created_at"],
+        "started_at": row["started_at"],
+        "finished_at": row["finished_at"],
+    }
+
+
+def _request_hash(request: SweepRequest) -> str:
+    doc = request.model_dump(mode="json")
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def submit_sweep(
+    store: Store, settings: Settings, request: SweepRequest, idempotency_key: str | None
+) -> tuple[dict, bool]:
+    """Expand, validate and insert a sweep with all its runs; (sweep resource, created)."""
+    digest = _request_hash(request)
+    if request.preset is not None:
+        if request.preset not in preset_names():
+            raise ApiError(
+                422,
+                f"unknown preset {request.preset!r}; known: {preset_names()}",
+                slug="validation",
+                errors=[{"loc": ["body", "preset"], "msg": f"unknown preset; known: {preset_names()}"}],
+            )
+        preset = get_preset(request.preset)
+        base = preset["scenario"]
+        try:
+            grid = request.grid if request.grid is not None else Grid.model_validate(preset["grid"])
+        except ValidationError as error:  # a broken preset is our bug, not the client's
+            raise RuntimeError(f"preset {request.preset} has an invalid grid: {error}") from error
+    else:
+        assert request.scenario is not None
+        base = request.scenario.model_dump(mode="json")
+        grid = request.grid if request.grid is not None else Grid()
+    try:
+        expansion = expand(
+            base, grid, include_nominal=request.include_nominal, max_runs=settings.max_runs_per_sweep
+        )
+    except GridError as error:
+        raise ApiError(
+            error.status,
+            error.detail,
+            slug="validation" if error.status == 422 else "too-large",
+            errors=error.errors,
+        ) from None
+    runs = [NewRun(r.index, False, r.factors, r.levels, r.scenario) for r in expansion.runs]
+    runs += [NewRun(r.index, True, r.factors, r.levels, r.scenario) for r in expansion.nominal]
+    try:
+        sweep_id, created = store.create_sweep(
+            sweep_id=uuid.uuid4().hex,
+            name=request.name,
+            request=request.model_dump(mode="json"),
+            factors=expansion.factors,
+            store_history=request.history == "full",
+            engine=request.engine,
+            runs=runs,
+            idempotency_key=idempotency_key,
+            request_hash=digest,
+        )
+    except IdempotencyMismatchError:
+        raise idempotency_mismatch() from None
+    row = store.get_sweep(sweep_id)
+    assert row is not None
+    return sweep_resource(row), created
+
+
+def idempotency_mismatch() -> ApiError:
+    return ApiError(
+        422,
+        "this Idempotency-Key was already used with a different request body",
+        slug="idempotency-key-reused",
+        errors=[{"loc": ["header", "Idempotency-Key"], "msg": "key reused with another body"}],
+    )
+
+
+def find_sweep(store: Store, sweep_id: str) -> dict:
+    row = store.get_sweep(sweep_id)
+    if row is None:
+        raise ApiError(404, f"no sweep {sweep_id!r}")
+    return row
+
+
+def tally(store: Store, row: dict, by: list[str]) -> dict:
+    """Marginals for every `by` factor, the cross table of the first two, and summary statistics."""
+    factors = row["factors"]
+    names = [f["name"] for f in factors]
+    positions = []
+    for i, name in enumerate(by):
+        if name not in names:
+            raise ApiError(
+                422,
+                f"unknown factor {name!r}; this sweep's factors: {names}",
+                slug="validation",
+                errors=[{"loc": ["query", "by", i], "msg": f"unknown factor; known: {names}"}],
+            )
+        if names.index(name) not in positions:
+            positions.append(names.index(name))
+    raw = store.tally(row["seq"], positions)
+    out_by = {}
+    for pos in positions:
+        counts = raw["marginals"][pos]
+        out_by[names[pos]] = [
+            {"level": level, "runs": counts.get(j, (0, 0))[0], "retrograde": counts.get(j, (0, 0))[1]}
+            for j, level in enumerate(factors[pos]["levels"])
+        ]
+    cross = None
+    if raw["cross"] is not None:
+        a, b = positions[0], positions[1]
+        cells = [
+            {
+                "levels": [la, lb],
+                "runs": raw["cross"].get((i, j), (0, 0))[0],
+                "retrograde": raw["cross"].get((i, j), (0, 0))[1],
+            }
+            for i, la in enumerate(factors[a]["levels"])
+            for j, lb in enumerate(factors[b]["levels"])
+        ]
+        cross = {"factors": [names[a], names[b]], "cells": cells}
+    return {
+        "runs": raw["runs"],
+        "retrograde": raw["retrograde"],
+        "by": out_by,
+        "cross": cross,
+        "stats": raw["stats"],
+    }
+
+
+def load_history(store: Store, run_id: str) -> StoredHistory:
+    run = store.get_run(run_id)
+    if run is None:
+        raise ApiError(404, f"no run {run_id!r}")
+    blob = store.get_history_blob(run_id)
+    if blob is None:
+        if run["status"] in ("queued", "running"):
+            raise ApiError(409, f"run {run_id} is {run['status']}; its history is not there yet")
+        raise ApiError(404, f"run {run_id} has no stored history (status {run['status']}, or history 'none')")
+    return decode(blob)
+
+
+def _columns(name: str, unit: str | None, a: np.ndarray) -> list[str]:
+    suffix = f" [{unit}]" if unit else ""
+    if a.ndim == 1:
+        return [f"{name}{suffix}"]
+    return [f"{name}_{k + 1}{suffix}" for k in range(a.shape[1])]
+
+
+def select_history(
+    history: StoredHistory, channels: str | None, start: float | None, end: float | None, max_points: int
+) -> StoredHistory:
+    """The channels and time window asked for; 422 for an unknown channel, 413 over the limit."""
+    known = list(history.channels)
+    if channels:
+        wanted = [c.strip() for c in channels.split(",") if c.strip()]
+        unknown = [c for c in wanted if c not in history.channels]
+        if unknown:
+            raise ApiError(
+                422,
+                f"unknown channel(s) {unknown}; known channels: {known}",
+                slug="validation",
+                errors=[{"loc": ["query", "channels"], "msg": f"unknown {unknown}; known: {known}"}],
+            )
+    else:
+        wanted = known
+    t = history.t
+    lo = 0 if start is None else int(np.searchsorted(t, start, side="left"))
+    hi = len(t) if end is None else int(np.searchsorted(t, end, side="right"))
+    hi = max(lo, hi)
+    rows = hi - lo
+    width = 1 + sum(int(np.prod(history.channels[c].shape[1:])) for c in wanted)
+    if rows * width > max_points:
+        raise ApiError(
+            413,
+            f"this history request has {rows * width} values ({rows} samples x {width} columns);"
+            f" the limit is "
+            f"{max_points}: narrow it with channels=, start= and end=",
+            slug="too-large",
+        )
+    events = [
+        e
+        for e in history.events
+        if (start is None or e.get("t", 0) >= start) and (end is None or e.get("t", 0) <= end)
+    ]
+    return StoredHistory(
+        t=t[lo:hi],
+        channels={c: history.channels[c][lo:hi] for c in wanted},
+        units={k: v for k, v in history.units.items() if k in wanted or k == "t"},
+        events=events,
+    )
+
+
+def _plain(a: np.ndarray) -> list[Any]:
+    if a.dtype.kind == "f" and not np.isfinite(a).all():
+        return np.where(np.isfinite(a), a, None).tolist()
+    return a.tolist()
+
+
+def history_json(run_id: str, h: StoredHistory) -> dict:
+    return {
+        "run_id": run_id,
+        "t": _plain(h.t),
+        "channels": {name: _plain(a) for name, a in h.channels.items()},
+        "units": h.units,
+        "events": h.events,
+    }
+
+
+def history_csv(h: StoredHistory) -> str:
+    """The engine's CSV layout: `t [s]`, then `name [unit]`; vectors as name_1, name_2, name_3."""
+    header = ["t [s]"]
+    blocks = [h.t.reshape(-1, 1).astype(float)]
+    for name, a in h.channels.items():
+        header += _columns(name, h.units.get(name), a)
+        blocks.append(a.reshape(len(h.t), -1).astype(float))
+    out = io.StringIO()
+    out.write(",".join(header) + "\n")
+    np.savetxt(out, np.hstack(blocks), delimiter=",", fmt="%.17g")
+    return out.getvalue()

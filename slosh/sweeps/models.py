@@ -1,0 +1,106 @@
+"""The sweep request body (api.md, "Sweeps"), validated once with pydantic v2."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, JsonValue, model_validator
+from pydantic_core import InitErrorDetails, PydanticCustomError, ValidationError
+
+from slosh.scenario import Scenario
+
+# Integrators a sweep may ask for; the worker passes the name through to simulate().
+ENGINES: tuple[str, ...] = ("reference",)
+EngineName = Literal["reference"]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+def _error(loc: tuple, message: str, value: object) -> ValidationError:
+    return ValidationError.from_exception_data(
+        "SweepRequest",
+        [InitErrorDetails(type=PydanticCustomError("value_error", message), loc=loc, input=value)],
+    )
+
+
+class Level(_Strict):
+    """One labelled level: several paths set together (linked levels)."""
+
+    label: str = Field(min_length=1, max_length=200)
+    set: dict[str, JsonValue] = Field(min_length=1, description="Dotted path -> value.")
+
+
+class Factor(_Strict):
+    """Either one dotted `path` varied over `values`, or labelled `levels` that each set several paths."""
+
+    name: str = Field(min_length=1, max_length=100)
+    path: str | None = Field(
+        default=None, min_length=1, max_length=500, description="Dotted path, indices as numbers."
+    )
+    values: list[JsonValue] | None = Field(default=None, min_length=1)
+    levels: list[Level] | None = Field(default=None, min_length=1)
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> Factor:
+        if self.levels is not None:
+            if self.path is not None or self.values is not None:
+                raise _error(("levels",), "give either path and values, or levels, not both", None)
+        elif self.path is None:
+            raise _error(("path",), "a factor needs path and values, or levels", None)
+        elif self.values is None:
+            raise _error(("values",), "a factor with a path needs values", None)
+        return self
+
+    @property
+    def is_levels(self) -> bool:
+        return self.levels is not None
+
+    @property
+    def size(self) -> int:
+        return len(self.levels) if self.levels is not None else len(self.values or [])
+
+
+class Grid(_Strict):
+    """The full factorial of `factors` (no factors: one run)."""
+
+    factors: list[Factor] = Field(default_factory=list)
+
+    @model_validator(mode="after")
+    def _unique_names(self) -> Grid:
+        seen: set[str] = set()
+        for i, factor in enumerate(self.factors):
+            if factor.name in seen:
+                raise _error(
+                    ("factors", i, "name"), f"factor name {factor.name!r} is used twice", factor.name
+                )
+            seen.add(factor.name)
+            if factor.levels is not None:
+                labels = [level.label for level in factor.levels]
+                for j, label in enumerate(labels):
+                    if labels.index(label) != j:
+                        raise _error(
+                            ("factors", i, "levels", j, "label"),
+                            f"level label {label!r} is used twice",
+                            label,
+                        )
+        return self
+
+
+class SweepRequest(_Strict):
+    """A base scenario (inline or a preset's) plus its dispersion grid."""
+
+    name: str | None = Field(default=None, max_length=200)
+    scenario: Scenario | None = Field(default=None, description="The base scenario; or give `preset`.")
+    preset: str | None = Field(default=None, description="A preset name, e.g. apollo-sm-jettison.")
+    grid: Grid | None = Field(default=None, description="Omitted with a preset: the preset's own grid.")
+    include_nominal: bool = Field(default=False, description="Also run the no-slosh baselines.")
+    history: Literal["full", "none"] = Field(default="full", description="Store time histories or not.")
+    engine: EngineName = Field(default="reference", description=f"Integrator, one of {list(ENGINES)}.")
+
+    @model_validator(mode="after")
+    def _one_source(self) -> SweepRequest:
+        if (self.scenario is None) == (self.preset is None):
+            raise _error(("scenario",), "give exactly one of scenario and preset", None)
+        return self

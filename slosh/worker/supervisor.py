@@ -1,0 +1,82 @@
+"""Keeps N worker processes alive: a worker that dies is replaced; SIGTERM stops them all gracefully."""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from slosh.settings import Settings
+
+log = logging.getLogger("slosh.supervisor")
+
+
+def worker_env(settings: Settings) -> dict[str, str]:
+    """The environment of a child worker: this process's settings, whatever their source."""
+    env = dict(os.environ)
+    for name, value in settings.model_dump().items():
+        key = f"SLOSH_{name.upper()}"
+        if value is None:
+            env.pop(key, None)
+        else:
+            env[key] = str(value)
+    return env
+
+
+class Supervisor:
+    """Starts `count` `python -m slosh.worker` processes and restarts any that exit."""
+
+    def __init__(self, settings: Settings, count: int | None = None) -> None:
+        self.settings = settings
+        self.count = settings.workers if count is None else count
+        self.procs: list[subprocess.Popen] = []
+        self.stopping = threading.Event()
+        self.restarts = 0
+
+    def _spawn(self) -> subprocess.Popen:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "slosh.worker", "--parent-pid", str(os.getpid())],
+            env=worker_env(self.settings),
+        )
+        log.info("supervisor: started worker pid %s", proc.pid)
+        return proc
+
+    def start(self) -> None:
+        self.procs = [self._spawn() for _ in range(self.count)]
+
+    def check(self) -> None:
+        """Replace every worker that has exited (unless we are stopping)."""
+        for i, proc in enumerate(self.procs):
+            code = proc.poll()
+            if code is not None and not self.stopping.is_set():
+                log.warning("supervisor: worker pid %s exited with %s; replacing it", proc.pid, code)
+                self.restarts += 1
+                self.procs[i] = self._spawn()
+
+    def run(self, interval: float = 0.5) -> None:
+        """Start the workers and keep them alive until `stop()`."""
+        self.start()
+        while not self.stopping.wait(interval):
+            self.check()
+
+    def stop(self, timeout: float | None = None) -> None:
+        """SIGTERM every worker, wait for them to finish or release their runs, then SIGKILL stragglers."""
+        self.stopping.set()
+        for proc in self.procs:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + (
+            self.settings.shutdown_grace_seconds + 10.0 if timeout is None else timeout
+        )
+        for proc in self.procs:
+            remaining = max(0.0, deadline - time.monotonic())
+            try:
+                proc.wait(remaining)
+            except subprocess.TimeoutExpired:
+                log.warning("supervisor: worker pid %s did not stop; killing it", proc.pid)
+                proc.kill()
+                proc.wait()
