@@ -1,0 +1,3 @@
+"""slosh: low-g propellant slosh simulations of spacecraft, as a library and a service."""
+
+__version__ = "0.1.0"

@@ -1,0 +1,134 @@
+"""The `slosh` command: one run without a server, and (from the service) serve/worker."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def _run(args: argparse.Namespace) -> int:
+    from pydantic import ValidationError
+
+    from slosh.engine import simulate
+    from slosh.presets import get_preset, preset_names
+    from slosh.scenario import Scenario
+
+    if args.preset:
+        if args.preset not in preset_names():
+            print(f"unknown preset {args.preset!r}; known: {preset_names()}", file=sys.stderr)
+            return 2
+        data = get_preset(args.preset)["scenario"]
+    else:
+        data = json.loads(Path(args.scenario).read_text())
+    try:
+        scenario = Scenario.model_validate(data)
+    except ValidationError as error:
+        for e in error.errors():
+            print(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}", file=sys.stderr)
+        return 2
+    result = simulate(scenario, history=args.history is not None, engine=args.engine)
+    if args.history is not None:
+        Path(args.history).write_text(result.history.to_csv())
+    print(json.dumps(result.summary, indent=2))
+    return 0
+
+
+def _settings(args: argparse.Namespace):
+    """Settings from the environment, with any command-line overrides on top."""
+    from slosh.settings import Settings
+
+    overrides = {k: v for k in ("db", "workers", "host", "port") if (v := getattr(args, k, None)) is not None}
+    return Settings(**overrides)
+
+
+def _worker(args: argparse.Namespace) -> int:
+    """`slosh worker`: SLOSH_WORKERS worker processes, kept alive, until SIGTERM/SIGINT."""
+    import logging
+    import signal
+
+    from slosh.store import Store
+    from slosh.worker import Supervisor
+
+    settings = _settings(args)
+    logging.basicConfig(
+        level=settings.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s"
+    )
+    Store(settings.db).close()  # create or migrate the schema once, before the workers race for it
+    supervisor = Supervisor(settings)
+
+    def stop(signum: int, frame: object) -> None:
+        supervisor.stopping.set()
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    supervisor.run()
+    supervisor.stop()
+    return 0
+
+
+def _serve(args: argparse.Namespace) -> int:
+    """`slosh serve`: the API (uvicorn) plus SLOSH_WORKERS embedded, supervised worker processes."""
+    import logging
+    import signal
+    import threading
+
+    import uvicorn
+
+    from slosh.app import create_app
+    from slosh.worker import Supervisor
+
+    settings = _settings(args)
+    logging.basicConfig(
+        level=settings.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s"
+    )
+    app = create_app(settings)
+    supervisor = Supervisor(settings)
+    thread = threading.Thread(target=supervisor.run, name="supervisor", daemon=True)
+    thread.start()
+    # uvicorn re-raises the signal that stopped it once it has shut down; a no-op handler
+    # of ours lets the workers be stopped gracefully after that.
+    signal.signal(signal.SIGTERM, lambda signum, frame: None)
+    signal.signal(signal.SIGINT, lambda signum, frame: None)
+    try:
+        uvicorn.run(app, host=settings.host, port=settings.port, log_level=settings.log_level.lower())
+    finally:
+        supervisor.stop()
+        thread.join(timeout=5)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="slosh", description=__doc__)
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    run = commands.add_parser("run", help="run one scenario and print its summary as JSON")
+    source = run.add_mutually_exclusive_group(required=True)
+    source.add_argument("scenario", nargs="?", help="scenario JSON file")
+    source.add_argument("--preset", help="run a preset's base scenario")
+    run.add_argument("--history", metavar="FILE.csv", help="write the time histories as CSV")
+    run.add_argument("--engine", default="reference", help="integrator to use")
+    run.set_defaults(handler=_run)
+
+    serve = commands.add_parser("serve", help="the sweep service: HTTP API plus embedded worker processes")
+    serve.add_argument("--host", help="listen address (SLOSH_HOST, default 127.0.0.1)")
+    serve.add_argument("--port", type=int, help="listen port (SLOSH_PORT, default 8000)")
+    serve.add_argument("--db", help="SQLite database file (SLOSH_DB, default slosh.db)")
+    serve.add_argument("--workers", type=int, help="worker processes (SLOSH_WORKERS, default: cores)")
+    serve.set_defaults(handler=_serve)
+
+    worker = commands.add_parser("worker", help="worker processes alone, against the same database")
+    worker.add_argument("--db", help="SQLite database file (SLOSH_DB, default slosh.db)")
+    worker.add_argument("--workers", type=int, help="worker processes (SLOSH_WORKERS, default: cores)")
+    worker.set_defaults(handler=_worker)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.handler(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

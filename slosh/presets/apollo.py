@@ -1,0 +1,136 @@
+"""The Apollo 7-11 service-module jettison study (shared/spec/apollo-case.md) as data.
+
+English engineering units throughout, as in the source. Inertia is given there in
+lbm*in^2 and positions in inches; they are converted to lbm*ft^2 and ft here, once.
+"""
+
+from __future__ import annotations
+
+import math
+
+IN_FT = 1.0 / 12.0
+
+INERTIA_LBM_IN2 = [
+    [33.14e6, -0.49e6, 2.10e6],
+    [-0.49e6, 55.88e6, -2.67e6],
+    [2.10e6, -2.67e6, 53.74e6],
+]
+
+# Apollo 7 post-deorbit-burn state, the burn applied impulsively (apollo-case.md).
+POSITION_FT = [11.975e6, 16.938e6, 7.2007e6]
+VELOCITY_FT_S = [-20.949e3, 10.110e3, 9.1750e3]
+ATTITUDE = [
+    [0.8245774112, -0.423500770, -0.375125565],
+    [-0.150493778, 0.474976738, -0.867034441],
+    [0.545365670, 0.771391079, 0.327920858],
+]
+
+SEQUENCES = {
+    "original": [
+        {"thruster": "minus_x", "on": 0.0, "off": 300.0},
+        {"thruster": "roll", "on": 2.0, "off": 7.5},
+    ],
+    "revised": [
+        {"thruster": "minus_x", "on": 0.0, "off": 25.0},
+        {"thruster": "roll", "on": 2.0, "off": 4.0},
+    ],
+}
+
+# fill label -> (particle mass lbm, a1 ft, a2 ft)
+FILL_LEVELS = {"1": (1220.0, 5.79, 1.98), "2": (3300.0, 5.15, 1.77), "3": (8600.0, 3.72, 1.26)}
+
+FRICTION_LBM_S = [100.0, 200.0, 300.0, 400.0, 500.0, 600.0]
+
+
+def initial_positions() -> dict[str, list[float]]:
+    """The 35 normalized initial positions, keyed by label.
+
+    The source gives the planes, not the radial layout; this layout is ours: in each of
+    the planes x = 0 ("mid") and x = -a1/2 ("half") the centre, then rings of 8 at 0.5
+    and 0.9 of that plane's cross-section radius, at 0, 45, ..., 315 degrees from tank
+    +y toward +z; plus the aft end. Labels read "<plane>:<ring>@<angle>".
+    """
+    positions = {"aft": [-1.0, 0.0, 0.0]}
+    for plane, x, radius in (("mid", 0.0, 1.0), ("half", -0.5, math.sqrt(1.0 - 0.25))):
+        positions[f"{plane}:center"] = [x, 0.0, 0.0]
+        for ring in (0.5, 0.9):
+            for k in range(8):
+                angle = math.radians(45.0 * k)
+                positions[f"{plane}:{ring:g}@{45 * k}"] = [
+                    x,
+                    ring * radius * math.cos(angle),
+                    ring * radius * math.sin(angle),
+                ]
+    return positions
+
+
+def base_scenario() -> dict:
+    """Original sequence, fill 3, particle at the aft end, C_f = 300 lbm/s, 600 s."""
+    mass, a1, a2 = FILL_LEVELS["3"]
+    return {
+        "units": "english",
+        "duration": 600.0,
+        "gravity": {"mu": 1.40785026e16},
+        "spacecraft": {
+            "mass": 10650.0,
+            "inertia": [[x / 144.0 for x in row] for row in INERTIA_LBM_IN2],
+            "position": list(POSITION_FT),
+            "velocity": list(VELOCITY_FT_S),
+            "attitude": [list(row) for row in ATTITUDE],
+            "angular_velocity": [0.0, 0.0, 0.0],
+        },
+        "tanks": [
+            {
+                "center": [0.0, 38.4 * IN_FT, 0.0],
+                "orientation": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+                "semi_axes": [a1, a2],
+                "friction_coefficient": 300.0,
+                "restitution": 0.0,
+                "adhesion_force": 0.0,
+                "particle": {
+                    "mass": mass,
+                    "position_normalized": [-1.0, 0.0, 0.0],
+                    "velocity": [0.0, 0.0, 0.0],
+                },
+            }
+        ],
+        "thrusters": [
+            {"name": "minus_x", "force": [-400.0, 0.0, 0.0], "torque": [0.0, 363.33, 193.33]},
+            {"name": "roll", "force": [0.0, 0.0, 0.0], "torque": [2560.0, 0.0, 0.0]},
+        ],
+        "schedule": [dict(f) for f in SEQUENCES["original"]],
+        "output": {"interval": 1.0},
+    }
+
+
+def study_grid() -> dict:
+    """The full factorial: 2 sequences x 3 fills x 35 positions x 6 C_f = 1,260 runs."""
+    return {
+        "factors": [
+            {
+                "name": "sequence",
+                "levels": [
+                    {"label": name, "set": {"schedule": [dict(f) for f in firings]}}
+                    for name, firings in SEQUENCES.items()
+                ],
+            },
+            {
+                "name": "fill",
+                "levels": [
+                    {
+                        "label": label,
+                        "set": {"tanks.0.particle.mass": mass, "tanks.0.semi_axes": [a1, a2]},
+                    }
+                    for label, (mass, a1, a2) in FILL_LEVELS.items()
+                ],
+            },
+            {
+                "name": "position",
+                "levels": [
+                    {"label": label, "set": {"tanks.0.particle.position_normalized": f}}
+                    for label, f in initial_positions().items()
+                ],
+            },
+            {"name": "C_f", "path": "tanks.0.friction_coefficient", "values": list(FRICTION_LBM_S)},
+        ]
+    }

@@ -1,0 +1,263 @@
+"""The scenario document (api.md, "The scenario document"): the one definition of a run.
+
+Structure and physics are validated here, once, with pydantic v2, so that every
+layer (CLI, API, workers, engine) trusts a `Scenario` it is handed. Every error names
+the offending field by its path (`loc`), including the cross-field checks, which raise
+a `ValidationError` with a nested location from the model validators.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic_core import InitErrorDetails, PydanticCustomError, ValidationError
+
+from .units import UnitSystem, to_si_factor
+
+# A direction cosine matrix is accepted when max |C^T C - I| and |det C - 1| are below
+# this; it is then re-orthonormalized (nearest rotation, via SVD). The Apollo DCM is
+# orthonormal to about 1e-9.
+DCM_TOLERANCE = 1e-6
+# Relative tolerance on inertia symmetry, and on the triangle inequality of the
+# principal moments (I1 + I2 >= I3 up to this fraction of the trace).
+INERTIA_TOLERANCE = 1e-9
+# A particle with |s^T W s - 1| below this is on the wall; above 1 + this, outside.
+SURFACE_TOLERANCE = 1e-9
+
+Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Matrix3 = Annotated[list[Vector3], Field(min_length=3, max_length=3)]
+
+
+class _Strict(BaseModel):
+    """Unknown fields and non-finite numbers are errors, never silently ignored."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+def _error(loc: tuple, message: str, value: object) -> ValidationError:
+    return ValidationError.from_exception_data(
+        "Scenario",
+        [InitErrorDetails(type=PydanticCustomError("value_error", message), loc=loc, input=value)],
+    )
+
+
+def _nearest_rotation(matrix: list[list[float]], what: str) -> list[list[float]]:
+    c = np.asarray(matrix, dtype=float)
+    orthogonality = float(np.max(np.abs(c.T @ c - np.eye(3))))
+    det = float(np.linalg.det(c))
+    if orthogonality > DCM_TOLERANCE or abs(det - 1.0) > DCM_TOLERANCE:
+        raise ValueError(
+            f"{what} is not a rotation matrix within {DCM_TOLERANCE:g}: "
+            f"max|C^T C - I| = {orthogonality:.3g}, det = {det:.9g}"
+        )
+    u, _, vt = np.linalg.svd(c)
+    return (u @ vt).tolist()
+
+
+class Gravity(_Strict):
+    mu: float = Field(ge=0.0, description="Gravitational parameter; 0 turns gravity off.")
+
+
+class Spacecraft(_Strict):
+    mass: float = Field(gt=0.0, description="Bus mass m_B (liquid excluded).")
+    inertia: Matrix3 = Field(description="Second moment of mass J about b, body axes.")
+    position: Vector3 = Field(description="Inertial position of b.")
+    velocity: Vector3 = Field(description="Inertial velocity of b.")
+    attitude: Matrix3 = Field(description="DCM C_bi from inertial to body components.")
+    angular_velocity: Vector3 = Field(default=[0.0, 0.0, 0.0], description="omega, body axes.")
+
+    @field_validator("inertia")
+    @classmethod
+    def _physical_inertia(cls, value: list[list[float]]) -> list[list[float]]:
+        j = np.asarray(value, dtype=float)
+        scale = float(np.max(np.abs(j)))
+        if scale == 0.0:
+            raise ValueError("inertia is zero")
+        if float(np.max(np.abs(j - j.T))) > INERTIA_TOLERANCE * scale:
+            raise ValueError("inertia is not symmetric")
+        moments = np.linalg.eigvalsh(0.5 * (j + j.T))
+        if moments[0] <= 0.0:
+            raise ValueError(f"inertia is not positive definite (principal moments {moments.tolist()})")
+        if moments[0] + moments[1] < moments[2] * (1.0 - INERTIA_TOLERANCE):
+            raise ValueError(
+                f"principal moments {moments.tolist()} violate the triangle inequality I1 + I2 >= I3"
+            )
+        return value
+
+    @field_validator("attitude")
+    @classmethod
+    def _rotation(cls, value: list[list[float]]) -> list[list[float]]:
+        return _nearest_rotation(value, "attitude")
+
+
+class Particle(_Strict):
+    mass: float = Field(gt=0.0, description="Liquid mass m_P lumped in the particle.")
+    position: Vector3 | None = Field(default=None, description="s(0), tank coordinates.")
+    position_normalized: Vector3 | None = Field(
+        default=None, description="s(0) as fractions (f1 a1, f2 a2, f3 a2) of the semi-axes."
+    )
+    velocity: Vector3 = Field(default=[0.0, 0.0, 0.0], description="ds/dt(0) relative to the tank.")
+
+    @model_validator(mode="after")
+    def _one_position(self) -> Particle:
+        if (self.position is None) == (self.position_normalized is None):
+            raise _error(
+                ("position",),
+                "give exactly one of position and position_normalized",
+                self.position,
+            )
+        return self
+
+
+class Tank(_Strict):
+    center: Vector3 = Field(description="r_cb: ellipsoid centre relative to b, body axes.")
+    orientation: Matrix3 = Field(
+        default=[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+        description="C_tb: DCM from body to tank components.",
+    )
+    semi_axes: Annotated[list[Annotated[float, Field(gt=0.0)]], Field(min_length=2, max_length=2)] = Field(
+        description="[a1, a2]: semi-axis along tank x, and across."
+    )
+    friction_coefficient: float = Field(ge=0.0, description="Viscous friction C_f.")
+    restitution: float = Field(default=0.0, ge=0.0, le=1.0, description="Coefficient of restitution e.")
+    adhesion_force: float = Field(default=0.0, ge=0.0, description="Adhesion threshold f_adh.")
+    particle: Particle
+
+    @field_validator("orientation")
+    @classmethod
+    def _rotation(cls, value: list[list[float]]) -> list[list[float]]:
+        return _nearest_rotation(value, "orientation")
+
+    def particle_position(self) -> list[float]:
+        """s(0) in tank coordinates, whichever way it was given."""
+        p = self.particle
+        if p.position is not None:
+            return list(p.position)
+        a1, a2 = self.semi_axes
+        f = p.position_normalized
+        return [f[0] * a1, f[1] * a2, f[2] * a2]
+
+    def surface_value(self) -> float:
+        """C(s(0)) = s^T W s - 1: negative inside, zero on the wall."""
+        a1, a2 = self.semi_axes
+        s = self.particle_position()
+        return (s[0] / a1) ** 2 + (s[1] / a2) ** 2 + (s[2] / a2) ** 2 - 1.0
+
+    @model_validator(mode="after")
+    def _inside(self) -> Tank:
+        c = self.surface_value()
+        if c > SURFACE_TOLERANCE:
+            field = "position" if self.particle.position is not None else "position_normalized"
+            raise _error(
+                ("particle", field),
+                f"particle is outside its ellipsoid (s^T W s - 1 = {c:.6g} > 0)",
+                getattr(self.particle, field),
+            )
+        return self
+
+
+class Thruster(_Strict):
+    name: str = Field(min_length=1)
+    force: Vector3 = Field(description="Force on the bus while firing, body axes.")
+    torque: Vector3 = Field(description="Torque about b while firing, body axes.")
+
+
+class Firing(_Strict):
+    thruster: str = Field(description="Name of a thruster of this scenario.")
+    on: float = Field(ge=0.0)
+    off: float
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Firing:
+        if not self.off > self.on:
+            raise _error(("off",), f"off ({self.off:g}) must be after on ({self.on:g})", self.off)
+        return self
+
+
+class Output(_Strict):
+    interval: float = Field(default=1.0, gt=0.0, description="Uniform history grid spacing.")
+
+
+class Solver(_Strict):
+    rtol: float = Field(default=1e-10, ge=1e-14, le=1e-4, description="Relative tolerance of the integrator.")
+
+
+class Stop(_Strict):
+    radius_below: float | None = Field(
+        default=None, gt=0.0, description="End the run when |r_b| falls below this (e.g. entry interface)."
+    )
+
+
+class Scenario(_Strict):
+    units: UnitSystem
+    duration: float = Field(gt=0.0)
+    gravity: Gravity
+    spacecraft: Spacecraft
+    tanks: list[Tank] = Field(max_length=1, description="Zero tanks is a rigid bus (a nominal run).")
+    thrusters: list[Thruster] = Field(default_factory=list)
+    schedule: list[Firing] = Field(default_factory=list)
+    output: Output = Field(default_factory=Output)
+    solver: Solver = Field(default_factory=Solver)
+    stop: Stop = Field(default_factory=Stop)
+
+    @field_validator("tanks", mode="before")
+    @classmethod
+    def _one_tank(cls, value: object) -> object:
+        if isinstance(value, list) and len(value) > 1:
+            raise ValueError("the engine supports one tank; a second tank would be dropped, so it is refused")
+        return value
+
+    @model_validator(mode="after")
+    def _known_thrusters(self) -> Scenario:
+        names = [t.name for t in self.thrusters]
+        for i, name in enumerate(names):
+            if names.index(name) != i:
+                raise _error(("thrusters", i, "name"), f"thruster name {name!r} is used twice", name)
+        for i, firing in enumerate(self.schedule):
+            if firing.thruster not in names:
+                raise _error(
+                    ("schedule", i, "thruster"),
+                    f"unknown thruster {firing.thruster!r}; known: {names}",
+                    firing.thruster,
+                )
+        return self
+
+    def to_si(self) -> Scenario:
+        """The same scenario in SI units (a copy; SI scenarios are returned as they are)."""
+        if self.units == "si":
+            return self
+
+        def k(kind: str) -> float:
+            return to_si_factor(kind, self.units)
+
+        def vec(v: list[float], kind: str) -> list[float]:
+            return [x * k(kind) for x in v]
+
+        sc = self.spacecraft
+        data = self.model_dump()
+        data["units"] = "si"
+        data["gravity"]["mu"] = self.gravity.mu * k("gravitational_parameter")
+        data["spacecraft"].update(
+            mass=sc.mass * k("mass"),
+            inertia=[vec(row, "inertia") for row in sc.inertia],
+            position=vec(sc.position, "length"),
+            velocity=vec(sc.velocity, "velocity"),
+        )
+        for tank_data, tank in zip(data["tanks"], self.tanks, strict=True):
+            tank_data.update(
+                center=vec(tank.center, "length"),
+                semi_axes=vec(tank.semi_axes, "length"),
+                friction_coefficient=tank.friction_coefficient * k("damping"),
+                adhesion_force=tank.adhesion_force * k("force"),
+            )
+            p = tank.particle
+            tank_data["particle"].update(mass=p.mass * k("mass"), velocity=vec(p.velocity, "velocity"))
+            if p.position is not None:
+                tank_data["particle"]["position"] = vec(p.position, "length")
+        for thruster_data, thruster in zip(data["thrusters"], self.thrusters, strict=True):
+            thruster_data.update(force=vec(thruster.force, "force"), torque=vec(thruster.torque, "torque"))
+        if self.stop.radius_below is not None:
+            data["stop"]["radius_below"] = self.stop.radius_below * k("length")
+        return Scenario.model_validate(data)
