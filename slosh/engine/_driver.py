@@ -1,0 +1,222 @@
+"""The hybrid-dynamics loop shared by every integrator.
+
+It walks the thruster schedule segment by segment, hands each smooth stretch to an
+integrator (`integrate_segment`), and at each terminal event applies the model's jump
+rules: the collision impulse at contact, the switch to free flight at release, the
+separation test on entering the wall. It records what the summary and the histories
+are made of: event records, observer marks (values of d, sdot and the sign of its
+derivative at roots and on both sides of every boundary), and output rows.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from slosh.scenario.schema import SURFACE_TOLERANCE
+
+from . import _kernels as k
+from ._model import Model
+from ._segment import CONTACT, RELEASE, STOP, SegmentResult, release_function
+
+# Chattering guard: this many contact/separation switches, each within CHATTER_WINDOW
+# seconds of the one before, trip the guard; the particle is then held on the wall,
+# release disabled, for CHATTER_HOLD seconds. Every trip is counted in the summary.
+CHATTER_SWITCHES = 20
+CHATTER_WINDOW = 1e-6
+CHATTER_HOLD = 1e-3
+# A run that reaches this many contact/separation events ends there, and says so.
+MAX_EVENTS = 200_000
+
+SegmentIntegrator = Callable[..., SegmentResult]
+
+
+@dataclass
+class Mark:
+    """Relative-motion values at one instant; `kind` is an observer root or a boundary side."""
+
+    t: float
+    kind: str
+    d: float
+    sdot: float
+    sddot_sign: float
+
+
+@dataclass
+class RawRun:
+    """Everything a run produced, in SI, before it is summarized."""
+
+    model: Model
+    t_end: float
+    y_end: np.ndarray
+    terminated_by: str
+    events: list[dict] = field(default_factory=list)
+    marks: list[Mark] = field(default_factory=list)
+    rows_t: list[np.ndarray] = field(default_factory=list)
+    rows_y: list[np.ndarray] = field(default_factory=list)
+    rows_mode: list[np.ndarray] = field(default_factory=list)
+    steps: int = 0
+    rhs_evaluations: int = 0
+    max_constraint_violation: float = 0.0
+    max_held_tension: float = 0.0
+    energy_impacts: float = 0.0
+    energy_projection: float = 0.0
+    chatter_guard_trips: int = 0
+
+
+def _mark(t: float, kind: str, y: np.ndarray, p: np.ndarray, u: np.ndarray, mode: int) -> Mark:
+    d, sdot, sddot, _cos = k.separation_observables(y, p, u, mode)
+    return Mark(t, kind, d, sdot, float(np.sign(sddot)))
+
+
+class _Hybrid:
+    def __init__(self, model: Model, integrate_segment: SegmentIntegrator, history: bool) -> None:
+        self.model = model
+        self.p = model.params
+        self.integrate = integrate_segment
+        self.history = history
+        self.recent_switches: list[float] = []
+        self.hold_until = -np.inf
+
+    # --- jump rules -------------------------------------------------------------------
+    def contact(self, raw: RawRun, t: float, y: np.ndarray, u: np.ndarray) -> int:
+        """Collision impulse; returns the mode after it (wall unless it bounces)."""
+        m = self.model
+        w_n, kk, *_ = k.normal_velocity_and_mass(y, self.p)
+        e = m.restitution
+        if e > 0.0 and e * w_n < m.rest_speed:
+            e = 0.0  # the rebound would be slower than the resting threshold
+        impulse, w_n, loss = k.impact(y, self.p, e)
+        raw.energy_impacts += loss
+        raw.events.append(
+            {
+                "t": t,
+                "kind": "contact",
+                "impulse": impulse,
+                "normal_speed": w_n,
+                "energy_loss": loss,
+                "bounce": e > 0.0,
+            }
+        )
+        self.switched(raw, t)
+        if e > 0.0:
+            return k.MODE_FREE
+        raw.energy_projection += k.project_to_wall(y, self.p)
+        return self.settle_on_wall(raw, t, y, u)
+
+    def settle_on_wall(self, raw: RawRun, t: float, y: np.ndarray, u: np.ndarray) -> int:
+        """The separation test on entering the wall (or at a breakpoint while on it)."""
+        if t < self.hold_until:
+            return k.MODE_WALL
+        indicator, _excess, _c = release_function(y, self.p, u)
+        if indicator > 0.0:
+            self.release(raw, t)
+            return k.MODE_FREE
+        return k.MODE_WALL
+
+    def release(self, raw: RawRun, t: float) -> None:
+        raw.events.append({"t": t, "kind": "separation"})
+        self.switched(raw, t)
+
+    def switched(self, raw: RawRun, t: float) -> None:
+        recent = self.recent_switches
+        if recent and t - recent[-1] > CHATTER_WINDOW:
+            recent.clear()
+        recent.append(t)
+        if len(recent) >= CHATTER_SWITCHES:
+            raw.chatter_guard_trips += 1
+            raw.events.append({"t": t, "kind": "chatter_guard", "hold": CHATTER_HOLD})
+            self.hold_until = t + CHATTER_HOLD
+            recent.clear()
+
+    # --- the loop -----------------------------------------------------------------------
+    def initial_mode(self, raw: RawRun, y: np.ndarray, u: np.ndarray) -> int:
+        if not self.model.has_particle:
+            return k.MODE_FREE
+        rho_b, rhod_b, s, sd = k.tank_geometry(y, self.p)
+        if abs(k.constraint_value(s, self.p)) > SURFACE_TOLERANCE:
+            return k.MODE_FREE
+        # On the wall at t = 0: moving outward it hits the wall, inward it is free,
+        # otherwise it rests on the wall and the separation test applies at once.
+        w_n, *_ = k.normal_velocity_and_mass(y, self.p)
+        if w_n > self.model.rest_speed:
+            return self.contact(raw, 0.0, y, u)
+        if w_n < -self.model.rest_speed:
+            return k.MODE_FREE
+        raw.energy_projection += k.project_to_wall(y, self.p)
+        return self.settle_on_wall(raw, 0.0, y, u)
+
+    def run(self) -> RawRun:
+        m, p = self.model, self.p
+        y = m.y0.copy()
+        raw = RawRun(model=m, t_end=0.0, y_end=y, terminated_by="duration")
+        grid = m.output_times
+        segments = m.segments
+        u = segments[0].controls
+        mode = self.initial_mode(raw, y, u)
+        t = 0.0
+        self.record(raw, np.array([0.0]), y[None, :], mode)
+        index = 0
+        while index < len(segments):
+            segment = segments[index]
+            u = segment.controls
+            t_stop = segment.end
+            if self.hold_until > t:
+                t_stop = min(t_stop, self.hold_until)
+            outputs = grid[(grid > t) & (grid <= t_stop)] if self.history else grid[:0]
+            raw.marks.append(_mark(t, "boundary_post", y, p, u, mode))
+            result = self.integrate(m, mode, t, y, t_stop, u, outputs, release_enabled=t >= self.hold_until)
+            raw.steps += result.steps
+            raw.rhs_evaluations += result.rhs_evaluations
+            raw.max_constraint_violation = max(raw.max_constraint_violation, result.max_constraint_violation)
+            raw.max_held_tension = max(raw.max_held_tension, result.max_held_tension)
+            for name, t_root, y_root in result.roots:
+                raw.marks.append(_mark(t_root, name, y_root, p, u, mode))
+            if result.output_t.size:
+                self.record(raw, result.output_t, result.output_y, mode)
+            t, y = result.t_end, result.y_end
+            raw.marks.append(_mark(t, "boundary_pre", y, p, u, mode))
+
+            if result.terminal is None:
+                if t >= segment.end:
+                    index += 1
+                    if index == len(segments):
+                        break
+                    u = segments[index].controls
+                if mode == k.MODE_WALL:
+                    mode = self.settle_on_wall(raw, t, y, u)
+                    if mode == k.MODE_FREE:
+                        self.record(raw, np.array([t]), y[None, :], mode)
+                continue
+            if result.terminal == STOP:
+                raw.terminated_by = "stop_radius"
+                raw.events.append({"t": t, "kind": "stop"})
+                break
+            if result.terminal == CONTACT:
+                mode = self.contact(raw, t, y, u)
+            elif result.terminal == RELEASE:
+                self.release(raw, t)
+                mode = k.MODE_FREE
+            self.record(raw, np.array([t]), y[None, :], mode)
+            if len(raw.events) >= MAX_EVENTS:
+                raw.terminated_by = "event_limit"
+                break
+        raw.t_end, raw.y_end = t, y
+        raw.marks.append(_mark(t, "end", y, p, segments[min(index, len(segments) - 1)].controls, mode))
+        if self.history and (not raw.rows_t or raw.rows_t[-1][-1] < t):
+            self.record(raw, np.array([t]), y[None, :], mode)
+        return raw
+
+    def record(self, raw: RawRun, t: np.ndarray, y: np.ndarray, mode: int) -> None:
+        if not self.history:
+            return
+        raw.rows_t.append(np.asarray(t, dtype=float))
+        raw.rows_y.append(np.asarray(y, dtype=float).copy())
+        raw.rows_mode.append(np.full(len(t), float(mode)))
+
+
+def run_hybrid(model: Model, integrate_segment: SegmentIntegrator, history: bool = True) -> RawRun:
+    """Run the whole scenario with the given segment integrator."""
+    return _Hybrid(model, integrate_segment, history).run()

@@ -1,0 +1,439 @@
+"""The physics, as plain functions on flat float arrays (docs/model.md has the equations).
+
+Nothing here knows about Python objects, dicts or pydantic: every function takes the
+state vector `y`, the parameter vector `p` and the thruster controls `u` as float64
+arrays, so that the reference engine calls them as they are and a compiled fast path
+can compile the very same functions (they are marked `register_jitable`, which leaves
+them ordinary Python functions when called from Python).
+
+State layout (SI, inertial components unless noted), positions relative to the
+command module's orbit so that the few-metre tank geometry keeps its precision while
+the vehicle is 6000 km from Earth's centre:
+
+    y[0:3]   r_m     CM inertial position (absolute)
+    y[3:6]   v_m     CM inertial velocity
+    y[6:9]   r_bm    bus centre of mass relative to the CM
+    y[9:12]  v_bm    its velocity
+    y[12:15] omega   bus angular velocity, body axes
+    y[15:24] C_bi    DCM inertial -> body, row-major (rows: body axes in F_i)
+    y[24:27] rho_i   particle relative to the bus centre of mass, r_p - r_b
+    y[27:30] w_i     particle velocity relative to the bus centre of mass, v_p - v_b
+    y[30]    E_f     energy dissipated by friction so far
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+try:  # numba is the fast path's compiler; without it these stay plain Python functions.
+    from numba.extending import register_jitable as jitable
+except ImportError:  # pragma: no cover - exercised only where numba is absent
+
+    def jitable(function):
+        return function
+
+
+# --- state layout -----------------------------------------------------------------
+N_STATE = 31
+R_M, V_M, R_BM, V_BM, OMEGA, DCM, RHO, W_REL, E_FRICTION = 0, 3, 6, 9, 12, 15, 24, 27, 30
+
+# --- parameter layout -------------------------------------------------------------
+P_MB, P_MP = 0, 1
+P_J, P_JINV = 2, 11  # 9 each, row-major
+P_RCB = 20  # 3
+P_CTB = 23  # 9, row-major
+P_W = 32  # 3: 1/a1^2, 1/a2^2, 1/a2^2
+P_CF, P_E, P_FADH, P_MU = 35, 36, 37, 38
+P_BAUMGARTE = 39  # constraint-stabilization rate, 1/s
+P_HAS_PARTICLE = 40
+P_XB0 = 41  # 3: body x axis at t = 0, inertial components
+N_PARAM = 44
+
+# --- controls: piecewise-constant thruster force and torque, body axes ------------
+U_FORCE, U_TORQUE = 0, 3
+N_CONTROL = 6
+
+MODE_FREE, MODE_WALL = 0, 1
+
+
+# --- small linear algebra on 3-vectors and row-major 3x3 blocks --------------------
+@jitable
+def cross(a, b):
+    out = np.empty(3)
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+    return out
+
+
+@jitable
+def dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@jitable
+def mat_vec(m, offset, v):
+    """(M v) for the 3x3 row-major block of `m` starting at `offset`."""
+    out = np.empty(3)
+    for i in range(3):
+        k = offset + 3 * i
+        out[i] = m[k] * v[0] + m[k + 1] * v[1] + m[k + 2] * v[2]
+    return out
+
+
+@jitable
+def mat_t_vec(m, offset, v):
+    """(M^T v) for the 3x3 row-major block of `m` starting at `offset`."""
+    out = np.empty(3)
+    for i in range(3):
+        out[i] = m[offset + i] * v[0] + m[offset + 3 + i] * v[1] + m[offset + 6 + i] * v[2]
+    return out
+
+
+# --- gravity ----------------------------------------------------------------------
+@jitable
+def gravity(mu, r):
+    """Point-mass gravity -mu r / |r|^3 (zero when mu = 0)."""
+    out = np.zeros(3)
+    if mu == 0.0:
+        return out
+    rn = math.sqrt(dot(r, r))
+    k = -mu / (rn * rn * rn)
+    for i in range(3):
+        out[i] = k * r[i]
+    return out
+
+
+@jitable
+def gravity_difference(mu, r_ref, d):
+    """g(r_ref + d) - g(r_ref), free of the cancellation of subtracting two big vectors.
+
+    With r = r_ref + d: 1/|r|^3 - 1/|r_ref|^3 is formed from
+    |r|^2 - |r_ref|^2 = d . (2 r_ref + d), which is small and exact to round-off.
+    """
+    out = np.zeros(3)
+    if mu == 0.0:
+        return out
+    r = np.empty(3)
+    for i in range(3):
+        r[i] = r_ref[i] + d[i]
+    a2 = dot(r_ref, r_ref)
+    b2 = dot(r, r)
+    a = math.sqrt(a2)
+    b = math.sqrt(b2)
+    diff_sq = d[0] * (2.0 * r_ref[0] + d[0]) + d[1] * (2.0 * r_ref[1] + d[1]) + d[2] * (2.0 * r_ref[2] + d[2])
+    # 1/b^3 - 1/a^3 = (a^3 - b^3) / (a^3 b^3), with a^3 - b^3 = (a - b)(a^2 + ab + b^2)
+    # and a - b = -(b^2 - a^2) / (a + b)
+    inv_diff = (-diff_sq / (a + b)) * (a2 + a * b + b2) / (a2 * a * b2 * b)
+    inv_b3 = 1.0 / (b2 * b)
+    for i in range(3):
+        out[i] = -mu * (d[i] * inv_b3 + r_ref[i] * inv_diff)
+    return out
+
+
+# --- geometry of the particle in the tank -------------------------------------------
+@jitable
+def tank_geometry(y, p):
+    """Particle position rho_b and its body-frame rate rhod_b (body axes), s, ds/dt (tank).
+
+    rhod_b = C_bi w_i - omega x rho_b is the particle's velocity relative to the wall
+    material, in body components.
+    """
+    rho_b = mat_vec(y, DCM, y[RHO : RHO + 3])
+    cw = mat_vec(y, DCM, y[W_REL : W_REL + 3])
+    wxr = cross(y[OMEGA : OMEGA + 3], rho_b)
+    rhod_b = np.empty(3)
+    rel = np.empty(3)
+    for i in range(3):
+        rhod_b[i] = cw[i] - wxr[i]
+        rel[i] = rho_b[i] - p[P_RCB + i]
+    s = mat_vec(p, P_CTB, rel)
+    sd = mat_vec(p, P_CTB, rhod_b)
+    return rho_b, rhod_b, s, sd
+
+
+@jitable
+def constraint_value(s, p):
+    """C = s^T W s - 1: negative inside the ellipsoid, zero on the wall."""
+    return s[0] * s[0] * p[P_W] + s[1] * s[1] * p[P_W + 1] + s[2] * s[2] * p[P_W + 2] - 1.0
+
+
+@jitable
+def constraint_gradient(s, p):
+    """g = 2 W s (tank axes, outward, not unit)."""
+    g = np.empty(3)
+    for i in range(3):
+        g[i] = 2.0 * p[P_W + i] * s[i]
+    return g
+
+
+@jitable
+def lambda_dot_nu(y, p, rho_b, rhod_b, s, sd, g):
+    """(dLambda/dt) nu = 2 sd^T W sd + g^T C_tb (-2 omega x rhod_b - omega x (omega x rho_b))."""
+    om = y[OMEGA : OMEGA + 3]
+    c1 = cross(om, rhod_b)
+    c2 = cross(om, cross(om, rho_b))
+    acc = np.empty(3)
+    for i in range(3):
+        acc[i] = -2.0 * c1[i] - c2[i]
+    acc_t = mat_vec(p, P_CTB, acc)
+    quad = 2.0 * (sd[0] * sd[0] * p[P_W] + sd[1] * sd[1] * p[P_W + 1] + sd[2] * sd[2] * p[P_W + 2])
+    return quad + dot(g, acc_t)
+
+
+@jitable
+def constraint_jacobian(y, p, rho_b, g):
+    """The blocks of Lambda: (-n_i, Lambda_omega, n_i) with n_i = C_bi^T C_tb^T g.
+
+    Returns n_i (inertial), the body normal G = C_tb^T g and Lambda_omega = G x rho_b,
+    the angular block written as a column (so Lambda nu = -n_i.v_b + Lambda_omega.omega + n_i.v_p).
+    """
+    G = mat_t_vec(p, P_CTB, g)
+    n_i = mat_t_vec(y, DCM, G)
+    lam_w = cross(G, rho_b)
+    return n_i, G, lam_w
+
+
+# --- dynamics -----------------------------------------------------------------------
+@jitable
+def accelerations(y, p, u, mode, friction_on):
+    """Bus and particle accelerations in the given contact mode.
+
+    Returns (a_bm, omega_dot, a_rel, lam, friction_power, c_ddot_free) where a_bm is
+    the bus acceleration relative to the CM, a_rel = dv_p/dt - dv_b/dt, lam the
+    constraint multiplier (0 when free), friction_power = C_f |u|^2 >= 0 and
+    c_ddot_free the constraint's second derivative if the particle were released
+    (no constraint force, no friction); the separation test uses its sign.
+    """
+    mb = p[P_MB]
+    mp = p[P_MP]
+    mu = p[P_MU]
+    om = y[OMEGA : OMEGA + 3]
+    jw = mat_vec(p, P_J, om)
+    gyro = cross(om, jw)
+    thrust_i = mat_t_vec(y, DCM, u[U_FORCE : U_FORCE + 3])
+    torque = np.empty(3)
+    for i in range(3):
+        torque[i] = u[U_TORQUE + i] - gyro[i]
+
+    r_m = y[R_M : R_M + 3]
+    r_bm = y[R_BM : R_BM + 3]
+    grav_b = gravity_difference(mu, r_m, r_bm)
+    a_bm = np.empty(3)
+    for i in range(3):
+        a_bm[i] = grav_b[i] + thrust_i[i] / mb
+    a_rel = np.zeros(3)
+    lam = 0.0
+    power = 0.0
+    c_ddot_free = 0.0
+    if p[P_HAS_PARTICLE] == 0.0:
+        return a_bm, mat_vec(p, P_JINV, torque), a_rel, lam, power, c_ddot_free
+
+    r_b = np.empty(3)
+    for i in range(3):
+        r_b[i] = r_m[i] + r_bm[i]
+    grav_p = gravity_difference(mu, r_b, y[RHO : RHO + 3])
+    for i in range(3):
+        a_rel[i] = grav_p[i] - thrust_i[i] / mb
+    omega_dot = mat_vec(p, P_JINV, torque)
+    if mode == MODE_FREE:
+        return a_bm, omega_dot, a_rel, lam, power, c_ddot_free
+
+    rho_b, rhod_b, s, sd = tank_geometry(y, p)
+    g = constraint_gradient(s, p)
+    n_i, G, lam_w = constraint_jacobian(y, p, rho_b, g)
+    ldn = lambda_dot_nu(y, p, rho_b, rhod_b, s, sd, g)
+    c_ddot_free = dot(n_i, a_rel) + dot(lam_w, omega_dot) + ldn
+
+    if friction_on:
+        # Viscous friction on the velocity relative to the wall material, its normal part
+        # (round-off while on the wall) projected out; internal to bus + particle.
+        gn = math.sqrt(dot(G, G))
+        nb = np.empty(3)
+        for i in range(3):
+            nb[i] = G[i] / gn
+        un = dot(rhod_b, nb)
+        slip = np.empty(3)
+        f_b = np.empty(3)
+        for i in range(3):
+            slip[i] = rhod_b[i] - un * nb[i]
+            f_b[i] = p[P_CF] * slip[i]
+        power = p[P_CF] * dot(slip, slip)
+        f_i = mat_t_vec(y, DCM, f_b)
+        tau_f = mat_vec(p, P_JINV, cross(rho_b, f_b))
+        for i in range(3):
+            a_bm[i] += f_i[i] / mb
+            a_rel[i] -= f_i[i] * (1.0 / mp + 1.0 / mb)
+            omega_dot[i] += tau_f[i]
+
+    c_val = constraint_value(s, p)
+    c_dot = dot(g, sd)
+    k_rate = p[P_BAUMGARTE]
+    jinv_lw = mat_vec(p, P_JINV, lam_w)
+    inv_mass = 1.0 / mp + 1.0 / mb
+    denom = dot(n_i, n_i) * inv_mass + dot(lam_w, jinv_lw)
+    lam = (
+        -(dot(n_i, a_rel) + dot(lam_w, omega_dot) + ldn + 2.0 * k_rate * c_dot + k_rate * k_rate * c_val)
+        / denom
+    )
+    for i in range(3):
+        a_bm[i] -= n_i[i] * lam / mb
+        omega_dot[i] += jinv_lw[i] * lam
+        a_rel[i] += n_i[i] * lam * inv_mass
+    return a_bm, omega_dot, a_rel, lam, power, c_ddot_free
+
+
+@jitable
+def rhs(y, p, u, mode):
+    """dy/dt of the 31-element state in the given contact mode."""
+    a_bm, omega_dot, a_rel, lam, power, c_ddot_free = accelerations(y, p, u, mode, True)
+    dy = np.zeros(N_STATE)
+    grav_m = gravity(p[P_MU], y[R_M : R_M + 3])
+    om = y[OMEGA : OMEGA + 3]
+    for i in range(3):
+        dy[R_M + i] = y[V_M + i]
+        dy[V_M + i] = grav_m[i]
+        dy[R_BM + i] = y[V_BM + i]
+        dy[V_BM + i] = a_bm[i]
+        dy[OMEGA + i] = omega_dot[i]
+        dy[RHO + i] = y[W_REL + i]
+        dy[W_REL + i] = a_rel[i]
+    # dC_bi/dt = -omega^x C_bi, column by column
+    for j in range(3):
+        c0 = y[DCM + j]
+        c1 = y[DCM + 3 + j]
+        c2 = y[DCM + 6 + j]
+        dy[DCM + j] = -(om[1] * c2 - om[2] * c1)
+        dy[DCM + 3 + j] = -(om[2] * c0 - om[0] * c2)
+        dy[DCM + 6 + j] = -(om[0] * c1 - om[1] * c0)
+    dy[E_FRICTION] = power
+    return dy
+
+
+# --- contact-mode functions (events) -------------------------------------------------
+@jitable
+def surface_value(y, p):
+    """C(q) for the contact event while free (crosses 0 upward at contact)."""
+    rho_b, rhod_b, s, sd = tank_geometry(y, p)
+    return constraint_value(s, p)
+
+
+@jitable
+def wall_release(y, p, u):
+    """(tension - f_adh, c_ddot_free) while on the wall.
+
+    tension = (n . n_i) lam = |n_i| lam is the outward normal force the wall exerts on
+    the particle (negative while it pushes). The particle may leave when tension
+    exceeds f_adh and its free normal acceleration points inward (c_ddot_free < 0).
+    """
+    a_bm, omega_dot, a_rel, lam, power, c_ddot_free = accelerations(y, p, u, MODE_WALL, True)
+    rho_b, rhod_b, s, sd = tank_geometry(y, p)
+    g = constraint_gradient(s, p)
+    G = mat_t_vec(p, P_CTB, g)
+    return math.sqrt(dot(G, G)) * lam - p[P_FADH], c_ddot_free
+
+
+@jitable
+def normal_velocity_and_mass(y, p):
+    """(w_n, k, n_i unit, rho_b, n_b unit): the particle's outward velocity relative to the
+    wall point it touches, and the effective inverse mass k of the impact."""
+    rho_b, rhod_b, s, sd = tank_geometry(y, p)
+    g = constraint_gradient(s, p)
+    G = mat_t_vec(p, P_CTB, g)
+    gn = math.sqrt(dot(G, G))
+    nb = np.empty(3)
+    for i in range(3):
+        nb[i] = G[i] / gn
+    n_i = mat_t_vec(y, DCM, nb)
+    w_n = dot(rhod_b, nb)
+    rxn = cross(rho_b, nb)
+    k = 1.0 / p[P_MP] + 1.0 / p[P_MB] + dot(rxn, mat_vec(p, P_JINV, rxn))
+    return w_n, k, n_i, rho_b, nb
+
+
+@jitable
+def apply_impulse(y, p, impulse):
+    """Apply a collision impulse of magnitude `impulse` along the outward normal, in place.
+
+    Particle v_p -= P n / m_P, bus v_b += P n / m_B, omega += J^-1 (rho x P n_b).
+    """
+    w_n, k, n_i, rho_b, nb = normal_velocity_and_mass(y, p)
+    dw = mat_vec(p, P_JINV, cross(rho_b, nb))
+    inv_mass = 1.0 / p[P_MP] + 1.0 / p[P_MB]
+    for i in range(3):
+        y[V_BM + i] += impulse * n_i[i] / p[P_MB]
+        y[W_REL + i] -= impulse * n_i[i] * inv_mass
+        y[OMEGA + i] += impulse * dw[i]
+
+
+@jitable
+def impact(y, p, restitution):
+    """Collision at the wall, in place: returns (impulse P, w_n, kinetic energy lost).
+
+    P = (1 + e) w_n / k; the loss (1 - e^2) w_n^2 / (2 k) is exact for this impulse.
+    """
+    w_n, k, n_i, rho_b, nb = normal_velocity_and_mass(y, p)
+    impulse = (1.0 + restitution) * w_n / k
+    apply_impulse(y, p, impulse)
+    return impulse, w_n, (1.0 - restitution * restitution) * w_n * w_n / (2.0 * k)
+
+
+@jitable
+def project_to_wall(y, p):
+    """Put the particle exactly on the wall, in place, keeping both momenta.
+
+    Position: s is scaled radially to C = 0 and the bus is moved the opposite way so
+    that the system centre of mass stays where it was. Velocity: the residual normal
+    relative velocity is removed by an internal (plastic) impulse, which keeps linear
+    and angular momentum. Returns the kinetic energy that impulse removed.
+    """
+    rho_b, rhod_b, s, sd = tank_geometry(y, p)
+    c_val = constraint_value(s, p)
+    scale = 1.0 / math.sqrt(c_val + 1.0) - 1.0
+    ds_t = np.empty(3)
+    for i in range(3):
+        ds_t[i] = s[i] * scale
+    d_rho_i = mat_t_vec(y, DCM, mat_t_vec(p, P_CTB, ds_t))
+    share = p[P_MP] / (p[P_MP] + p[P_MB])
+    for i in range(3):
+        y[RHO + i] += d_rho_i[i]
+        y[R_BM + i] -= share * d_rho_i[i]
+    impulse, w_n, loss = impact(y, p, 0.0)
+    return loss
+
+
+# --- observables ----------------------------------------------------------------------
+@jitable
+def internal_kinetic_energy(y, p):
+    """Kinetic energy relative to the bus + particle centre of mass: rotation + relative motion."""
+    om = y[OMEGA : OMEGA + 3]
+    e = 0.5 * dot(om, mat_vec(p, P_J, om))
+    if p[P_HAS_PARTICLE] != 0.0:
+        reduced = p[P_MB] * p[P_MP] / (p[P_MB] + p[P_MP])
+        w = y[W_REL : W_REL + 3]
+        e += 0.5 * reduced * dot(w, w)
+    return e
+
+
+@jitable
+def separation_observables(y, p, u, mode):
+    """(d, sdot, d(sdot)/dt, cos theta) of the bus relative to the CM.
+
+    sdot = r.v / d and d(sdot)/dt = ((|v|^2 + r.a) d^2 - (r.v)^2) / d^3. At d = 0
+    (co-located, as at t = 0) they take their one-sided limits' signs: sdot = |v| and
+    d(sdot)/dt = |a|, both >= 0, since from co-location the separation first grows.
+    """
+    r = y[R_BM : R_BM + 3]
+    v = y[V_BM : V_BM + 3]
+    a_bm, omega_dot, a_rel, lam, power, c_ddot_free = accelerations(y, p, u, mode, True)
+    cos_theta = dot(y[DCM : DCM + 3], p[P_XB0 : P_XB0 + 3])
+    d2 = dot(r, r)
+    if d2 == 0.0:
+        return 0.0, math.sqrt(dot(v, v)), math.sqrt(dot(a_bm, a_bm)), cos_theta
+    d = math.sqrt(d2)
+    rv = dot(r, v)
+    sdot = rv / d
+    sddot = (dot(v, v) + dot(r, a_bm) - sdot * sdot) / d
+    return d, sdot, sddot, cos_theta

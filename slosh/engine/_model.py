@@ -1,0 +1,162 @@
+"""From a validated scenario to the flat arrays the kernels work on.
+
+This is the one place where the scenario's objects meet the engine's arrays: the
+parameter vector, the initial state, the thruster schedule as piecewise-constant
+control segments, and the output grid, all in SI.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import pairwise
+
+import numpy as np
+
+from slosh.scenario import Scenario
+
+from . import _kernels as k
+
+# Constraint stabilization (Baumgarte): C'' + 2 a C' + a^2 C = 0 on the wall, so drift
+# decays critically damped at this rate; on the constraint manifold the terms vanish.
+# 1/s keeps |C| ~ 1e-12 at the default tolerance without making the ODE stiff for
+# steps of up to a few seconds.
+BAUMGARTE_RATE = 1.0
+
+# A rebound slower than this many tank lengths a1 per second is resting contact (e > 0).
+REST_SPEED_PER_LENGTH = 1e-6
+
+
+@dataclass(frozen=True)
+class ControlSegment:
+    """Thruster force and torque (body axes) held constant on [start, end)."""
+
+    start: float
+    end: float
+    controls: np.ndarray
+
+
+@dataclass(frozen=True)
+class Model:
+    """Everything one run needs, as arrays, in SI."""
+
+    params: np.ndarray
+    y0: np.ndarray
+    segments: list[ControlSegment]
+    duration: float
+    output_times: np.ndarray
+    rtol: float
+    atol: np.ndarray
+    has_particle: bool
+    restitution: float
+    rest_speed: float
+    stop_radius: float | None
+
+
+def _flat(matrix) -> np.ndarray:
+    return np.asarray(matrix, dtype=float).reshape(9)
+
+
+def _control_segments(scenario: Scenario) -> list[ControlSegment]:
+    thrusters = {t.name: t for t in scenario.thrusters}
+    end = scenario.duration
+    cuts = {0.0, end}
+    for firing in scenario.schedule:
+        cuts.update(t for t in (firing.on, firing.off) if 0.0 < t < end)
+    times = sorted(cuts)
+    segments = []
+    for start, stop in pairwise(times):
+        u = np.zeros(k.N_CONTROL)
+        for firing in scenario.schedule:
+            if firing.on <= start < firing.off:
+                t = thrusters[firing.thruster]
+                u[k.U_FORCE : k.U_FORCE + 3] += t.force
+                u[k.U_TORQUE : k.U_TORQUE + 3] += t.torque
+        segments.append(ControlSegment(start, stop, u))
+    return segments
+
+
+def _output_times(duration: float, interval: float) -> np.ndarray:
+    n = int(np.floor(duration / interval + 1e-9))
+    times = np.arange(n + 1, dtype=float) * interval
+    if duration - times[-1] > 1e-9 * max(1.0, duration):
+        times = np.append(times, duration)
+    else:
+        times[-1] = min(times[-1], duration)
+    return times
+
+
+def build_model(scenario: Scenario) -> Model:
+    """The arrays of a run; `scenario` may be in either unit system."""
+    sc = scenario.to_si()
+    craft = sc.spacecraft
+    p = np.zeros(k.N_PARAM)
+    p[k.P_MB] = craft.mass
+    J = np.asarray(craft.inertia, dtype=float)
+    p[k.P_J : k.P_J + 9] = J.reshape(9)
+    p[k.P_JINV : k.P_JINV + 9] = np.linalg.inv(J).reshape(9)
+    p[k.P_MU] = sc.gravity.mu
+    p[k.P_BAUMGARTE] = BAUMGARTE_RATE
+    C_bi = np.asarray(craft.attitude, dtype=float)
+    p[k.P_XB0 : k.P_XB0 + 3] = C_bi[0]
+
+    y0 = np.zeros(k.N_STATE)
+    y0[k.R_M : k.R_M + 3] = craft.position
+    y0[k.V_M : k.V_M + 3] = craft.velocity
+    y0[k.OMEGA : k.OMEGA + 3] = craft.angular_velocity
+    y0[k.DCM : k.DCM + 9] = C_bi.reshape(9)
+
+    length = float(np.linalg.norm(craft.position)) or 1.0
+    restitution, rest_speed = 0.0, 0.0
+    if sc.tanks:
+        tank = sc.tanks[0]
+        a1, a2 = tank.semi_axes
+        C_tb = np.asarray(tank.orientation, dtype=float)
+        p[k.P_MP] = tank.particle.mass
+        p[k.P_RCB : k.P_RCB + 3] = tank.center
+        p[k.P_CTB : k.P_CTB + 9] = C_tb.reshape(9)
+        p[k.P_W : k.P_W + 3] = (1.0 / a1**2, 1.0 / a2**2, 1.0 / a2**2)
+        p[k.P_CF] = tank.friction_coefficient
+        p[k.P_E] = tank.restitution
+        p[k.P_FADH] = tank.adhesion_force
+        p[k.P_HAS_PARTICLE] = 1.0
+        s0 = np.asarray(tank.particle_position(), dtype=float)
+        rho_b = C_tb.T @ s0 + np.asarray(tank.center)
+        rhod_b = C_tb.T @ np.asarray(tank.particle.velocity, dtype=float)
+        omega = np.asarray(craft.angular_velocity, dtype=float)
+        y0[k.RHO : k.RHO + 3] = C_bi.T @ rho_b
+        y0[k.W_REL : k.W_REL + 3] = C_bi.T @ (rhod_b + np.cross(omega, rho_b))
+        length = max(a1, a2)
+        restitution = tank.restitution
+        rest_speed = REST_SPEED_PER_LENGTH * a1
+    else:
+        p[k.P_MP] = 1.0  # unused without a particle; keeps every expression finite
+
+    rtol = sc.solver.rtol
+    # Absolute tolerances in natural scales: tank length for relative positions (so the
+    # bus-CM distance and the particle in the tank are held to the same precision in any
+    # unit system), radians for angles, and the orbit radius for the CM's own position.
+    orbit = float(np.linalg.norm(craft.position)) or length
+    atol = np.empty(k.N_STATE)
+    atol[k.R_M : k.R_M + 3] = rtol * orbit
+    atol[k.V_M : k.V_M + 3] = rtol * (float(np.linalg.norm(craft.velocity)) or length)
+    atol[k.R_BM : k.R_BM + 3] = rtol * length
+    atol[k.V_BM : k.V_BM + 3] = rtol * length
+    atol[k.OMEGA : k.OMEGA + 3] = rtol
+    atol[k.DCM : k.DCM + 9] = rtol
+    atol[k.RHO : k.RHO + 3] = rtol * length
+    atol[k.W_REL : k.W_REL + 3] = rtol * length
+    atol[k.E_FRICTION] = rtol * max(1.0, 0.5 * float(p[k.P_MP]) * length**2)
+
+    return Model(
+        params=p,
+        y0=y0,
+        segments=_control_segments(sc),
+        duration=sc.duration,
+        output_times=_output_times(sc.duration, sc.output.interval),
+        rtol=rtol,
+        atol=atol,
+        has_particle=bool(sc.tanks),
+        restitution=restitution,
+        rest_speed=rest_speed,
+        stop_radius=sc.stop.radius_below,
+    )

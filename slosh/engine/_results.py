@@ -1,0 +1,256 @@
+"""What a run returns (model.md, "What a run returns"): the summary and the histories.
+
+Both are computed in SI from the raw run and converted to the scenario's unit system
+through the one units table, with the unit of every field named beside it.
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass
+from itertools import pairwise
+
+import numpy as np
+
+from slosh.scenario import UnitSystem, from_si_factor, unit_name
+
+from . import _kernels as k
+from ._driver import Mark, RawRun
+from ._segment import COS_DOWN, SDOT_DOWN, SDOT_UP, SPEED_PEAK, SPEED_TROUGH
+
+# summary field -> quantity kind (None: not a physical quantity, no unit)
+SUMMARY_FIELDS: dict[str, str | None] = {
+    "retrograde": None,
+    "retrograde_time": "time",
+    "min_separation_speed": "velocity",
+    "min_separation_speed_time": "time",
+    "closest_approach": "length",
+    "closest_approach_time": "time",
+    "final_separation_distance": "length",
+    "final_separation_speed": "velocity",
+    "cos_theta_negative_time": "time",
+    "contacts": None,
+    "separations": None,
+    "last_contact_time": "time",
+    "energy_dissipated_friction": "energy",
+    "energy_dissipated_impacts": "energy",
+    "energy_dissipated_projection": "energy",
+    "max_constraint_violation": "dimensionless",
+    "max_held_tension": "force",
+    "chatter_guard_trips": None,
+    "terminated_by": None,
+    "t_end": "time",
+    "steps": None,
+    "rhs_evaluations": None,
+    "wall_time": "time",
+    "engine": None,
+    "engine_version": None,
+}
+
+# history channel -> (quantity kind, number of columns)
+HISTORY_CHANNELS: dict[str, tuple[str, int]] = {
+    "separation_distance": ("length", 1),
+    "separation_speed": ("velocity", 1),
+    "cos_theta": ("dimensionless", 1),
+    "hill_r": ("length", 3),
+    "omega": ("angular_velocity", 3),
+    "particle_s": ("length", 3),
+    "contact": ("dimensionless", 1),
+    "energy": ("energy", 1),
+}
+PARTICLE_CHANNELS = ("particle_s", "contact")
+
+
+def _first(marks: list[Mark], predicate) -> Mark | None:
+    return next((m for m in marks if predicate(m)), None)
+
+
+def relative_motion_summary(marks: list[Mark], t_end: float) -> dict:
+    """Retrograde onset, closest approach after it, the margin to retrograde, in SI.
+
+    `marks` are chronological values at observer roots and on both sides of every
+    boundary (where sdot may jump at an impact or bend at a breakpoint); extrema
+    between them are roots, so minima over the marks are exact minima.
+    """
+    marks = sorted(marks, key=lambda m: m.t)
+    # Boundary pairs: (value just before, value just after) at the same instant.
+    pre_post = [(a, b) for a, b in pairwise(marks) if a.kind == "boundary_pre" and b.kind == "boundary_post"]
+
+    retro = _first(
+        marks, lambda m: m.t > 0.0 and (m.kind == SDOT_DOWN or (m.kind == "boundary_post" and m.sdot < 0.0))
+    )
+    out: dict = {"retrograde": retro is not None, "retrograde_time": retro.t if retro else None}
+    if retro is not None:
+        after = [
+            m for m in marks if m.t >= retro.t and m.kind in (SDOT_UP, "boundary_pre", "boundary_post", "end")
+        ]
+        closest = min([retro, *after], key=lambda m: m.d)
+        out["closest_approach"], out["closest_approach_time"] = closest.d, closest.t
+    else:
+        out["closest_approach"], out["closest_approach_time"] = None, None
+
+    # The push-off ends at the first local maximum of sdot: a smooth peak, a downward
+    # jump at an impact, or a kink from rising to falling at a boundary.
+    peaks = [m.t for m in marks if m.kind == SPEED_PEAK]
+    peaks += [
+        b.t
+        for a, b in pre_post
+        if b.t > 0.0 and (b.sdot < a.sdot or (a.sddot_sign > 0.0 and b.sddot_sign < 0.0))
+    ]
+    end = marks[-1]
+    if peaks:
+        t_peak = min(peaks)
+        candidates = [
+            m
+            for m in marks
+            if m.t >= t_peak and m.kind in (SPEED_PEAK, SPEED_TROUGH, "boundary_pre", "boundary_post", "end")
+        ]
+        candidates = [m for m in candidates if not (m.t == t_peak and m.kind == "boundary_pre")]
+        lowest = min(candidates, key=lambda m: m.sdot)
+    else:
+        lowest = end
+    out["min_separation_speed"], out["min_separation_speed_time"] = lowest.sdot, lowest.t
+
+    cos_root = _first(marks, lambda m: m.kind == COS_DOWN)
+    out["cos_theta_negative_time"] = cos_root.t if cos_root else None
+    out["final_separation_distance"], out["final_separation_speed"] = end.d, end.sdot
+    out["t_end"] = t_end
+    return out
+
+
+def summarize(raw: RawRun, engine: str, engine_version: str, wall_time: float) -> dict:
+    """The run summary in SI (see `convert_summary` for the scenario's units)."""
+    contacts = [e for e in raw.events if e["kind"] == "contact"]
+    summary = relative_motion_summary(raw.marks, raw.t_end)
+    summary.update(
+        contacts=len(contacts),
+        separations=sum(e["kind"] == "separation" for e in raw.events),
+        last_contact_time=contacts[-1]["t"] if contacts else None,
+        energy_dissipated_friction=float(raw.y_end[k.E_FRICTION]),
+        energy_dissipated_impacts=raw.energy_impacts,
+        energy_dissipated_projection=raw.energy_projection,
+        max_constraint_violation=raw.max_constraint_violation,
+        max_held_tension=raw.max_held_tension,
+        chatter_guard_trips=raw.chatter_guard_trips,
+        terminated_by=raw.terminated_by,
+        steps=raw.steps,
+        rhs_evaluations=raw.rhs_evaluations,
+        wall_time=wall_time,
+        engine=engine,
+        engine_version=engine_version,
+    )
+    return {name: summary[name] for name in SUMMARY_FIELDS}
+
+
+def convert_summary(summary: dict, system: UnitSystem) -> dict:
+    """Summary values in `system`, with a `units` map naming each field's unit."""
+    out = {}
+    for name, kind in SUMMARY_FIELDS.items():
+        value = summary[name]
+        if kind is not None and isinstance(value, float):
+            value = value * from_si_factor(kind, system)
+        out[name] = value
+    out["units"] = {
+        name: unit_name(kind, system) for name, kind in SUMMARY_FIELDS.items() if kind is not None
+    }
+    return out
+
+
+@dataclass
+class History:
+    """Time histories on the output grid plus the exact event instants (post-event state)."""
+
+    t: np.ndarray
+    channels: dict[str, np.ndarray]
+    units: dict[str, str]
+    events: list[dict]
+
+    def columns(self, channels: list[str] | None = None) -> list[tuple[str, str, np.ndarray]]:
+        """Flat (column name, unit, values): 3-column channels become `hill_r_1` ... `hill_r_3`."""
+        out = []
+        for name in channels or list(self.channels):
+            values, unit = self.channels[name], self.units[name]
+            if values.ndim == 1:
+                out.append((name, unit, values))
+            else:
+                out.extend((f"{name}_{j + 1}", unit, values[:, j]) for j in range(values.shape[1]))
+        return out
+
+    def to_csv(
+        self, channels: list[str] | None = None, start: float | None = None, end: float | None = None
+    ) -> str:
+        """CSV with a header naming each column and its unit, rows in [start, end]."""
+        keep = np.ones(self.t.size, dtype=bool)
+        if start is not None:
+            keep &= self.t >= start
+        if end is not None:
+            keep &= self.t <= end
+        cols = self.columns(channels)
+        header = ["t [s]"] + [f"{name} [{unit}]" for name, unit, _ in cols]
+        table = np.column_stack([self.t[keep]] + [values[keep] for _, _, values in cols])
+        buffer = io.StringIO()
+        buffer.write(",".join(header) + "\n")
+        np.savetxt(buffer, table, delimiter=",", fmt="%.17g")
+        return buffer.getvalue()
+
+
+def _events_in(events: list[dict], system: UnitSystem) -> list[dict]:
+    scale = {
+        "impulse": from_si_factor("force", system),  # force x time, time in s in both systems
+        "normal_speed": from_si_factor("velocity", system),
+        "energy_loss": from_si_factor("energy", system),
+    }
+    return [
+        {key: value * scale.get(key, 1.0) if key in scale else value for key, value in e.items()}
+        for e in events
+    ]
+
+
+def build_history(raw: RawRun, system: UnitSystem) -> History:
+    """Channels from the recorded states, vectorized over samples."""
+    p = raw.model.params
+    t = np.concatenate(raw.rows_t)
+    Y = np.concatenate(raw.rows_y)
+    mode = np.concatenate(raw.rows_mode)
+    order = np.argsort(t, kind="stable")
+    t, Y, mode = t[order], Y[order], mode[order]
+
+    r_m, v_m = Y[:, k.R_M : k.R_M + 3], Y[:, k.V_M : k.V_M + 3]
+    r_bm, v_bm = Y[:, k.R_BM : k.R_BM + 3], Y[:, k.V_BM : k.V_BM + 3]
+    omega = Y[:, k.OMEGA : k.OMEGA + 3]
+    C = Y[:, k.DCM : k.DCM + 9].reshape(-1, 3, 3)
+    d = np.linalg.norm(r_bm, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sdot = np.where(d > 0.0, np.einsum("ij,ij->i", r_bm, v_bm) / np.where(d > 0.0, d, 1.0), 0.0)
+    # The Hill frame is undefined where |r_m| = 0 or r_m x v_m = 0 (no orbit): NaN there.
+    with np.errstate(invalid="ignore", divide="ignore"):
+        h3 = r_m / np.linalg.norm(r_m, axis=1)[:, None]
+        h2 = np.cross(r_m, v_m)
+        h2 /= np.linalg.norm(h2, axis=1)[:, None]
+    h1 = np.cross(h2, h3)
+    hill = np.stack([np.einsum("ij,ij->i", h, r_bm) for h in (h1, h2, h3)], axis=1)
+    J = p[k.P_J : k.P_J + 9].reshape(3, 3)
+    energy = 0.5 * np.einsum("ij,jk,ik->i", omega, J, omega)
+    channels_si = {
+        "separation_distance": d,
+        "separation_speed": sdot,
+        "cos_theta": C[:, 0, :] @ p[k.P_XB0 : k.P_XB0 + 3],
+        "hill_r": hill,
+        "omega": omega,
+    }
+    if raw.model.has_particle:
+        rho_b = np.einsum("nij,nj->ni", C, Y[:, k.RHO : k.RHO + 3])
+        C_tb = p[k.P_CTB : k.P_CTB + 9].reshape(3, 3)
+        channels_si["particle_s"] = (rho_b - p[k.P_RCB : k.P_RCB + 3]) @ C_tb.T
+        channels_si["contact"] = mode
+        reduced = p[k.P_MB] * p[k.P_MP] / (p[k.P_MB] + p[k.P_MP])
+        w = Y[:, k.W_REL : k.W_REL + 3]
+        energy = energy + 0.5 * reduced * np.einsum("ij,ij->i", w, w)
+    channels_si["energy"] = energy
+
+    channels = {
+        name: values * from_si_factor(HISTORY_CHANNELS[name][0], system)
+        for name, values in channels_si.items()
+    }
+    units = {name: unit_name(HISTORY_CHANNELS[name][0], system) for name in channels}
+    return History(t=t, channels=channels, units=units, events=_events_in(raw.events, system))

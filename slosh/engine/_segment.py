@@ -1,0 +1,69 @@
+"""What integrating one smooth segment means, whatever integrator does it.
+
+A segment is a stretch of time with one contact mode and constant thruster controls.
+It ends at its breakpoint, or earlier at a terminal event (contact, release, stop).
+Along the way the integrator reports the roots of the observer functions (the
+separation speed, its derivative, cos theta) and the state on the output grid.
+The event functions here are the single definition both engines evaluate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _kernels as k
+
+# Terminal events, by the mode they watch.
+CONTACT = "contact"  # free: C crosses 0 upward
+RELEASE = "release"  # wall: min(tension - f_adh, -c_ddot_free) crosses 0 upward
+STOP = "stop"  # any mode: |r_b| - radius_below crosses 0 downward
+
+# Observer roots (non-terminal).
+SDOT_DOWN = "sdot_down"  # separation speed crosses 0 downward: retrograde onset
+SDOT_UP = "sdot_up"  # ... upward: a local minimum of the separation distance
+SPEED_PEAK = "speed_peak"  # d(sdot)/dt crosses 0 downward: a local maximum of sdot
+SPEED_TROUGH = "speed_trough"  # ... upward: a local minimum of sdot
+COS_DOWN = "cos_down"  # cos theta crosses 0 downward
+
+# (name, index into separation_observables' (d, sdot, d(sdot)/dt, cos theta), direction)
+OBSERVERS = (
+    (SDOT_DOWN, 1, -1.0),
+    (SDOT_UP, 1, 1.0),
+    (SPEED_PEAK, 2, -1.0),
+    (SPEED_TROUGH, 2, 1.0),
+    (COS_DOWN, 3, -1.0),
+)
+
+
+def release_function(y: np.ndarray, p: np.ndarray, u: np.ndarray) -> tuple[float, float, float]:
+    """(release indicator, tension - f_adh, c_ddot_free) on the wall.
+
+    The indicator min(tension - f_adh, -c_ddot_free) is positive exactly when the wall
+    would have to pull harder than the adhesion threshold AND the freed particle would
+    move inward; its upward crossing is the separation instant.
+    """
+    excess, c_ddot_free = k.wall_release(y, p, u)
+    return min(excess, -c_ddot_free), excess, c_ddot_free
+
+
+def stop_function(y: np.ndarray, stop_radius: float) -> float:
+    r_b = y[k.R_M : k.R_M + 3] + y[k.R_BM : k.R_BM + 3]
+    return float(np.sqrt(r_b @ r_b)) - stop_radius
+
+
+@dataclass
+class SegmentResult:
+    """What one segment produced; `terminal` is None when it reached its breakpoint."""
+
+    t_end: float
+    y_end: np.ndarray
+    terminal: str | None
+    roots: list[tuple[str, float, np.ndarray]] = field(default_factory=list)
+    output_t: np.ndarray = field(default_factory=lambda: np.empty(0))
+    output_y: np.ndarray = field(default_factory=lambda: np.empty((0, k.N_STATE)))
+    steps: int = 0
+    rhs_evaluations: int = 0
+    max_constraint_violation: float = 0.0
+    max_held_tension: float = 0.0

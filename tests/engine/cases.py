@@ -1,0 +1,138 @@
+"""Scenario documents for the engine tests: small, SI, each with one purpose."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+
+from slosh.presets import get_preset
+
+IDENTITY = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+
+
+def rotation(axis: list[float], angle: float) -> list[list[float]]:
+    """A DCM (rows: body axes in the inertial frame) for a rotation about `axis`."""
+    a = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    R = np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+    return R.T.tolist()
+
+
+def isolated(duration: float = 60.0, friction: float = 0.0, restitution: float = 0.0) -> dict:
+    """No gravity, no thrust: a tumbling bus with an offset, tilted tank and a moving particle.
+
+    The particle starts free, hits the wall, slides (and with e > 0 bounces), so the
+    conservation checks see free flight, impacts and sliding in one run.
+    """
+    return {
+        "units": "si",
+        "duration": duration,
+        "gravity": {"mu": 0.0},
+        "spacecraft": {
+            "mass": 5000.0,
+            "inertia": [[12000.0, -200.0, 500.0], [-200.0, 18000.0, -300.0], [500.0, -300.0, 16000.0]],
+            "position": [100.0, -50.0, 20.0],
+            "velocity": [1.5, -0.3, 0.2],
+            "attitude": rotation([0.3, -0.5, 0.8], 0.7),
+            "angular_velocity": [0.25, -0.12, 0.31],
+        },
+        "tanks": [
+            {
+                "center": [0.4, 1.1, -0.3],
+                "orientation": rotation([1.0, 2.0, -0.5], 0.4),
+                "semi_axes": [1.6, 0.7],
+                "friction_coefficient": friction,
+                "restitution": restitution,
+                "adhesion_force": 0.0,
+                "particle": {"mass": 900.0, "position": [0.3, -0.2, 0.1], "velocity": [0.6, 0.25, -0.4]},
+            }
+        ],
+        "thrusters": [],
+        "schedule": [],
+        "output": {"interval": 0.5},
+    }
+
+
+def thrust_from_rest(duration: float = 6.0) -> dict:
+    """Gravity off, constant thrust along -x through b, particle at rest on the tank axis.
+
+    Relative to the tank the particle then moves as s_x = x0 + (F / 2 m_B) t^2 (no
+    torque, no rotation) until it reaches the forward end at s_x = a1.
+    """
+    return {
+        "units": "si",
+        "duration": duration,
+        "gravity": {"mu": 0.0},
+        "spacecraft": {
+            "mass": 4000.0,
+            "inertia": [[9000.0, 0.0, 0.0], [0.0, 15000.0, 0.0], [0.0, 0.0, 14000.0]],
+            "position": [0.0, 0.0, 0.0],
+            "velocity": [0.0, 0.0, 0.0],
+            "attitude": IDENTITY,
+        },
+        "tanks": [
+            {
+                "center": [0.0, 0.9, 0.0],
+                "semi_axes": [1.5, 0.6],
+                "friction_coefficient": 50.0,
+                "particle": {"mass": 700.0, "position": [-0.5, 0.0, 0.0]},
+            }
+        ],
+        "thrusters": [{"name": "main", "force": [-1800.0, 0.0, 0.0], "torque": [0.0, 0.0, 0.0]}],
+        "schedule": [{"thruster": "main", "on": 0.0, "off": duration}],
+        "output": {"interval": 0.25},
+    }
+
+
+def loop_the_loop(v0_squared_over_AR: float = 2.6) -> dict:
+    """A particle sliding round the inside of a spherical tank in a uniform field.
+
+    The bus is 1e12 times heavier than the particle, so it is an ideal accelerating
+    frame: thrust along +x gives the particle a pseudo-force -A x (A = F / m_B). It
+    starts at s = (-R, 0, 0), pressed outward, moving along +y with speed v0, and
+    climbs the wall. Frictionless, it leaves where v^2 = A R cos(phi), i.e. at
+    cos(phi*) = (v0^2 - 2 A R) / (3 A R): the classic loop-the-loop.
+    """
+    heavy = 1e12
+    R, A, mp = 1.0, 1.0, 1.0
+    return {
+        "units": "si",
+        "duration": 3.0,
+        "gravity": {"mu": 0.0},
+        "spacecraft": {
+            "mass": heavy,
+            "inertia": [[heavy, 0.0, 0.0], [0.0, heavy, 0.0], [0.0, 0.0, heavy]],
+            "position": [0.0, 0.0, 0.0],
+            "velocity": [0.0, 0.0, 0.0],
+            "attitude": IDENTITY,
+        },
+        "tanks": [
+            {
+                "center": [0.0, 0.0, 0.0],
+                "semi_axes": [R, R],
+                "friction_coefficient": 0.0,
+                "particle": {
+                    "mass": mp,
+                    "position": [-R, 0.0, 0.0],
+                    "velocity": [0.0, float(np.sqrt(v0_squared_over_AR * A * R)), 0.0],
+                },
+            }
+        ],
+        "thrusters": [{"name": "push", "force": [A * heavy, 0.0, 0.0], "torque": [0.0, 0.0, 0.0]}],
+        "schedule": [{"thruster": "push", "on": 0.0, "off": 3.0}],
+        "output": {"interval": 0.5},
+    }
+
+
+def apollo(duration: float, **changes) -> dict:
+    """The Apollo preset's base scenario, shortened; `changes` are dotted-path edits."""
+    data = copy.deepcopy(get_preset("apollo-sm-jettison")["scenario"])
+    data["duration"] = duration
+    for path, value in changes.items():
+        node = data
+        keys = path.split(".")
+        for key in keys[:-1]:
+            node = node[int(key)] if key.isdigit() else node[key]
+        node[int(keys[-1]) if keys[-1].isdigit() else keys[-1]] = value
+    return data
