@@ -1,0 +1,198 @@
+"""The SQLite store and queue on real database files: schema, leases, fencing, races."""
+
+from __future__ import annotations
+
+import multiprocessing
+import sqlite3
+import time
+
+import numpy as np
+import pytest
+
+from slosh.store import SCHEMA_VERSION, ConflictError, IdempotencyMismatchError, NewRun, Store
+from slosh.store.blobs import decode, encode
+
+LEASE = dict(lease_seconds=30.0, max_attempts=3)
+
+
+def make_sweep(store: Store, n: int = 4, sweep_id: str = "s1", **kw) -> int:
+    runs = [NewRun(i, False, {"C_f": 100 * i}, [i], {"run": i}) for i in range(n)]
+    store.create_sweep(
+        sweep_id=sweep_id,
+        name=None,
+        request={},
+        factors=[{"name": "C_f", "kind": "values", "levels": [100 * i for i in range(n)]}],
+        store_history=True,
+        engine="reference",
+        runs=runs,
+        **kw,
+    )
+    return store.get_sweep(sweep_id)["seq"]
+
+
+def summary(i: int, retro: bool = False) -> dict:
+    return {
+        "retrograde": retro,
+        "closest_approach": float(i),
+        "min_separation_speed": float(i),
+        "retrograde_time": None,
+        "units": {"closest_approach": "ft"},
+    }
+
+
+def test_schema_is_versioned_and_wal(tmp_path):
+    path = tmp_path / "s.db"
+    store = Store(str(path))
+    assert store.schema_version() == SCHEMA_VERSION
+    assert store.journal_mode() == "wal"
+    store.close()
+    Store(str(path))  # reopening migrates nothing and keeps the data
+    conn = sqlite3.connect(path)
+    assert conn.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
+    conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION + 1}")
+    conn.commit()
+    conn.close()
+    with pytest.raises(RuntimeError, match="newer"):
+        Store(str(path))
+
+
+def test_claim_complete_is_fenced_on_attempt(tmp_path):
+    store = Store(str(tmp_path / "s.db"))
+    make_sweep(store, 1)
+    [a] = store.claim("A", batch=1, lease_seconds=0.2, max_attempts=3)
+    assert a.attempt == 1
+    assert store.claim("B", batch=1, **LEASE) == []  # nothing else queued
+    time.sleep(0.3)  # A's lease expires (A stopped heartbeating)
+    [b] = store.claim("B", batch=1, **LEASE)
+    assert b.run_seq == a.run_seq and b.attempt == 2
+    assert store.heartbeat("A", [(a.run_seq, a.attempt)], lease_seconds=30) == [a.run_seq]
+    assert store.complete(a, "A", summary(0), None) is False  # the stale worker is fenced off
+    assert store.fail(a, "A", "late") is False
+    assert store.complete(b, "B", summary(0), None) is True
+    assert store.complete(b, "B", summary(0), None) is False  # exactly one result
+    rows = store.result_rows(store.get_sweep("s1")["seq"])
+    assert [(r["attempt"], r["worker_id"]) for r in rows] == [(2, "B")]
+    sweep = store.get_sweep("s1")
+    assert sweep["counts"]["runs"]["succeeded"] == 1 and sweep["finished_at"]
+
+
+def test_attempts_are_capped(tmp_path):
+    store = Store(str(tmp_path / "s.db"))
+    make_sweep(store, 1)
+    for _ in range(2):
+        assert store.claim("W", batch=1, lease_seconds=0.05, max_attempts=2)
+        time.sleep(0.1)
+    assert store.claim("W", batch=1, lease_seconds=0.05, max_attempts=2) == []
+    run = store.list_runs(store.get_sweep("s1")["seq"])[0]
+    assert run["status"] == "failed"
+    assert "gave up after 2 attempts" in run["error"] and "stopped renewing its lease" in run["error"]
+
+
+def test_release_requeues_without_counting(tmp_path):
+    store = Store(str(tmp_path / "s.db"))
+    make_sweep(store, 1)
+    for _ in range(5):
+        [c] = store.claim("W", batch=1, lease_seconds=30, max_attempts=2)
+        assert store.release(c, "W")
+    [c] = store.claim("W", batch=1, lease_seconds=30, max_attempts=2)
+    assert c.attempt == 6
+    assert store.complete(c, "W", summary(0), None)
+
+
+def test_batch_claim_and_cancel(tmp_path):
+    store = Store(str(tmp_path / "s.db"))
+    seq = make_sweep(store, 6)
+    claims = store.claim("W", batch=4, **LEASE)
+    assert [c.run_id for c in claims] == [f"s1-{i}" for i in range(4)]
+    assert store.cancel_sweep("s1")
+    counts = store.get_sweep("s1")["counts"]["runs"]
+    assert counts["cancelled"] == 2 and counts["running"] == 4
+    with pytest.raises(ConflictError):
+        store.delete_sweep("s1")
+    for c in claims:
+        assert store.complete(c, "W", summary(0), encode(np.zeros(2), {"x": np.ones(2)}, {}, []))
+    assert store.get_sweep("s1")["finished_at"]
+    assert store.delete_sweep("s1")
+    assert store.get_sweep("s1") is None
+    assert store.list_runs(seq) == []
+    assert store.get_run("s1-0") is None and store.get_history_blob("s1-0") is None
+
+
+def test_idempotency_key(tmp_path):
+    store = Store(str(tmp_path / "s.db"))
+    make_sweep(store, 1, sweep_id="a", idempotency_key="k", request_hash="h1")
+    sid, created = store.create_sweep(
+        sweep_id="b",
+        name=None,
+        request={},
+        factors=[],
+        store_history=False,
+        engine="reference",
+        runs=[],
+        idempotency_key="k",
+        request_hash="h1",
+    )
+    assert (sid, created) == ("a", False)
+    with pytest.raises(IdempotencyMismatchError):
+        make_sweep(store, 1, sweep_id="c", idempotency_key="k", request_hash="h2")
+    assert store.get_sweep("b") is None and store.get_sweep("c") is None
+
+
+def test_tally_is_sql(tmp_path):
+    store = Store(str(tmp_path / "s.db"))
+    seq = make_sweep(store, 5)
+    for c in store.claim("W", batch=5, **LEASE):
+        i = int(c.run_id.split("-")[1])
+        store.complete(c, "W", summary(i, retro=i % 2 == 0), None)
+    t = store.tally(seq, [0])
+    assert t["runs"] == 5 and t["retrograde"] == 3
+    assert t["marginals"][0] == {i: (1, int(i % 2 == 0)) for i in range(5)}
+    stat = t["stats"]["closest_approach"]
+    assert (stat["min"], stat["median"], stat["max"], stat["runs"], stat["unit"]) == (0.0, 2.0, 4.0, 5, "ft")
+    assert t["stats"]["retrograde_time"]["runs"] == 0
+
+
+def test_history_blob_roundtrip():
+    t = np.linspace(0, 1, 11)
+    channels = {"a": np.sin(t), "v": np.stack([t, 2 * t, 3 * t], axis=1), "c": (t > 0.5).astype(float)}
+    blob = encode(t, channels, {"a": "ft"}, [{"t": 0.5, "kind": "contact"}])
+    h = decode(blob)
+    assert np.array_equal(h.t, t) and np.array_equal(h.channels["v"], channels["v"])
+    assert h.units == {"a": "ft"} and h.events == [{"t": 0.5, "kind": "contact"}]
+    assert len(blob) < t.nbytes * 6
+
+
+def _race(path: str, worker: str, out, go) -> None:
+    store = Store(path)
+    go.wait(60)  # all start claiming at once
+    done = []
+    while True:
+        claims = store.claim(worker, batch=3, lease_seconds=30, max_attempts=3)
+        if not claims:
+            break
+        for c in claims:
+            if store.complete(c, worker, summary(0), None):
+                done.append(c.run_id)
+    out.put((worker, done))
+
+
+def test_racing_workers_never_complete_a_run_twice(tmp_path):
+    path = str(tmp_path / "s.db")
+    store = Store(path)
+    seq = make_sweep(store, 300)
+    ctx = multiprocessing.get_context("spawn")
+    out, go = ctx.Queue(), ctx.Event()
+    procs = [ctx.Process(target=_race, args=(path, f"W{i}", out, go)) for i in range(4)]
+    for p in procs:
+        p.start()
+    time.sleep(1.0)
+    go.set()
+    results = [out.get(timeout=120) for _ in procs]
+    for p in procs:
+        p.join(30)
+    completed = [run for _, runs in results for run in runs]
+    assert len(completed) == 300 and len(set(completed)) == 300
+    rows = store.result_rows(seq)
+    assert len(rows) == 300 and len({r["run_id"] for r in rows}) == 300
+    assert all(r["attempt"] == 1 for r in rows)
+    assert sum(1 for _, runs in results if runs) >= 2  # they really raced
