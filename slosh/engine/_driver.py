@@ -19,7 +19,7 @@ from slosh.scenario.schema import SURFACE_TOLERANCE
 
 from . import _kernels as k
 from ._model import Model
-from ._segment import CONTACT, RELEASE, STOP, SegmentResult, release_function
+from ._segment import CONTACT, RELEASE, STOP, SegmentResult
 
 # Chattering guard: this many contact/separation switches, each within CHATTER_WINDOW
 # seconds of the one before, trip the guard; the particle is then held on the wall,
@@ -110,8 +110,7 @@ class _Hybrid:
         """The separation test on entering the wall (or at a breakpoint while on it)."""
         if t < self.hold_until:
             return k.MODE_WALL
-        indicator, _excess, _c = release_function(y, self.p, u)
-        if indicator > 0.0:
+        if k.release_indicator(y, self.p, u) > 0.0:
             self.release(raw, t)
             return k.MODE_FREE
         return k.MODE_WALL

@@ -4,7 +4,9 @@ Nothing here knows about Python objects, dicts or pydantic: every function takes
 state vector `y`, the parameter vector `p` and the thruster controls `u` as float64
 arrays, so that the reference engine calls them as they are and a compiled fast path
 can compile the very same functions (they are marked `register_jitable`, which leaves
-them ordinary Python functions when called from Python).
+them ordinary Python functions when called from Python). 3-vectors inside are tuples
+of floats, which a compiler keeps in registers: the inner loop allocates nothing but
+the derivative it returns.
 
 State layout (SI, inertial components unless noted), positions relative to the
 command module's orbit so that the few-metre tank geometry keeps its precision while
@@ -58,14 +60,32 @@ N_CONTROL = 6
 MODE_FREE, MODE_WALL = 0, 1
 
 
-# --- small linear algebra on 3-vectors and row-major 3x3 blocks --------------------
+# --- small linear algebra on 3-tuples and row-major 3x3 blocks of flat arrays --------
 @jitable
-def cross(a, b):
-    out = np.empty(3)
-    out[0] = a[1] * b[2] - a[2] * b[1]
-    out[1] = a[2] * b[0] - a[0] * b[2]
-    out[2] = a[0] * b[1] - a[1] * b[0]
-    return out
+def vec(a, offset):
+    """The 3-vector a[offset : offset + 3] as a tuple."""
+    return (a[offset], a[offset + 1], a[offset + 2])
+
+
+@jitable
+def add(a, b):
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+@jitable
+def sub(a, b):
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+@jitable
+def scale(a, c):
+    return (a[0] * c, a[1] * c, a[2] * c)
+
+
+@jitable
+def axpy(c, a, b):
+    """c a + b."""
+    return (c * a[0] + b[0], c * a[1] + b[1], c * a[2] + b[2])
 
 
 @jitable
@@ -74,36 +94,38 @@ def dot(a, b):
 
 
 @jitable
+def cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@jitable
 def mat_vec(m, offset, v):
     """(M v) for the 3x3 row-major block of `m` starting at `offset`."""
-    out = np.empty(3)
-    for i in range(3):
-        k = offset + 3 * i
-        out[i] = m[k] * v[0] + m[k + 1] * v[1] + m[k + 2] * v[2]
-    return out
+    return (
+        m[offset] * v[0] + m[offset + 1] * v[1] + m[offset + 2] * v[2],
+        m[offset + 3] * v[0] + m[offset + 4] * v[1] + m[offset + 5] * v[2],
+        m[offset + 6] * v[0] + m[offset + 7] * v[1] + m[offset + 8] * v[2],
+    )
 
 
 @jitable
 def mat_t_vec(m, offset, v):
     """(M^T v) for the 3x3 row-major block of `m` starting at `offset`."""
-    out = np.empty(3)
-    for i in range(3):
-        out[i] = m[offset + i] * v[0] + m[offset + 3 + i] * v[1] + m[offset + 6 + i] * v[2]
-    return out
+    return (
+        m[offset] * v[0] + m[offset + 3] * v[1] + m[offset + 6] * v[2],
+        m[offset + 1] * v[0] + m[offset + 4] * v[1] + m[offset + 7] * v[2],
+        m[offset + 2] * v[0] + m[offset + 5] * v[1] + m[offset + 8] * v[2],
+    )
 
 
 # --- gravity ----------------------------------------------------------------------
 @jitable
 def gravity(mu, r):
     """Point-mass gravity -mu r / |r|^3 (zero when mu = 0)."""
-    out = np.zeros(3)
     if mu == 0.0:
-        return out
+        return (0.0, 0.0, 0.0)
     rn = math.sqrt(dot(r, r))
-    k = -mu / (rn * rn * rn)
-    for i in range(3):
-        out[i] = k * r[i]
-    return out
+    return scale(r, -mu / (rn * rn * rn))
 
 
 @jitable
@@ -113,24 +135,19 @@ def gravity_difference(mu, r_ref, d):
     With r = r_ref + d: 1/|r|^3 - 1/|r_ref|^3 is formed from
     |r|^2 - |r_ref|^2 = d . (2 r_ref + d), which is small and exact to round-off.
     """
-    out = np.zeros(3)
     if mu == 0.0:
-        return out
-    r = np.empty(3)
-    for i in range(3):
-        r[i] = r_ref[i] + d[i]
+        return (0.0, 0.0, 0.0)
+    r = add(r_ref, d)
     a2 = dot(r_ref, r_ref)
     b2 = dot(r, r)
     a = math.sqrt(a2)
     b = math.sqrt(b2)
-    diff_sq = d[0] * (2.0 * r_ref[0] + d[0]) + d[1] * (2.0 * r_ref[1] + d[1]) + d[2] * (2.0 * r_ref[2] + d[2])
+    diff_sq = dot(d, axpy(2.0, r_ref, d))
     # 1/b^3 - 1/a^3 = (a^3 - b^3) / (a^3 b^3), with a^3 - b^3 = (a - b)(a^2 + ab + b^2)
     # and a - b = -(b^2 - a^2) / (a + b)
     inv_diff = (-diff_sq / (a + b)) * (a2 + a * b + b2) / (a2 * a * b2 * b)
     inv_b3 = 1.0 / (b2 * b)
-    for i in range(3):
-        out[i] = -mu * (d[i] * inv_b3 + r_ref[i] * inv_diff)
-    return out
+    return scale(axpy(inv_diff / inv_b3, r_ref, d), -mu * inv_b3)
 
 
 # --- geometry of the particle in the tank -------------------------------------------
@@ -141,15 +158,9 @@ def tank_geometry(y, p):
     rhod_b = C_bi w_i - omega x rho_b is the particle's velocity relative to the wall
     material, in body components.
     """
-    rho_b = mat_vec(y, DCM, y[RHO : RHO + 3])
-    cw = mat_vec(y, DCM, y[W_REL : W_REL + 3])
-    wxr = cross(y[OMEGA : OMEGA + 3], rho_b)
-    rhod_b = np.empty(3)
-    rel = np.empty(3)
-    for i in range(3):
-        rhod_b[i] = cw[i] - wxr[i]
-        rel[i] = rho_b[i] - p[P_RCB + i]
-    s = mat_vec(p, P_CTB, rel)
+    rho_b = mat_vec(y, DCM, vec(y, RHO))
+    rhod_b = sub(mat_vec(y, DCM, vec(y, W_REL)), cross(vec(y, OMEGA), rho_b))
+    s = mat_vec(p, P_CTB, sub(rho_b, vec(p, P_RCB)))
     sd = mat_vec(p, P_CTB, rhod_b)
     return rho_b, rhod_b, s, sd
 
@@ -163,24 +174,16 @@ def constraint_value(s, p):
 @jitable
 def constraint_gradient(s, p):
     """g = 2 W s (tank axes, outward, not unit)."""
-    g = np.empty(3)
-    for i in range(3):
-        g[i] = 2.0 * p[P_W + i] * s[i]
-    return g
+    return (2.0 * p[P_W] * s[0], 2.0 * p[P_W + 1] * s[1], 2.0 * p[P_W + 2] * s[2])
 
 
 @jitable
 def lambda_dot_nu(y, p, rho_b, rhod_b, s, sd, g):
     """(dLambda/dt) nu = 2 sd^T W sd + g^T C_tb (-2 omega x rhod_b - omega x (omega x rho_b))."""
-    om = y[OMEGA : OMEGA + 3]
-    c1 = cross(om, rhod_b)
-    c2 = cross(om, cross(om, rho_b))
-    acc = np.empty(3)
-    for i in range(3):
-        acc[i] = -2.0 * c1[i] - c2[i]
-    acc_t = mat_vec(p, P_CTB, acc)
+    om = vec(y, OMEGA)
+    acc = axpy(-2.0, cross(om, rhod_b), scale(cross(om, cross(om, rho_b)), -1.0))
     quad = 2.0 * (sd[0] * sd[0] * p[P_W] + sd[1] * sd[1] * p[P_W + 1] + sd[2] * sd[2] * p[P_W + 2])
-    return quad + dot(g, acc_t)
+    return quad + dot(g, mat_vec(p, P_CTB, acc))
 
 
 @jitable
@@ -191,9 +194,7 @@ def constraint_jacobian(y, p, rho_b, g):
     the angular block written as a column (so Lambda nu = -n_i.v_b + Lambda_omega.omega + n_i.v_p).
     """
     G = mat_t_vec(p, P_CTB, g)
-    n_i = mat_t_vec(y, DCM, G)
-    lam_w = cross(G, rho_b)
-    return n_i, G, lam_w
+    return mat_t_vec(y, DCM, G), G, cross(G, rho_b)
 
 
 # --- dynamics -----------------------------------------------------------------------
@@ -210,88 +211,58 @@ def accelerations(y, p, u, mode, friction_on):
     mb = p[P_MB]
     mp = p[P_MP]
     mu = p[P_MU]
-    om = y[OMEGA : OMEGA + 3]
-    jw = mat_vec(p, P_J, om)
-    gyro = cross(om, jw)
-    thrust_i = mat_t_vec(y, DCM, u[U_FORCE : U_FORCE + 3])
-    torque = np.empty(3)
-    for i in range(3):
-        torque[i] = u[U_TORQUE + i] - gyro[i]
-
-    r_m = y[R_M : R_M + 3]
-    r_bm = y[R_BM : R_BM + 3]
-    grav_b = gravity_difference(mu, r_m, r_bm)
-    a_bm = np.empty(3)
-    for i in range(3):
-        a_bm[i] = grav_b[i] + thrust_i[i] / mb
-    a_rel = np.zeros(3)
-    lam = 0.0
-    power = 0.0
-    c_ddot_free = 0.0
-    if p[P_HAS_PARTICLE] == 0.0:
-        return a_bm, mat_vec(p, P_JINV, torque), a_rel, lam, power, c_ddot_free
-
-    r_b = np.empty(3)
-    for i in range(3):
-        r_b[i] = r_m[i] + r_bm[i]
-    grav_p = gravity_difference(mu, r_b, y[RHO : RHO + 3])
-    for i in range(3):
-        a_rel[i] = grav_p[i] - thrust_i[i] / mb
+    om = vec(y, OMEGA)
+    torque = sub(vec(u, U_TORQUE), cross(om, mat_vec(p, P_J, om)))
+    thrust_i = mat_t_vec(y, DCM, vec(u, U_FORCE))
+    r_m = vec(y, R_M)
+    r_bm = vec(y, R_BM)
+    a_bm = axpy(1.0 / mb, thrust_i, gravity_difference(mu, r_m, r_bm))
     omega_dot = mat_vec(p, P_JINV, torque)
+    if p[P_HAS_PARTICLE] == 0.0:
+        return a_bm, omega_dot, (0.0, 0.0, 0.0), 0.0, 0.0, 0.0
+
+    a_rel = axpy(-1.0 / mb, thrust_i, gravity_difference(mu, add(r_m, r_bm), vec(y, RHO)))
     if mode == MODE_FREE:
-        return a_bm, omega_dot, a_rel, lam, power, c_ddot_free
+        return a_bm, omega_dot, a_rel, 0.0, 0.0, 0.0
 
     rho_b, rhod_b, s, sd = tank_geometry(y, p)
     g = constraint_gradient(s, p)
     n_i, G, lam_w = constraint_jacobian(y, p, rho_b, g)
     ldn = lambda_dot_nu(y, p, rho_b, rhod_b, s, sd, g)
     c_ddot_free = dot(n_i, a_rel) + dot(lam_w, omega_dot) + ldn
+    inv_mass = 1.0 / mp + 1.0 / mb
 
-    if friction_on:
+    power = 0.0
+    if friction_on and p[P_CF] > 0.0:
         # Viscous friction on the velocity relative to the wall material, its normal part
         # (round-off while on the wall) projected out; internal to bus + particle.
-        gn = math.sqrt(dot(G, G))
-        nb = np.empty(3)
-        for i in range(3):
-            nb[i] = G[i] / gn
-        un = dot(rhod_b, nb)
-        slip = np.empty(3)
-        f_b = np.empty(3)
-        for i in range(3):
-            slip[i] = rhod_b[i] - un * nb[i]
-            f_b[i] = p[P_CF] * slip[i]
+        nb = scale(G, 1.0 / math.sqrt(dot(G, G)))
+        slip = axpy(-dot(rhod_b, nb), nb, rhod_b)
         power = p[P_CF] * dot(slip, slip)
+        f_b = scale(slip, p[P_CF])
         f_i = mat_t_vec(y, DCM, f_b)
-        tau_f = mat_vec(p, P_JINV, cross(rho_b, f_b))
-        for i in range(3):
-            a_bm[i] += f_i[i] / mb
-            a_rel[i] -= f_i[i] * (1.0 / mp + 1.0 / mb)
-            omega_dot[i] += tau_f[i]
+        a_bm = axpy(1.0 / mb, f_i, a_bm)
+        a_rel = axpy(-inv_mass, f_i, a_rel)
+        omega_dot = add(omega_dot, mat_vec(p, P_JINV, cross(rho_b, f_b)))
 
+    k_rate = p[P_BAUMGARTE]
     c_val = constraint_value(s, p)
     c_dot = dot(g, sd)
-    k_rate = p[P_BAUMGARTE]
     jinv_lw = mat_vec(p, P_JINV, lam_w)
-    inv_mass = 1.0 / mp + 1.0 / mb
     denom = dot(n_i, n_i) * inv_mass + dot(lam_w, jinv_lw)
-    lam = (
-        -(dot(n_i, a_rel) + dot(lam_w, omega_dot) + ldn + 2.0 * k_rate * c_dot + k_rate * k_rate * c_val)
-        / denom
-    )
-    for i in range(3):
-        a_bm[i] -= n_i[i] * lam / mb
-        omega_dot[i] += jinv_lw[i] * lam
-        a_rel[i] += n_i[i] * lam * inv_mass
+    stabilization = 2.0 * k_rate * c_dot + k_rate * k_rate * c_val
+    lam = -(dot(n_i, a_rel) + dot(lam_w, omega_dot) + ldn + stabilization) / denom
+    a_bm = axpy(-lam / mb, n_i, a_bm)
+    omega_dot = axpy(lam, jinv_lw, omega_dot)
+    a_rel = axpy(lam * inv_mass, n_i, a_rel)
     return a_bm, omega_dot, a_rel, lam, power, c_ddot_free
 
 
 @jitable
-def rhs(y, p, u, mode):
-    """dy/dt of the 31-element state in the given contact mode."""
+def rhs_into(y, p, u, mode, dy):
+    """dy/dt of the 31-element state in the given contact mode, written into `dy`."""
     a_bm, omega_dot, a_rel, lam, power, c_ddot_free = accelerations(y, p, u, mode, True)
-    dy = np.zeros(N_STATE)
-    grav_m = gravity(p[P_MU], y[R_M : R_M + 3])
-    om = y[OMEGA : OMEGA + 3]
+    grav_m = gravity(p[P_MU], vec(y, R_M))
     for i in range(3):
         dy[R_M + i] = y[V_M + i]
         dy[V_M + i] = grav_m[i]
@@ -301,14 +272,22 @@ def rhs(y, p, u, mode):
         dy[RHO + i] = y[W_REL + i]
         dy[W_REL + i] = a_rel[i]
     # dC_bi/dt = -omega^x C_bi, column by column
+    om0, om1, om2 = y[OMEGA], y[OMEGA + 1], y[OMEGA + 2]
     for j in range(3):
         c0 = y[DCM + j]
         c1 = y[DCM + 3 + j]
         c2 = y[DCM + 6 + j]
-        dy[DCM + j] = -(om[1] * c2 - om[2] * c1)
-        dy[DCM + 3 + j] = -(om[2] * c0 - om[0] * c2)
-        dy[DCM + 6 + j] = -(om[0] * c1 - om[1] * c0)
+        dy[DCM + j] = -(om1 * c2 - om2 * c1)
+        dy[DCM + 3 + j] = -(om2 * c0 - om0 * c2)
+        dy[DCM + 6 + j] = -(om0 * c1 - om1 * c0)
     dy[E_FRICTION] = power
+
+
+@jitable
+def rhs(y, p, u, mode):
+    """dy/dt of the 31-element state in the given contact mode."""
+    dy = np.empty(N_STATE)
+    rhs_into(y, p, u, mode, dy)
     return dy
 
 
@@ -330,9 +309,19 @@ def wall_release(y, p, u):
     """
     a_bm, omega_dot, a_rel, lam, power, c_ddot_free = accelerations(y, p, u, MODE_WALL, True)
     rho_b, rhod_b, s, sd = tank_geometry(y, p)
-    g = constraint_gradient(s, p)
-    G = mat_t_vec(p, P_CTB, g)
+    G = mat_t_vec(p, P_CTB, constraint_gradient(s, p))
     return math.sqrt(dot(G, G)) * lam - p[P_FADH], c_ddot_free
+
+
+@jitable
+def release_indicator(y, p, u):
+    """min(tension - f_adh, -c_ddot_free): positive exactly when the particle leaves.
+
+    That is, when the wall would have to pull harder than the adhesion threshold AND
+    the freed particle would move inward; its upward crossing is the separation instant.
+    """
+    excess, c_ddot_free = wall_release(y, p, u)
+    return min(excess, -c_ddot_free)
 
 
 @jitable
@@ -340,17 +329,11 @@ def normal_velocity_and_mass(y, p):
     """(w_n, k, n_i unit, rho_b, n_b unit): the particle's outward velocity relative to the
     wall point it touches, and the effective inverse mass k of the impact."""
     rho_b, rhod_b, s, sd = tank_geometry(y, p)
-    g = constraint_gradient(s, p)
-    G = mat_t_vec(p, P_CTB, g)
-    gn = math.sqrt(dot(G, G))
-    nb = np.empty(3)
-    for i in range(3):
-        nb[i] = G[i] / gn
-    n_i = mat_t_vec(y, DCM, nb)
-    w_n = dot(rhod_b, nb)
+    G = mat_t_vec(p, P_CTB, constraint_gradient(s, p))
+    nb = scale(G, 1.0 / math.sqrt(dot(G, G)))
     rxn = cross(rho_b, nb)
     k = 1.0 / p[P_MP] + 1.0 / p[P_MB] + dot(rxn, mat_vec(p, P_JINV, rxn))
-    return w_n, k, n_i, rho_b, nb
+    return dot(rhod_b, nb), k, mat_t_vec(y, DCM, nb), rho_b, nb
 
 
 @jitable
@@ -390,11 +373,7 @@ def project_to_wall(y, p):
     and angular momentum. Returns the kinetic energy that impulse removed.
     """
     rho_b, rhod_b, s, sd = tank_geometry(y, p)
-    c_val = constraint_value(s, p)
-    scale = 1.0 / math.sqrt(c_val + 1.0) - 1.0
-    ds_t = np.empty(3)
-    for i in range(3):
-        ds_t[i] = s[i] * scale
+    ds_t = scale(s, 1.0 / math.sqrt(constraint_value(s, p) + 1.0) - 1.0)
     d_rho_i = mat_t_vec(y, DCM, mat_t_vec(p, P_CTB, ds_t))
     share = p[P_MP] / (p[P_MP] + p[P_MB])
     for i in range(3):
@@ -408,13 +387,19 @@ def project_to_wall(y, p):
 @jitable
 def internal_kinetic_energy(y, p):
     """Kinetic energy relative to the bus + particle centre of mass: rotation + relative motion."""
-    om = y[OMEGA : OMEGA + 3]
+    om = vec(y, OMEGA)
     e = 0.5 * dot(om, mat_vec(p, P_J, om))
     if p[P_HAS_PARTICLE] != 0.0:
-        reduced = p[P_MB] * p[P_MP] / (p[P_MB] + p[P_MP])
-        w = y[W_REL : W_REL + 3]
-        e += 0.5 * reduced * dot(w, w)
+        w = vec(y, W_REL)
+        e += 0.5 * p[P_MB] * p[P_MP] / (p[P_MB] + p[P_MP]) * dot(w, w)
     return e
+
+
+@jitable
+def stop_value(y, stop_radius):
+    """|r_b| - radius_below: crosses 0 downward when the stop condition is met."""
+    r_b = add(vec(y, R_M), vec(y, R_BM))
+    return math.sqrt(dot(r_b, r_b)) - stop_radius
 
 
 @jitable
@@ -425,15 +410,14 @@ def separation_observables(y, p, u, mode):
     (co-located, as at t = 0) they take their one-sided limits' signs: sdot = |v| and
     d(sdot)/dt = |a|, both >= 0, since from co-location the separation first grows.
     """
-    r = y[R_BM : R_BM + 3]
-    v = y[V_BM : V_BM + 3]
+    r = vec(y, R_BM)
+    v = vec(y, V_BM)
     a_bm, omega_dot, a_rel, lam, power, c_ddot_free = accelerations(y, p, u, mode, True)
-    cos_theta = dot(y[DCM : DCM + 3], p[P_XB0 : P_XB0 + 3])
+    cos_theta = dot(vec(y, DCM), vec(p, P_XB0))
     d2 = dot(r, r)
     if d2 == 0.0:
         return 0.0, math.sqrt(dot(v, v)), math.sqrt(dot(a_bm, a_bm)), cos_theta
     d = math.sqrt(d2)
-    rv = dot(r, v)
-    sdot = rv / d
+    sdot = dot(r, v) / d
     sddot = (dot(v, v) + dot(r, a_bm) - sdot * sdot) / d
     return d, sdot, sddot, cos_theta

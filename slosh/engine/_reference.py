@@ -12,7 +12,7 @@ from scipy.integrate import solve_ivp
 
 from . import _kernels as k
 from ._model import Model
-from ._segment import CONTACT, OBSERVERS, RELEASE, STOP, SegmentResult, release_function, stop_function
+from ._segment import CONTACT, OBSERVERS, RELEASE, STOP, SegmentResult
 
 METHOD = "DOP853"
 
@@ -65,7 +65,7 @@ def integrate_segment(
             if mode == k.MODE_WALL:
                 rho_b, rhod_b, s, sd = k.tank_geometry(y, p)
                 stats["max_c"] = max(stats["max_c"], abs(k.constraint_value(s, p)))
-                _, excess, c_ddot_free = release_function(y, p, u)
+                excess, c_ddot_free = k.wall_release(y, p, u)
                 if excess > 0.0 and c_ddot_free >= 0.0:
                     stats["max_tension"] = max(stats["max_tension"], excess + p[k.P_FADH])
         return 1.0
@@ -76,11 +76,11 @@ def integrate_segment(
         events.append(_event(lambda t, y: k.surface_value(y, p), 1.0, True))
         terminal_names.append(CONTACT)
     if model.has_particle and mode == k.MODE_WALL and release_enabled:
-        events.append(_event(lambda t, y: release_function(y, p, u)[0], 1.0, True))
+        events.append(_event(lambda t, y: k.release_indicator(y, p, u), 1.0, True))
         terminal_names.append(RELEASE)
     if model.stop_radius is not None:
         radius = model.stop_radius
-        events.append(_event(lambda t, y: stop_function(y, radius), -1.0, True))
+        events.append(_event(lambda t, y: k.stop_value(y, radius), -1.0, True))
         terminal_names.append(STOP)
     observe = _Observer(p, u, mode)
     n_terminal = len(events)

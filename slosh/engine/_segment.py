@@ -4,7 +4,8 @@ A segment is a stretch of time with one contact mode and constant thruster contr
 It ends at its breakpoint, or earlier at a terminal event (contact, release, stop).
 Along the way the integrator reports the roots of the observer functions (the
 separation speed, its derivative, cos theta) and the state on the output grid.
-The event functions here are the single definition both engines evaluate.
+The event functions are the kernels' own (`surface_value`, `release_indicator`,
+`stop_value`, `separation_observables`): one definition that both engines evaluate.
 """
 
 from __future__ import annotations
@@ -35,22 +36,6 @@ OBSERVERS = (
     (SPEED_TROUGH, 2, 1.0),
     (COS_DOWN, 3, -1.0),
 )
-
-
-def release_function(y: np.ndarray, p: np.ndarray, u: np.ndarray) -> tuple[float, float, float]:
-    """(release indicator, tension - f_adh, c_ddot_free) on the wall.
-
-    The indicator min(tension - f_adh, -c_ddot_free) is positive exactly when the wall
-    would have to pull harder than the adhesion threshold AND the freed particle would
-    move inward; its upward crossing is the separation instant.
-    """
-    excess, c_ddot_free = k.wall_release(y, p, u)
-    return min(excess, -c_ddot_free), excess, c_ddot_free
-
-
-def stop_function(y: np.ndarray, stop_radius: float) -> float:
-    r_b = y[k.R_M : k.R_M + 3] + y[k.R_BM : k.R_BM + 3]
-    return float(np.sqrt(r_b @ r_b)) - stop_radius
 
 
 @dataclass

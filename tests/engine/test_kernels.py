@@ -28,7 +28,7 @@ def _random_state(model, rng, on_wall: bool):
 
 def _c_dot(y, p):
     rho_b, rhod_b, s, sd = k.tank_geometry(y, p)
-    return k.constraint_gradient(s, p) @ sd
+    return k.dot(k.constraint_gradient(s, p), sd)
 
 
 @pytest.mark.parametrize("mode", [k.MODE_FREE, k.MODE_WALL])
@@ -50,7 +50,7 @@ def test_lambda_dot_nu_matches_a_finite_difference_of_lambda_nu(mode):
         rho_b, rhod_b, s, sd = k.tank_geometry(y, p)
         g = k.constraint_gradient(s, p)
         n_i, G, lam_w = k.constraint_jacobian(y, p, rho_b, g)
-        lambda_nu_dot = n_i @ dy[k.W_REL : k.W_REL + 3] + lam_w @ dy[k.OMEGA : k.OMEGA + 3]
+        lambda_nu_dot = k.dot(n_i, dy[k.W_REL : k.W_REL + 3]) + k.dot(lam_w, dy[k.OMEGA : k.OMEGA + 3])
         analytic = k.lambda_dot_nu(y, p, rho_b, rhod_b, s, sd, g)
         assert abs(analytic) > 1e-2
         assert fd - lambda_nu_dot == pytest.approx(analytic, rel=1e-7)
@@ -87,6 +87,7 @@ def test_impulse_matches_a_direct_solve_of_the_momentum_balance():
         w_n0, kk, n_i, rho_b, nb = k.normal_velocity_and_mass(y, p)
         k.apply_impulse(y, p, -1.3 / kk)
         w_n, kk, n_i, rho_b, nb = k.normal_velocity_and_mass(y, p)
+        n_i, rho_b = np.asarray(n_i), np.asarray(rho_b)
         C = y[k.DCM : k.DCM + 9].reshape(3, 3)
         rho_i = y[k.RHO : k.RHO + 3]
         r_b_rel = -mp / (mb + mp) * rho_i  # bus relative to the system centre of mass
@@ -146,5 +147,7 @@ def test_gravity_difference_matches_exact_rational_arithmetic():
             )
         ]
         np.testing.assert_allclose(k.gravity_difference(mu, r, d), exact, rtol=1e-12)
-        naive = k.gravity(mu, r + d) - k.gravity(mu, r)
-        assert np.max(np.abs(naive - exact)) > np.max(np.abs(k.gravity_difference(mu, r, d) - exact))
+        naive = np.subtract(k.gravity(mu, r + d), k.gravity(mu, r))
+        assert np.max(np.abs(naive - exact)) > np.max(
+            np.abs(np.subtract(k.gravity_difference(mu, r, d), exact))
+        )
