@@ -18,13 +18,13 @@ from dataclasses import dataclass
 
 from slosh.scenario import Scenario
 
-from . import _reference
-from ._driver import run_hybrid
+from . import _kernels, _reference
+from ._driver import Integrator, run_hybrid
 from ._model import build_model
 from ._results import HISTORY_CHANNELS, SUMMARY_FIELDS, History, build_history, convert_summary, summarize
 
 ENGINE_VERSION = "0.1.0"
-ENGINES = {"reference": _reference.integrate_segment}
+ENGINES = {"reference": Integrator("reference", _reference.integrate_segment, _kernels)}
 
 __all__ = [
     "ENGINES",

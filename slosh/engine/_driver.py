@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -30,7 +31,19 @@ CHATTER_HOLD = 1e-3
 # A run that reaches this many contact/separation events ends there, and says so.
 MAX_EVENTS = 200_000
 
-SegmentIntegrator = Callable[..., SegmentResult]
+
+@dataclass(frozen=True)
+class Integrator:
+    """An engine: how it integrates a segment, and the kernels the jump rules call.
+
+    `kernels` offers surface_value, release_indicator, normal_velocity_and_mass, impact,
+    project_to_wall and separation_observables: the `_kernels` module itself for the
+    reference engine, compiled versions of the same functions for a compiled one.
+    """
+
+    name: str
+    integrate_segment: Callable[..., SegmentResult]
+    kernels: Any
 
 
 @dataclass
@@ -66,16 +79,12 @@ class RawRun:
     chatter_guard_trips: int = 0
 
 
-def _mark(t: float, kind: str, y: np.ndarray, p: np.ndarray, u: np.ndarray, mode: int) -> Mark:
-    d, sdot, sddot, _cos = k.separation_observables(y, p, u, mode)
-    return Mark(t, kind, d, sdot, float(np.sign(sddot)))
-
-
 class _Hybrid:
-    def __init__(self, model: Model, integrate_segment: SegmentIntegrator, history: bool) -> None:
+    def __init__(self, model: Model, integrator: Integrator, history: bool) -> None:
         self.model = model
         self.p = model.params
-        self.integrate = integrate_segment
+        self.integrate = integrator.integrate_segment
+        self.kern = integrator.kernels
         self.history = history
         self.recent_switches: list[float] = []
         self.hold_until = -np.inf
@@ -84,11 +93,11 @@ class _Hybrid:
     def contact(self, raw: RawRun, t: float, y: np.ndarray, u: np.ndarray) -> int:
         """Collision impulse; returns the mode after it (wall unless it bounces)."""
         m = self.model
-        w_n, kk, *_ = k.normal_velocity_and_mass(y, self.p)
+        w_n, *_ = self.kern.normal_velocity_and_mass(y, self.p)
         e = m.restitution
         if e > 0.0 and e * w_n < m.rest_speed:
             e = 0.0  # the rebound would be slower than the resting threshold
-        impulse, w_n, loss = k.impact(y, self.p, e)
+        impulse, w_n, loss = self.kern.impact(y, self.p, e)
         raw.energy_impacts += loss
         raw.events.append(
             {
@@ -103,14 +112,14 @@ class _Hybrid:
         self.switched(raw, t)
         if e > 0.0:
             return k.MODE_FREE
-        raw.energy_projection += k.project_to_wall(y, self.p)
+        raw.energy_projection += self.kern.project_to_wall(y, self.p)
         return self.settle_on_wall(raw, t, y, u)
 
     def settle_on_wall(self, raw: RawRun, t: float, y: np.ndarray, u: np.ndarray) -> int:
         """The separation test on entering the wall (or at a breakpoint while on it)."""
         if t < self.hold_until:
             return k.MODE_WALL
-        if k.release_indicator(y, self.p, u) > 0.0:
+        if self.kern.release_indicator(y, self.p, u) > 0.0:
             self.release(raw, t)
             return k.MODE_FREE
         return k.MODE_WALL
@@ -134,17 +143,16 @@ class _Hybrid:
     def initial_mode(self, raw: RawRun, y: np.ndarray, u: np.ndarray) -> int:
         if not self.model.has_particle:
             return k.MODE_FREE
-        rho_b, rhod_b, s, sd = k.tank_geometry(y, self.p)
-        if abs(k.constraint_value(s, self.p)) > SURFACE_TOLERANCE:
+        if abs(self.kern.surface_value(y, self.p)) > SURFACE_TOLERANCE:
             return k.MODE_FREE
         # On the wall at t = 0: moving outward it hits the wall, inward it is free,
         # otherwise it rests on the wall and the separation test applies at once.
-        w_n, *_ = k.normal_velocity_and_mass(y, self.p)
+        w_n, *_ = self.kern.normal_velocity_and_mass(y, self.p)
         if w_n > self.model.rest_speed:
             return self.contact(raw, 0.0, y, u)
         if w_n < -self.model.rest_speed:
             return k.MODE_FREE
-        raw.energy_projection += k.project_to_wall(y, self.p)
+        raw.energy_projection += self.kern.project_to_wall(y, self.p)
         return self.settle_on_wall(raw, 0.0, y, u)
 
     def run(self) -> RawRun:
@@ -165,18 +173,18 @@ class _Hybrid:
             if self.hold_until > t:
                 t_stop = min(t_stop, self.hold_until)
             outputs = grid[(grid > t) & (grid <= t_stop)] if self.history else grid[:0]
-            raw.marks.append(_mark(t, "boundary_post", y, p, u, mode))
+            raw.marks.append(self.mark(t, "boundary_post", y, p, u, mode))
             result = self.integrate(m, mode, t, y, t_stop, u, outputs, release_enabled=t >= self.hold_until)
             raw.steps += result.steps
             raw.rhs_evaluations += result.rhs_evaluations
             raw.max_constraint_violation = max(raw.max_constraint_violation, result.max_constraint_violation)
             raw.max_held_tension = max(raw.max_held_tension, result.max_held_tension)
             for name, t_root, y_root in result.roots:
-                raw.marks.append(_mark(t_root, name, y_root, p, u, mode))
+                raw.marks.append(self.mark(t_root, name, y_root, p, u, mode))
             if result.output_t.size:
                 self.record(raw, result.output_t, result.output_y, mode)
             t, y = result.t_end, result.y_end
-            raw.marks.append(_mark(t, "boundary_pre", y, p, u, mode))
+            raw.marks.append(self.mark(t, "boundary_pre", y, p, u, mode))
 
             if result.terminal is None:
                 if t >= segment.end:
@@ -203,10 +211,14 @@ class _Hybrid:
                 raw.terminated_by = "event_limit"
                 break
         raw.t_end, raw.y_end = t, y
-        raw.marks.append(_mark(t, "end", y, p, segments[min(index, len(segments) - 1)].controls, mode))
+        raw.marks.append(self.mark(t, "end", y, p, segments[min(index, len(segments) - 1)].controls, mode))
         if self.history and (not raw.rows_t or raw.rows_t[-1][-1] < t):
             self.record(raw, np.array([t]), y[None, :], mode)
         return raw
+
+    def mark(self, t: float, kind: str, y: np.ndarray, p: np.ndarray, u: np.ndarray, mode: int) -> Mark:
+        d, sdot, sddot, _cos = self.kern.separation_observables(y, p, u, mode)
+        return Mark(t, kind, d, sdot, float(np.sign(sddot)))
 
     def record(self, raw: RawRun, t: np.ndarray, y: np.ndarray, mode: int) -> None:
         if not self.history:
@@ -216,6 +228,6 @@ class _Hybrid:
         raw.rows_mode.append(np.full(len(t), float(mode)))
 
 
-def run_hybrid(model: Model, integrate_segment: SegmentIntegrator, history: bool = True) -> RawRun:
-    """Run the whole scenario with the given segment integrator."""
-    return _Hybrid(model, integrate_segment, history).run()
+def run_hybrid(model: Model, integrator: Integrator, history: bool = True) -> RawRun:
+    """Run the whole scenario with the given integrator."""
+    return _Hybrid(model, integrator, history).run()

@@ -4,16 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from slosh.engine import ENGINES
 from slosh.engine import _kernels as k
 from slosh.engine._driver import run_hybrid
 from slosh.engine._model import build_model
-from slosh.engine._reference import integrate_segment
 from slosh.scenario import Scenario
 
 
-def raw_run(data: dict, integrator=integrate_segment):
+def raw_run(data: dict, engine: str = "reference"):
     model = build_model(Scenario.model_validate(data))
-    return model, run_hybrid(model, integrator, history=True)
+    return model, run_hybrid(model, ENGINES[engine], history=True)
 
 
 def states(raw) -> tuple[np.ndarray, np.ndarray]:
