@@ -17,6 +17,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
+from slosh.engine import nominal_scenario  # a pure function of a scenario: no integrator runs here
 from slosh.scenario import Scenario
 
 from .models import Grid
@@ -221,8 +222,6 @@ def _nominal_runs(runs: list[ExpandedRun], models: list[Scenario], names: list[s
     Its `factors` are those on which every run that maps to it agrees (for the Apollo
     grid: sequence and fill, since the bus mass includes the particle mass).
     """
-    from slosh.engine import nominal_scenario  # a pure function of the scenario; no integrator runs here
-
     by_key: dict[str, ExpandedRun] = {}
     for run, model in zip(runs, models, strict=True):
         doc = nominal_scenario(model).model_dump(mode="json")

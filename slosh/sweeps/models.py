@@ -4,14 +4,14 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, JsonValue, model_validator
+from pydantic import BaseModel, ConfigDict, Field, JsonValue, field_validator, model_validator
 from pydantic_core import InitErrorDetails, PydanticCustomError, ValidationError
 
+from slosh.engine import ENGINES as _ENGINES
 from slosh.scenario import Scenario
 
-# Integrators a sweep may ask for; the worker passes the name through to simulate().
-ENGINES: tuple[str, ...] = ("reference",)
-EngineName = Literal["reference"]
+# Integrators a sweep may ask for (the engine's own list); the worker passes the name to simulate().
+ENGINES: tuple[str, ...] = tuple(sorted(_ENGINES))
 
 
 class _Strict(BaseModel):
@@ -97,7 +97,18 @@ class SweepRequest(_Strict):
     grid: Grid | None = Field(default=None, description="Omitted with a preset: the preset's own grid.")
     include_nominal: bool = Field(default=False, description="Also run the no-slosh baselines.")
     history: Literal["full", "none"] = Field(default="full", description="Store time histories or not.")
-    engine: EngineName = Field(default="reference", description=f"Integrator, one of {list(ENGINES)}.")
+    engine: str = Field(
+        default="reference",
+        description=f"Integrator, one of {list(ENGINES)}.",
+        json_schema_extra={"enum": list(ENGINES)},
+    )
+
+    @field_validator("engine")
+    @classmethod
+    def _known_engine(cls, value: str) -> str:
+        if value not in ENGINES:
+            raise ValueError(f"unknown engine {value!r}; known: {list(ENGINES)}")
+        return value
 
     @model_validator(mode="after")
     def _one_source(self) -> SweepRequest:
