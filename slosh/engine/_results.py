@@ -149,7 +149,7 @@ def convert_summary(summary: dict, system: UnitSystem) -> dict:
         value = summary[name]
         if kind is not None and isinstance(value, float):
             value = value * from_si_factor(kind, system)
-        out[name] = value
+        out[name] = _plain(value)
     out["units"] = {
         name: unit_name(kind, system) for name, kind in SUMMARY_FIELDS.items() if kind is not None
     }
@@ -201,9 +201,14 @@ def _events_in(events: list[dict], system: UnitSystem) -> list[dict]:
         "energy_loss": from_si_factor("energy", system),
     }
     return [
-        {key: value * scale.get(key, 1.0) if key in scale else value for key, value in e.items()}
+        {key: float(value) * scale[key] if key in scale else _plain(value) for key, value in e.items()}
         for e in events
     ]
+
+
+def _plain(value):
+    """Numpy scalars as Python numbers, so that summaries and events are JSON-ready."""
+    return value.item() if isinstance(value, np.generic) else value
 
 
 def build_history(raw: RawRun, system: UnitSystem) -> History:
