@@ -502,7 +502,9 @@ class Store:
     # ----- the queue --------------------------------------------------------------------
 
     def register_worker(self, worker_id: str, pid: int, host: str) -> None:
+        """Record a worker; rows of workers unseen for an hour (killed ones) are pruned here."""
         with self._write() as conn:
+            conn.execute("DELETE FROM workers WHERE last_seen < ?", (time.time() - 3600.0,))
             conn.execute(
                 "INSERT OR REPLACE INTO workers (id, pid, host, started_at, last_seen)"
                 " VALUES (?, ?, ?, ?, ?)",

@@ -133,7 +133,8 @@ def test_kill_and_restart_serve_mid_sweep(tmp_path):
         assert set(before) <= set(after)  # every stored result kept, untouched
         assert len(after) == 8 + 6 and len({r[0] for r in after}) == 14
     finally:
-        svc2.stop()
+        assert svc2.stop() == 0  # SIGTERM: a clean, graceful exit
+    assert db_rows(db, "SELECT COUNT(*) FROM workers")[0][0] == 0  # every worker stopped and unregistered
 
 
 def test_sigterm_finishes_or_releases(tmp_path):
