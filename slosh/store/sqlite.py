@@ -37,7 +37,7 @@ SUMMARY_COLUMNS = (
     "final_separation_distance",
     "final_separation_speed",
 )
-STAT_FIELDS = ("closest_approach", "retrograde_time", "min_separation_speed")
+STAT_FIELDS = ("closest_approach", "retrograde_time", "min_separation_speed", "cos_theta_negative_time")
 
 MIGRATIONS: list[list[str]] = [
     # v1
