@@ -46,6 +46,7 @@ class Model:
     output_times: np.ndarray
     rtol: float
     atol: np.ndarray
+    max_step: float
     has_particle: bool
     restitution: float
     rest_speed: float
@@ -155,6 +156,7 @@ def build_model(scenario: Scenario) -> Model:
         output_times=_output_times(sc.duration, sc.output.interval),
         rtol=rtol,
         atol=atol,
+        max_step=sc.solver.max_step,
         has_particle=bool(sc.tanks),
         restitution=restitution,
         rest_speed=rest_speed,

@@ -100,6 +100,7 @@ def integrate_segment(
         events=events,
         rtol=model.rtol,
         atol=model.atol,
+        max_step=model.max_step,
     )
     if solution.status < 0:
         raise RuntimeError(f"solve_ivp failed in [{t0}, {t1}]: {solution.message}")

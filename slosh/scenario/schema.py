@@ -182,6 +182,12 @@ class Output(_Strict):
 
 class Solver(_Strict):
     rtol: float = Field(default=1e-10, ge=1e-14, le=1e-4, description="Relative tolerance of the integrator.")
+    max_step: float = Field(
+        default=0.1,
+        gt=0.0,
+        description="Largest step, s. Events are seen as sign changes between steps, so one that "
+        "comes and goes within a step would be missed: this bounds how brief an event can be.",
+    )
 
 
 class Stop(_Strict):
