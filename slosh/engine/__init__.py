@@ -4,6 +4,7 @@ Public surface:
 
 - `simulate(scenario, history=True, engine="reference")` -> `RunResult`
 - `nominal_scenario(scenario)`: the no-slosh baseline of a scenario
+- `warm_up()`: compile (or load from numba's cache) the fast engine, once per process
 - `ENGINES`, `ENGINE_VERSION`, `HISTORY_CHANNELS`, `SUMMARY_FIELDS`
 
 The machinery lives in private modules: `_kernels` (the physics on flat arrays),
@@ -18,13 +19,16 @@ from dataclasses import dataclass
 
 from slosh.scenario import Scenario
 
-from . import _kernels, _reference
+from . import _fast, _kernels, _reference
 from ._driver import Integrator, run_hybrid
 from ._model import build_model
 from ._results import HISTORY_CHANNELS, SUMMARY_FIELDS, History, build_history, convert_summary, summarize
 
 ENGINE_VERSION = "0.1.0"
-ENGINES = {"reference": Integrator("reference", _reference.integrate_segment, _kernels)}
+ENGINES = {
+    "reference": Integrator("reference", _reference.integrate_segment, _kernels),
+    "fast": Integrator("fast", _fast.integrate_segment, _fast.KERNELS),
+}
 
 __all__ = [
     "ENGINES",
@@ -35,6 +39,7 @@ __all__ = [
     "RunResult",
     "nominal_scenario",
     "simulate",
+    "warm_up",
 ]
 
 
@@ -68,3 +73,57 @@ def nominal_scenario(scenario: Scenario) -> Scenario:
     data["spacecraft"]["mass"] += sum(tank.particle.mass for tank in scenario.tanks)
     data["tanks"] = []
     return Scenario.model_validate(data)
+
+
+_WARM = False
+
+
+def warm_up() -> float:
+    """Compile the fast engine (or load it from numba's on-disk cache); returns seconds.
+
+    Call it when a worker starts, so that no compilation happens on a request or inside
+    a run's timing. It runs a tiny scenario through every compiled path: free flight,
+    contact, sliding, release, a stop condition and each jump-rule kernel. Idempotent.
+    """
+    global _WARM
+    started = time.perf_counter()
+    if _WARM:
+        return 0.0
+    data = {
+        "units": "si",
+        "duration": 0.6,
+        "gravity": {"mu": 3.986e14},
+        "spacecraft": {
+            "mass": 4000.0,
+            "inertia": [[9000.0, 0.0, 0.0], [0.0, 15000.0, 0.0], [0.0, 0.0, 14000.0]],
+            "position": [7.0e6, 0.0, 0.0],
+            "velocity": [0.0, 7.5e3, 0.0],
+            "attitude": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+            "angular_velocity": [0.0, 0.0, 0.05],
+        },
+        "tanks": [
+            {
+                "center": [0.0, 0.9, 0.0],
+                "semi_axes": [0.2, 0.1],
+                "friction_coefficient": 50.0,
+                "particle": {"mass": 700.0, "position": [0.0, 0.0, 0.0], "velocity": [0.5, 0.0, 0.0]},
+            }
+        ],
+        "thrusters": [{"name": "main", "force": [-1800.0, 0.0, 0.0], "torque": [0.0, 0.0, 0.0]}],
+        "schedule": [{"thruster": "main", "on": 0.0, "off": 0.3}],
+        "stop": {"radius_below": 1.0e6},
+        "output": {"interval": 0.1},
+    }
+    simulate(Scenario.model_validate(data), history=True, engine="fast")
+    model = build_model(Scenario.model_validate(data))
+    y = model.y0.copy()
+    y[_kernels.RHO : _kernels.RHO + 3] = (0.2, 0.9, 0.0)  # on the wall, at the tank's +x pole
+    kern = ENGINES["fast"].kernels
+    kern.surface_value(y, model.params)
+    kern.release_indicator(y, model.params, model.segments[0].controls)
+    kern.normal_velocity_and_mass(y, model.params)
+    kern.separation_observables(y, model.params, model.segments[0].controls, _kernels.MODE_WALL)
+    kern.impact(y, model.params, 0.5)
+    kern.project_to_wall(y, model.params)
+    _WARM = True
+    return time.perf_counter() - started

@@ -1,0 +1,661 @@
+"""The fast integrator: scipy's DOP853 and solve_ivp's event handling, compiled by numba.
+
+The physics is not restated here: the right-hand side, the constraint monitor and the
+event functions are the `_kernels` functions themselves, compiled into the stepper.
+Only the stepping is new, and it follows scipy step for step so that the two engines
+take the same steps and agree to round-off:
+
+- `scipy.integrate._ivp.rk.DOP853`: the same coefficient tables, the combined 5th/3rd
+  order error norm, the step-size controller (SAFETY 0.9, factors 0.2 .. 10, exponent
+  -1/8, no growth right after a rejection), `common.select_initial_step`, and the 7th
+  order dense output built from three extra stages (`_dense_output_impl`).
+- `scipy.integrate._ivp.ivp.solve_ivp`: events evaluated at every accepted step's end,
+  sign changes with direction (`find_active_events`), roots located by Brent's method
+  on the dense output with xtol = rtol = 4 eps (`solve_event_equation`, scipy's C
+  `brentq`), the earliest terminal root ends the segment and later roots of that step
+  are dropped (`handle_events`); output points from the dense output (`t_eval`); the
+  segment end is the dense-output value at t1, as `solution.y[:, -1]` is.
+- the reference's monitor: accepted steps, the largest |C| and the largest held tension
+  at each accepted step's end while on the wall.
+
+Function evaluations are counted as solve_ivp counts them (one at the start, one for
+the initial step selection, twelve per attempted step, three per dense output built).
+
+numba compiles with `cache=True`: `warm_up()` in the package compiles (or loads) every
+function once, when a worker starts, never inside a run's timing.
+"""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numba
+import numpy as np
+from scipy.integrate._ivp import dop853_coefficients as _coef
+
+from . import _kernels as k
+from ._model import Model
+from ._segment import CONTACT, OBSERVERS, RELEASE, STOP, SegmentResult
+
+# --- DOP853 tables (numba freezes global arrays as constants) -------------------------
+N_STAGES = _coef.N_STAGES  # 12
+N_STAGES_EXTENDED = _coef.N_STAGES_EXTENDED  # 16
+INTERPOLATOR_POWER = _coef.INTERPOLATOR_POWER  # 7
+A = np.ascontiguousarray(_coef.A, dtype=np.float64)
+B = np.ascontiguousarray(_coef.B, dtype=np.float64)
+C = np.ascontiguousarray(_coef.C, dtype=np.float64)
+E3 = np.ascontiguousarray(_coef.E3, dtype=np.float64)
+E5 = np.ascontiguousarray(_coef.E5, dtype=np.float64)
+D = np.ascontiguousarray(_coef.D, dtype=np.float64)
+
+SAFETY = 0.9
+MIN_FACTOR = 0.2
+MAX_FACTOR = 10.0
+ERROR_EXPONENT = -1.0 / (7 + 1)  # DOP853's error_estimator_order is 7
+EPS = float(np.finfo(float).eps)
+BRENT_TOL = 4.0 * EPS
+BRENT_MAXITER = 100
+
+# Event kinds inside the compiled loop; observer kinds are OBS_BASE + observable index.
+EV_CONTACT, EV_RELEASE, EV_STOP, OBS_BASE = 0, 1, 2, 3
+TERMINAL_NAMES = {EV_CONTACT: CONTACT, EV_RELEASE: RELEASE, EV_STOP: STOP}
+
+# Segment status codes returned by the compiled loop.
+OK, FAILED = 0, -1
+
+N = k.N_STATE
+
+
+@numba.njit(cache=True)
+def _norm(x):
+    """scipy's RMS norm: np.linalg.norm(x) / sqrt(n)."""
+    s = 0.0
+    for i in range(x.size):
+        s += x[i] * x[i]
+    return math.sqrt(s) / math.sqrt(x.size)
+
+
+@numba.njit(cache=True)
+def _event_value(kind, y, p, u, mode, stop_radius):
+    if kind == EV_CONTACT:
+        return k.surface_value(y, p)
+    if kind == EV_RELEASE:
+        return k.release_indicator(y, p, u)
+    if kind == EV_STOP:
+        return k.stop_value(y, stop_radius)
+    obs = k.separation_observables(y, p, u, mode)
+    return obs[kind - OBS_BASE]
+
+
+@numba.njit(cache=True)
+def _events_into(kinds, y, p, u, mode, stop_radius, g):
+    """All event functions at one state, the observables computed once."""
+    have_obs = False
+    obs = (0.0, 0.0, 0.0, 0.0)
+    for j in range(kinds.size):
+        kind = kinds[j]
+        if kind >= OBS_BASE:
+            if not have_obs:
+                obs = k.separation_observables(y, p, u, mode)
+                have_obs = True
+            g[j] = obs[kind - OBS_BASE]
+        else:
+            g[j] = _event_value(kind, y, p, u, mode, stop_radius)
+
+
+@numba.njit(cache=True)
+def _dense_eval(t, t_old, h, y_old, F, out):
+    """Dop853DenseOutput._call_impl at one time, into `out`."""
+    x = (t - t_old) / h
+    for i in range(N):
+        out[i] = 0.0
+    for j in range(INTERPOLATOR_POWER):
+        f = F[INTERPOLATOR_POWER - 1 - j]
+        if j % 2 == 0:
+            for i in range(N):
+                out[i] = (out[i] + f[i]) * x
+        else:
+            for i in range(N):
+                out[i] = (out[i] + f[i]) * (1 - x)
+    for i in range(N):
+        out[i] += y_old[i]
+
+
+@numba.njit(cache=True)
+def _brent_fun(t, kind, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius):
+    _dense_eval(t, t_old, h, y_old, F, ybuf)
+    return _event_value(kind, ybuf, p, u, mode, stop_radius)
+
+
+@numba.njit(cache=True)
+def _brentq(kind, xa, xb, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius):
+    """scipy.optimize.brentq (its C implementation), xtol = rtol = 4 eps, 100 iterations."""
+    xtol = BRENT_TOL
+    rtol = BRENT_TOL
+    xpre = xa
+    xcur = xb
+    xblk = 0.0
+    fblk = 0.0
+    spre = 0.0
+    scur = 0.0
+    fpre = _brent_fun(xpre, kind, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius)
+    fcur = _brent_fun(xcur, kind, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius)
+    if fpre == 0.0:
+        return xpre
+    if fcur == 0.0:
+        return xcur
+    if (math.copysign(1.0, fpre) < 0.0) == (math.copysign(1.0, fcur) < 0.0):
+        return xcur  # no sign change: cannot happen for an active event
+    for _ in range(BRENT_MAXITER):
+        if (
+            fpre != 0.0
+            and fcur != 0.0
+            and ((math.copysign(1.0, fpre) < 0.0) != (math.copysign(1.0, fcur) < 0.0))
+        ):
+            xblk = xpre
+            fblk = fpre
+            spre = xcur - xpre
+            scur = spre
+        if abs(fblk) < abs(fcur):
+            xpre = xcur
+            xcur = xblk
+            xblk = xpre
+            fpre = fcur
+            fcur = fblk
+            fblk = fpre
+        delta = (xtol + rtol * abs(xcur)) / 2
+        sbis = (xblk - xcur) / 2
+        if fcur == 0.0 or abs(sbis) < delta:
+            return xcur
+        if abs(spre) > delta and abs(fcur) < abs(fpre):
+            if xpre == xblk:
+                stry = -fcur * (xcur - xpre) / (fcur - fpre)
+            else:
+                dpre = (fpre - fcur) / (xpre - xcur)
+                dblk = (fblk - fcur) / (xblk - xcur)
+                stry = -fcur * (fblk * dblk - fpre * dpre) / (dblk * dpre * (fblk - fpre))
+            if 2 * abs(stry) < min(abs(spre), 3 * abs(sbis) - delta):
+                spre = scur
+                scur = stry
+            else:
+                spre = sbis
+                scur = sbis
+        else:
+            spre = sbis
+            scur = sbis
+        xpre = xcur
+        fpre = fcur
+        if abs(scur) > delta:
+            xcur += scur
+        else:
+            xcur += delta if sbis > 0 else -delta
+        fcur = _brent_fun(xcur, kind, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius)
+    return xcur
+
+
+@numba.njit(cache=True)
+def _stage(K, s, h, y, ytmp):
+    """ytmp = y + (K[:s]^T A[s, :s]) h, as rk_step forms it."""
+    for i in range(N):
+        acc = 0.0
+        for j in range(s):
+            acc += K[j, i] * A[s, j]
+        ytmp[i] = y[i] + acc * h
+
+
+@numba.njit(cache=True)
+def _integrate(p, u, mode, t0, y0, t1, rtol, atol, max_step, t_eval, kinds, directions, terminal, stop_radius, wall):
+    """One segment, as solve_ivp(method="DOP853", t_eval=..., events=...) integrates it."""
+    n_ev = kinds.size
+    K = np.empty((N_STAGES_EXTENDED, N))
+    F = np.empty((INTERPOLATOR_POWER, N))
+    ytmp = np.empty(N)
+    ybuf = np.empty(N)
+    y = y0.copy()
+    y_old = y0.copy()
+    y_new = np.empty(N)
+    f = np.empty(N)
+    f_new = np.empty(N)
+    scale = np.empty(N)
+    g = np.empty(n_ev)
+    g_new = np.empty(n_ev)
+    n_eval = t_eval.size
+    out_t = np.empty(n_eval)
+    out_y = np.empty((n_eval, N))
+    n_out = 0
+    cap = 16
+    root_ev = np.empty(cap, dtype=np.int64)
+    root_t = np.empty(cap)
+    root_y = np.empty((cap, N))
+    n_root = 0
+    active = np.empty(n_ev, dtype=np.int64)
+    act_t = np.empty(n_ev)
+    order_buf = np.empty(n_ev, dtype=np.int64)
+
+    steps = 0
+    max_c = 0.0
+    max_tension = 0.0
+    terminal_ev = -1
+    t_end = t1
+    y_end = y0.copy()
+
+    k.rhs_into(y, p, u, mode, f)
+    nfev = 1
+    t = t0
+    if t1 == t0:
+        return OK, -1, t0, y_end, out_t[:0], out_y[:0], root_ev[:0], root_t[:0], root_y[:0], 0, nfev, 0.0, 0.0
+
+    # --- select_initial_step ---------------------------------------------------------
+    interval = abs(t1 - t0)
+    for i in range(N):
+        scale[i] = atol[i] + abs(y[i]) * rtol
+    for i in range(N):
+        ytmp[i] = y[i] / scale[i]
+    d0 = _norm(ytmp)
+    for i in range(N):
+        ytmp[i] = f[i] / scale[i]
+    d1 = _norm(ytmp)
+    if d0 < 1e-5 or d1 < 1e-5:
+        h0 = 1e-6
+    else:
+        h0 = 0.01 * d0 / d1
+    h0 = min(h0, interval)
+    for i in range(N):
+        ytmp[i] = y[i] + h0 * f[i]
+    k.rhs_into(ytmp, p, u, mode, ybuf)
+    nfev += 1
+    for i in range(N):
+        ytmp[i] = (ybuf[i] - f[i]) / scale[i]
+    d2 = _norm(ytmp) / h0
+    if d1 <= 1e-15 and d2 <= 1e-15:
+        h1 = max(1e-6, h0 * 1e-3)
+    else:
+        h1 = (0.01 / max(d1, d2)) ** (1 / (7 + 1))
+    h_abs = min(100 * h0, h1, interval, max_step)
+
+    _events_into(kinds, y, p, u, mode, stop_radius, g)
+    t_eval_i = 0
+    finished = False
+    while True:
+        # --- RungeKutta._step_impl ---------------------------------------------------
+        min_step = 10 * abs(np.nextafter(t, np.inf) - t)
+        if h_abs > max_step:
+            h_abs = max_step
+        elif h_abs < min_step:
+            h_abs = min_step
+        rejected = False
+        t_new = t
+        h = 0.0
+        while True:
+            if h_abs < min_step:
+                return (
+                    FAILED,
+                    -1,
+                    t,
+                    y,
+                    out_t[:n_out],
+                    out_y[:n_out],
+                    root_ev[:n_root],
+                    root_t[:n_root],
+                    root_y[:n_root],
+                    steps,
+                    nfev,
+                    max_c,
+                    max_tension,
+                )
+            h = h_abs
+            t_new = t + h
+            if t_new - t1 > 0:
+                t_new = t1
+            h = t_new - t
+            h_abs = abs(h)
+            # rk_step
+            for i in range(N):
+                K[0, i] = f[i]
+            for s in range(1, N_STAGES):
+                _stage(K, s, h, y, ytmp)
+                k.rhs_into(ytmp, p, u, mode, K[s])
+            for i in range(N):
+                acc = 0.0
+                for j in range(N_STAGES):
+                    acc += K[j, i] * B[j]
+                y_new[i] = y[i] + h * acc
+            k.rhs_into(y_new, p, u, mode, f_new)
+            nfev += N_STAGES
+            for i in range(N):
+                K[N_STAGES, i] = f_new[i]
+            # DOP853._estimate_error_norm
+            for i in range(N):
+                scale[i] = atol[i] + max(abs(y[i]), abs(y_new[i])) * rtol
+            s5 = 0.0
+            s3 = 0.0
+            for i in range(N):
+                e5 = 0.0
+                e3 = 0.0
+                for j in range(N_STAGES + 1):
+                    e5 += K[j, i] * E5[j]
+                    e3 += K[j, i] * E3[j]
+                e5 /= scale[i]
+                e3 /= scale[i]
+                s5 += e5 * e5
+                s3 += e3 * e3
+            err5_norm_2 = math.sqrt(s5) ** 2
+            err3_norm_2 = math.sqrt(s3) ** 2
+            if err5_norm_2 == 0 and err3_norm_2 == 0:
+                error_norm = 0.0
+            else:
+                denom = err5_norm_2 + 0.01 * err3_norm_2
+                error_norm = abs(h) * err5_norm_2 / math.sqrt(denom * N)
+            if error_norm < 1:
+                if error_norm == 0:
+                    factor = MAX_FACTOR
+                else:
+                    factor = min(MAX_FACTOR, SAFETY * error_norm**ERROR_EXPONENT)
+                if rejected:
+                    factor = min(1.0, factor)
+                h_abs *= factor
+                break
+            h_abs *= max(MIN_FACTOR, SAFETY * error_norm**ERROR_EXPONENT)
+            rejected = True
+        t_old = t
+        for i in range(N):
+            y_old[i] = y[i]
+            y[i] = y_new[i]
+            f[i] = f_new[i]
+        t = t_new
+        if t - t1 >= 0:
+            finished = True
+
+        # --- the reference's monitor, at the accepted step's end ---------------------
+        steps += 1
+        if wall:
+            rho_b, rhod_b, s_t, sd_t = k.tank_geometry(y, p)
+            c_abs = abs(k.constraint_value(s_t, p))
+            if c_abs > max_c:
+                max_c = c_abs
+            excess, c_ddot_free = k.wall_release(y, p, u)
+            if excess > 0.0 and c_ddot_free >= 0.0:
+                held = excess + p[k.P_FADH]
+                if held > max_tension:
+                    max_tension = held
+
+        dense = False
+        # --- events (find_active_events, handle_events) -------------------------------
+        t_stop = t
+        terminate = False
+        if n_ev > 0:
+            _events_into(kinds, y, p, u, mode, stop_radius, g_new)
+            n_act = 0
+            for j in range(n_ev):
+                up = g[j] <= 0 and g_new[j] >= 0
+                down = g[j] >= 0 and g_new[j] <= 0
+                if (
+                    (up and directions[j] > 0)
+                    or (down and directions[j] < 0)
+                    or ((up or down) and directions[j] == 0)
+                ):
+                    active[n_act] = j
+                    n_act += 1
+            if n_act > 0:
+                # Dop853._dense_output_impl: three extra stages, then the F table
+                for s in range(N_STAGES + 1, N_STAGES_EXTENDED):
+                    _stage(K, s, h, y_old, ytmp)
+                    k.rhs_into(ytmp, p, u, mode, K[s])
+                nfev += N_STAGES_EXTENDED - N_STAGES - 1
+                for i in range(N):
+                    dyi = y[i] - y_old[i]
+                    F[0, i] = dyi
+                    F[1, i] = h * K[0, i] - dyi
+                    F[2, i] = 2 * dyi - h * (f[i] + K[0, i])
+                for r in range(INTERPOLATOR_POWER - 3):
+                    for i in range(N):
+                        acc = 0.0
+                        for j in range(N_STAGES_EXTENDED):
+                            acc += D[r, j] * K[j, i]
+                        F[3 + r, i] = h * acc
+                dense = True
+                for a in range(n_act):
+                    act_t[a] = _brentq(
+                        kinds[active[a]], t_old, t, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius
+                    )
+                n_keep = n_act
+                any_terminal = False
+                for a in range(n_act):
+                    if terminal[active[a]]:
+                        any_terminal = True
+                if any_terminal:
+                    # np.argsort of a handful of roots: insertion sort, stable
+                    for a in range(n_act):
+                        order_buf[a] = a
+                    for a in range(1, n_act):
+                        key = order_buf[a]
+                        b = a - 1
+                        while b >= 0 and act_t[order_buf[b]] > act_t[key]:
+                            order_buf[b + 1] = order_buf[b]
+                            b -= 1
+                        order_buf[b + 1] = key
+                    for a in range(n_act):
+                        if terminal[active[order_buf[a]]]:
+                            n_keep = a + 1
+                            break
+                    terminate = True
+                else:
+                    for a in range(n_act):
+                        order_buf[a] = a
+                for a in range(n_keep):
+                    j = active[order_buf[a]]
+                    if n_root == cap:
+                        cap *= 2
+                        new_ev = np.empty(cap, dtype=np.int64)
+                        new_t = np.empty(cap)
+                        new_y = np.empty((cap, N))
+                        new_ev[:n_root] = root_ev[:n_root]
+                        new_t[:n_root] = root_t[:n_root]
+                        new_y[:n_root] = root_y[:n_root]
+                        root_ev, root_t, root_y = new_ev, new_t, new_y
+                    root_ev[n_root] = j
+                    root_t[n_root] = act_t[order_buf[a]]
+                    _dense_eval(root_t[n_root], t_old, h, y_old, F, root_y[n_root])
+                    n_root += 1
+                if terminate:
+                    j_last = active[order_buf[n_keep - 1]]
+                    terminal_ev = j_last
+                    t_stop = act_t[order_buf[n_keep - 1]]
+                    t_end = t_stop
+                    _dense_eval(t_stop, t_old, h, y_old, F, y_end)
+            for j in range(n_ev):
+                g[j] = g_new[j]
+
+        # --- t_eval points up to t_stop (searchsorted side="right") -------------------
+        i_new = t_eval_i
+        while i_new < n_eval and t_eval[i_new] <= t_stop:
+            i_new += 1
+        if i_new > t_eval_i:
+            if not dense:
+                for s in range(N_STAGES + 1, N_STAGES_EXTENDED):
+                    _stage(K, s, h, y_old, ytmp)
+                    k.rhs_into(ytmp, p, u, mode, K[s])
+                nfev += N_STAGES_EXTENDED - N_STAGES - 1
+                for i in range(N):
+                    dyi = y[i] - y_old[i]
+                    F[0, i] = dyi
+                    F[1, i] = h * K[0, i] - dyi
+                    F[2, i] = 2 * dyi - h * (f[i] + K[0, i])
+                for r in range(INTERPOLATOR_POWER - 3):
+                    for i in range(N):
+                        acc = 0.0
+                        for j in range(N_STAGES_EXTENDED):
+                            acc += D[r, j] * K[j, i]
+                        F[3 + r, i] = h * acc
+                dense = True
+            for q in range(t_eval_i, i_new):
+                out_t[n_out] = t_eval[q]
+                _dense_eval(t_eval[q], t_old, h, y_old, F, out_y[n_out])
+                n_out += 1
+            t_eval_i = i_new
+
+        if terminate:
+            break
+        if finished:
+            if n_out > 0:
+                for i in range(N):
+                    y_end[i] = out_y[n_out - 1, i]
+            else:
+                for i in range(N):
+                    y_end[i] = y[i]
+            break
+
+    return (
+        OK,
+        terminal_ev,
+        t_end,
+        y_end,
+        out_t[:n_out],
+        out_y[:n_out],
+        root_ev[:n_root],
+        root_t[:n_root],
+        root_y[:n_root],
+        steps,
+        nfev,
+        max_c,
+        max_tension,
+    )
+
+
+_EVENT_TABLES: dict = {}
+
+
+def _event_table(model: Model, mode: int, release_enabled: bool):
+    """(kinds, directions, terminal, names) of the segment's events, in the reference's order."""
+    key = (model.has_particle, model.stop_radius is not None, mode, release_enabled)
+    table = _EVENT_TABLES.get(key)
+    if table is None:
+        kinds, directions, terminal, names = [], [], [], []
+        if model.has_particle and mode == k.MODE_FREE:
+            kinds.append(EV_CONTACT)
+            directions.append(1.0)
+            terminal.append(True)
+            names.append(CONTACT)
+        if model.has_particle and mode == k.MODE_WALL and release_enabled:
+            kinds.append(EV_RELEASE)
+            directions.append(1.0)
+            terminal.append(True)
+            names.append(RELEASE)
+        if model.stop_radius is not None:
+            kinds.append(EV_STOP)
+            directions.append(-1.0)
+            terminal.append(True)
+            names.append(STOP)
+        for name, index, direction in OBSERVERS:
+            kinds.append(OBS_BASE + index)
+            directions.append(direction)
+            terminal.append(False)
+            names.append(name)
+        table = (
+            np.array(kinds, dtype=np.int64),
+            np.array(directions, dtype=np.float64),
+            np.array(terminal, dtype=np.bool_),
+            tuple(names),
+        )
+        _EVENT_TABLES[key] = table
+    return table
+
+
+def integrate_segment(
+    model: Model,
+    mode: int,
+    t0: float,
+    y0: np.ndarray,
+    t1: float,
+    u: np.ndarray,
+    output_times: np.ndarray,
+    release_enabled: bool = True,
+) -> SegmentResult:
+    """Integrate from t0 to t1 (or the first terminal event) in one contact mode.
+
+    Same signature and meaning as `_reference.integrate_segment`.
+    """
+    kinds, directions, terminal, names = _event_table(model, mode, release_enabled)
+    output_times = np.asarray(output_times, dtype=np.float64)
+    appended = not (output_times.size and output_times[-1] == t1)
+    t_eval = np.append(output_times, t1) if appended else output_times
+    stop_radius = model.stop_radius if model.stop_radius is not None else 0.0
+    (
+        status,
+        terminal_ev,
+        t_end,
+        y_end,
+        out_t,
+        out_y,
+        root_ev,
+        root_t,
+        root_y,
+        steps,
+        nfev,
+        max_c,
+        max_tension,
+    ) = _integrate(
+        model.params,
+        np.asarray(u, dtype=np.float64),
+        int(mode),
+        float(t0),
+        np.asarray(y0, dtype=np.float64),
+        float(t1),
+        float(model.rtol),
+        model.atol,
+        float(getattr(model, "max_step", None) or np.inf),
+        t_eval,
+        kinds,
+        directions,
+        terminal,
+        float(stop_radius),
+        bool(mode == k.MODE_WALL),
+    )
+    if status != OK:
+        raise RuntimeError(
+            f"fast DOP853 failed in [{t0}, {t1}]: required step size is less than spacing between numbers."
+        )
+
+    name_of_terminal = None
+    if terminal_ev >= 0:
+        name_of_terminal = TERMINAL_NAMES[int(kinds[terminal_ev])]
+
+    # Observer roots, grouped by observer as the reference collects them, then in time order.
+    roots = []
+    if root_t.size:
+        n_terminal = int(np.count_nonzero(terminal))
+        for offset in range(len(OBSERVERS)):
+            j = n_terminal + offset
+            for r in np.nonzero(root_ev == j)[0]:
+                t_root = float(root_t[r])
+                if 0.0 < t_root <= t_end:
+                    roots.append((names[j], t_root, root_y[r].copy()))
+        roots.sort(key=lambda root: root[1])
+
+    keep = out_t <= t_end
+    if appended and name_of_terminal is None and keep.size:
+        keep[-1] = False
+    return SegmentResult(
+        t_end=float(t_end),
+        y_end=y_end,
+        terminal=name_of_terminal,
+        roots=roots,
+        output_t=out_t[keep],
+        output_y=out_y[keep],
+        steps=int(steps),
+        rhs_evaluations=int(nfev),
+        max_constraint_violation=float(max_c),
+        max_held_tension=float(max_tension),
+    )
+
+
+# --- compiled kernels for the driver's jump rules --------------------------------------
+KERNELS = SimpleNamespace(
+    surface_value=numba.njit(cache=True)(k.surface_value),
+    release_indicator=numba.njit(cache=True)(k.release_indicator),
+    normal_velocity_and_mass=numba.njit(cache=True)(k.normal_velocity_and_mass),
+    impact=numba.njit(cache=True)(k.impact),
+    project_to_wall=numba.njit(cache=True)(k.project_to_wall),
+    separation_observables=numba.njit(cache=True)(k.separation_observables),
+)
