@@ -36,6 +36,7 @@ class Supervisor:
         self.procs: list[subprocess.Popen] = []
         self.stopping = threading.Event()
         self.restarts = 0
+        self._started: dict[int, float] = {}
 
     def _spawn(self) -> subprocess.Popen:
         proc = subprocess.Popen(
@@ -43,6 +44,7 @@ class Supervisor:
             env=worker_env(self.settings),
         )
         log.info("supervisor: started worker pid %s", proc.pid)
+        self._started[proc.pid] = time.monotonic()
         return proc
 
     def start(self) -> None:
@@ -53,6 +55,9 @@ class Supervisor:
         for i, proc in enumerate(self.procs):
             code = proc.poll()
             if code is not None and not self.stopping.is_set():
+                if time.monotonic() - self._started.get(proc.pid, 0.0) < 2.0:
+                    continue  # it died right after starting: back off instead of respawning in a tight loop
+                self._started.pop(proc.pid, None)
                 log.warning("supervisor: worker pid %s exited with %s; replacing it", proc.pid, code)
                 self.restarts += 1
                 self.procs[i] = self._spawn()
