@@ -45,6 +45,8 @@ def _error(loc: tuple, message: str, value: object) -> ValidationError:
 
 def _nearest_rotation(matrix: list[list[float]], what: str) -> list[list[float]]:
     c = np.asarray(matrix, dtype=float)
+    if float(np.max(np.abs(c))) > 2.0:  # no rotation has such an entry; avoids overflow below
+        raise ValueError(f"{what} is not a rotation matrix: an entry exceeds 1 in magnitude")
     orthogonality = float(np.max(np.abs(c.T @ c - np.eye(3))))
     det = float(np.linalg.det(c))
     if orthogonality > DCM_TOLERANCE or abs(det - 1.0) > DCM_TOLERANCE:
@@ -75,9 +77,10 @@ class Spacecraft(_Strict):
         scale = float(np.max(np.abs(j)))
         if scale == 0.0:
             raise ValueError("inertia is zero")
-        if float(np.max(np.abs(j - j.T))) > INERTIA_TOLERANCE * scale:
+        j = j / scale  # the checks are scale-free; this also keeps huge inputs from overflowing
+        if float(np.max(np.abs(j - j.T))) > INERTIA_TOLERANCE:
             raise ValueError("inertia is not symmetric")
-        moments = np.linalg.eigvalsh(0.5 * (j + j.T))
+        moments = np.linalg.eigvalsh(0.5 * (j + j.T)) * scale
         if moments[0] <= 0.0:
             raise ValueError(f"inertia is not positive definite (principal moments {moments.tolist()})")
         if moments[0] + moments[1] < moments[2] * (1.0 - INERTIA_TOLERANCE):
@@ -143,7 +146,10 @@ class Tank(_Strict):
         """C(s(0)) = s^T W s - 1: negative inside, zero on the wall."""
         a1, a2 = self.semi_axes
         s = self.particle_position()
-        return (s[0] / a1) ** 2 + (s[1] / a2) ** 2 + (s[2] / a2) ** 2 - 1.0
+        try:
+            return (s[0] / a1) ** 2 + (s[1] / a2) ** 2 + (s[2] / a2) ** 2 - 1.0
+        except OverflowError:  # astronomically far outside
+            return math.inf
 
     @model_validator(mode="after")
     def _inside(self) -> Tank:
