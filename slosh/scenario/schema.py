@@ -8,6 +8,7 @@ a `ValidationError` with a nested location from the model validators.
 
 from __future__ import annotations
 
+import math
 from typing import Annotated
 
 import numpy as np
