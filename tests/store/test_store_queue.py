@@ -162,14 +162,16 @@ def test_history_blob_roundtrip():
     assert len(blob) < t.nbytes * 6
 
 
-def _race(path: str, worker: str, out, go) -> None:
+def _race(path: str, worker: str, out, ready, go) -> None:
     store = Store(path)
+    ready.put(worker)
     go.wait(60)  # all start claiming at once
     done = []
     while True:
         claims = store.claim(worker, batch=3, lease_seconds=30, max_attempts=3)
         if not claims:
             break
+        time.sleep(0.002)  # a run takes time: let the others in between claims
         for c in claims:
             if store.complete(c, worker, summary(0), None):
                 done.append(c.run_id)
@@ -181,11 +183,12 @@ def test_racing_workers_never_complete_a_run_twice(tmp_path):
     store = Store(path)
     seq = make_sweep(store, 300)
     ctx = multiprocessing.get_context("spawn")
-    out, go = ctx.Queue(), ctx.Event()
-    procs = [ctx.Process(target=_race, args=(path, f"W{i}", out, go)) for i in range(4)]
+    out, ready, go = ctx.Queue(), ctx.Queue(), ctx.Event()
+    procs = [ctx.Process(target=_race, args=(path, f"W{i}", out, ready, go)) for i in range(4)]
     for p in procs:
         p.start()
-    time.sleep(1.0)
+    for _ in procs:
+        ready.get(timeout=120)  # every process has its store open
     go.set()
     results = [out.get(timeout=120) for _ in procs]
     for p in procs:
