@@ -67,7 +67,7 @@ OK, FAILED = 0, -1
 N = k.N_STATE
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _norm(x):
     """scipy's RMS norm: np.linalg.norm(x) / sqrt(n)."""
     s = 0.0
@@ -76,7 +76,7 @@ def _norm(x):
     return math.sqrt(s) / math.sqrt(x.size)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _event_value(kind, y, p, u, mode, stop_radius):
     if kind == EV_CONTACT:
         return k.surface_value(y, p)
@@ -88,7 +88,7 @@ def _event_value(kind, y, p, u, mode, stop_radius):
     return obs[kind - OBS_BASE]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _events_into(kinds, y, p, u, mode, stop_radius, g):
     """All event functions at one state, the observables computed once."""
     have_obs = False
@@ -104,7 +104,7 @@ def _events_into(kinds, y, p, u, mode, stop_radius, g):
             g[j] = _event_value(kind, y, p, u, mode, stop_radius)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _dense_eval(t, t_old, h, y_old, F, out):
     """Dop853DenseOutput._call_impl at one time, into `out`."""
     x = (t - t_old) / h
@@ -122,13 +122,13 @@ def _dense_eval(t, t_old, h, y_old, F, out):
         out[i] += y_old[i]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _brent_fun(t, kind, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius):
     _dense_eval(t, t_old, h, y_old, F, ybuf)
     return _event_value(kind, ybuf, p, u, mode, stop_radius)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _brentq(kind, xa, xb, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius):
     """scipy.optimize.brentq (its C implementation), xtol = rtol = 4 eps, 100 iterations."""
     xtol = BRENT_TOL
@@ -194,18 +194,50 @@ def _brentq(kind, xa, xb, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius):
     return xcur
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
+def _combine(K, coef, n_terms, out):
+    """out[i] = sum_j K[j, i] coef[j], j ascending, as np.dot(K[:n].T, coef[:n]) forms it.
+
+    Zero coefficients are skipped: adding an exact zero leaves every sum unchanged.
+    """
+    for i in range(N):
+        out[i] = 0.0
+    for j in range(n_terms):
+        c = coef[j]
+        if c != 0.0:
+            for i in range(N):
+                out[i] += K[j, i] * c
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _stage(K, s, h, y, ytmp):
     """ytmp = y + (K[:s]^T A[s, :s]) h, as rk_step forms it."""
+    _combine(K, A[s], s, ytmp)
     for i in range(N):
-        acc = 0.0
-        for j in range(s):
-            acc += K[j, i] * A[s, j]
-        ytmp[i] = y[i] + acc * h
+        ytmp[i] = y[i] + ytmp[i] * h
 
 
-@numba.njit(cache=True)
-def _integrate(p, u, mode, t0, y0, t1, rtol, atol, max_step, t_eval, kinds, directions, terminal, stop_radius, wall):
+@numba.njit(cache=True, error_model="numpy")
+def _dense_table(K, h, y, y_old, f, ytmp, acc, F, p, u, mode):
+    """Dop853._dense_output_impl: three extra stages, then the interpolant's F table."""
+    for s in range(N_STAGES + 1, N_STAGES_EXTENDED):
+        _stage(K, s, h, y_old, ytmp)
+        k.rhs_into(ytmp, p, u, mode, K[s])
+    for i in range(N):
+        dyi = y[i] - y_old[i]
+        F[0, i] = dyi
+        F[1, i] = h * K[0, i] - dyi
+        F[2, i] = 2 * dyi - h * (f[i] + K[0, i])
+    for r in range(INTERPOLATOR_POWER - 3):
+        _combine(K, D[r], N_STAGES_EXTENDED, acc)
+        for i in range(N):
+            F[3 + r, i] = h * acc[i]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _integrate(
+    p, u, mode, t0, y0, t1, rtol, atol, max_step, t_eval, kinds, directions, terminal, stop_radius, wall
+):
     """One segment, as solve_ivp(method="DOP853", t_eval=..., events=...) integrates it."""
     n_ev = kinds.size
     K = np.empty((N_STAGES_EXTENDED, N))
@@ -218,6 +250,9 @@ def _integrate(p, u, mode, t0, y0, t1, rtol, atol, max_step, t_eval, kinds, dire
     f = np.empty(N)
     f_new = np.empty(N)
     scale = np.empty(N)
+    acc = np.empty(N)
+    err5 = np.empty(N)
+    err3 = np.empty(N)
     g = np.empty(n_ev)
     g_new = np.empty(n_ev)
     n_eval = t_eval.size
@@ -256,10 +291,7 @@ def _integrate(p, u, mode, t0, y0, t1, rtol, atol, max_step, t_eval, kinds, dire
     for i in range(N):
         ytmp[i] = f[i] / scale[i]
     d1 = _norm(ytmp)
-    if d0 < 1e-5 or d1 < 1e-5:
-        h0 = 1e-6
-    else:
-        h0 = 0.01 * d0 / d1
+    h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
     h0 = min(h0, interval)
     for i in range(N):
         ytmp[i] = y[i] + h0 * f[i]
@@ -268,10 +300,7 @@ def _integrate(p, u, mode, t0, y0, t1, rtol, atol, max_step, t_eval, kinds, dire
     for i in range(N):
         ytmp[i] = (ybuf[i] - f[i]) / scale[i]
     d2 = _norm(ytmp) / h0
-    if d1 <= 1e-15 and d2 <= 1e-15:
-        h1 = max(1e-6, h0 * 1e-3)
-    else:
-        h1 = (0.01 / max(d1, d2)) ** (1 / (7 + 1))
+    h1 = max(1e-6, h0 * 1e-3) if d1 <= 1e-15 and d2 <= 1e-15 else (0.01 / max(d1, d2)) ** (1 / (7 + 1))
     h_abs = min(100 * h0, h1, interval, max_step)
 
     _events_into(kinds, y, p, u, mode, stop_radius, g)
@@ -316,11 +345,9 @@ def _integrate(p, u, mode, t0, y0, t1, rtol, atol, max_step, t_eval, kinds, dire
             for s in range(1, N_STAGES):
                 _stage(K, s, h, y, ytmp)
                 k.rhs_into(ytmp, p, u, mode, K[s])
+            _combine(K, B, N_STAGES, acc)
             for i in range(N):
-                acc = 0.0
-                for j in range(N_STAGES):
-                    acc += K[j, i] * B[j]
-                y_new[i] = y[i] + h * acc
+                y_new[i] = y[i] + h * acc[i]
             k.rhs_into(y_new, p, u, mode, f_new)
             nfev += N_STAGES
             for i in range(N):
@@ -328,16 +355,13 @@ def _integrate(p, u, mode, t0, y0, t1, rtol, atol, max_step, t_eval, kinds, dire
             # DOP853._estimate_error_norm
             for i in range(N):
                 scale[i] = atol[i] + max(abs(y[i]), abs(y_new[i])) * rtol
+            _combine(K, E5, N_STAGES + 1, err5)
+            _combine(K, E3, N_STAGES + 1, err3)
             s5 = 0.0
             s3 = 0.0
             for i in range(N):
-                e5 = 0.0
-                e3 = 0.0
-                for j in range(N_STAGES + 1):
-                    e5 += K[j, i] * E5[j]
-                    e3 += K[j, i] * E3[j]
-                e5 /= scale[i]
-                e3 /= scale[i]
+                e5 = err5[i] / scale[i]
+                e3 = err3[i] / scale[i]
                 s5 += e5 * e5
                 s3 += e3 * e3
             err5_norm_2 = math.sqrt(s5) ** 2
@@ -398,22 +422,8 @@ def _integrate(p, u, mode, t0, y0, t1, rtol, atol, max_step, t_eval, kinds, dire
                     active[n_act] = j
                     n_act += 1
             if n_act > 0:
-                # Dop853._dense_output_impl: three extra stages, then the F table
-                for s in range(N_STAGES + 1, N_STAGES_EXTENDED):
-                    _stage(K, s, h, y_old, ytmp)
-                    k.rhs_into(ytmp, p, u, mode, K[s])
+                _dense_table(K, h, y, y_old, f, ytmp, acc, F, p, u, mode)
                 nfev += N_STAGES_EXTENDED - N_STAGES - 1
-                for i in range(N):
-                    dyi = y[i] - y_old[i]
-                    F[0, i] = dyi
-                    F[1, i] = h * K[0, i] - dyi
-                    F[2, i] = 2 * dyi - h * (f[i] + K[0, i])
-                for r in range(INTERPOLATOR_POWER - 3):
-                    for i in range(N):
-                        acc = 0.0
-                        for j in range(N_STAGES_EXTENDED):
-                            acc += D[r, j] * K[j, i]
-                        F[3 + r, i] = h * acc
                 dense = True
                 for a in range(n_act):
                     act_t[a] = _brentq(
@@ -473,21 +483,8 @@ def _integrate(p, u, mode, t0, y0, t1, rtol, atol, max_step, t_eval, kinds, dire
             i_new += 1
         if i_new > t_eval_i:
             if not dense:
-                for s in range(N_STAGES + 1, N_STAGES_EXTENDED):
-                    _stage(K, s, h, y_old, ytmp)
-                    k.rhs_into(ytmp, p, u, mode, K[s])
+                _dense_table(K, h, y, y_old, f, ytmp, acc, F, p, u, mode)
                 nfev += N_STAGES_EXTENDED - N_STAGES - 1
-                for i in range(N):
-                    dyi = y[i] - y_old[i]
-                    F[0, i] = dyi
-                    F[1, i] = h * K[0, i] - dyi
-                    F[2, i] = 2 * dyi - h * (f[i] + K[0, i])
-                for r in range(INTERPOLATOR_POWER - 3):
-                    for i in range(N):
-                        acc = 0.0
-                        for j in range(N_STAGES_EXTENDED):
-                            acc += D[r, j] * K[j, i]
-                        F[3 + r, i] = h * acc
                 dense = True
             for q in range(t_eval_i, i_new):
                 out_t[n_out] = t_eval[q]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from slosh.engine import ENGINES
 from slosh.engine import _kernels as k
 
 from . import cases
@@ -12,8 +13,8 @@ from .helpers import angular_momentum, kinetic_energy, linear_momentum, raw_run,
 
 
 @pytest.fixture(scope="module")
-def isolated_run():
-    return raw_run(cases.isolated(duration=60.0))
+def isolated_run(engine):
+    return raw_run(cases.isolated(duration=60.0), engine=engine)
 
 
 def test_the_isolated_case_exercises_free_flight_impacts_and_sliding(isolated_run):
@@ -56,23 +57,27 @@ def test_kinetic_energy_is_conserved_while_free_and_while_sliding(isolated_run):
     assert raw.energy_projection / E[0] < 1e-12
 
 
-def test_each_impact_removes_exactly_its_computed_loss_and_keeps_both_momenta():
-    """At states on the wall with an outward relative velocity, for several e."""
+def test_each_impact_removes_exactly_its_computed_loss_and_keeps_both_momenta(engine):
+    """At states on the wall with an outward relative velocity, for several e.
+
+    The jump rules run through the engine's own kernels (compiled for the fast engine).
+    """
     rng = np.random.default_rng(7)
-    model, _ = raw_run(cases.isolated(duration=0.1))
+    kern = ENGINES[engine].kernels
+    model, _ = raw_run(cases.isolated(duration=0.1), engine=engine)
     p = model.params
     for e in (0.0, 0.3, 1.0):
         for _ in range(5):
             y = model.y0.copy()
             y[k.OMEGA : k.OMEGA + 3] = rng.normal(0.0, 0.3, 3)
             y[k.W_REL : k.W_REL + 3] = rng.normal(0.0, 1.0, 3)
-            k.project_to_wall(y, p)  # on the wall, normal relative velocity removed
-            w_n, kk, n_i, rho_b, nb = k.normal_velocity_and_mass(y, p)
+            kern.project_to_wall(y, p)  # on the wall, normal relative velocity removed
+            w_n, kk, n_i, rho_b, nb = kern.normal_velocity_and_mass(y, p)
             k.apply_impulse(y, p, -rng.uniform(0.5, 2.0) / kk)  # make it move outward
-            w_n, *_ = k.normal_velocity_and_mass(y, p)
+            w_n, *_ = kern.normal_velocity_and_mass(y, p)
             assert w_n > 0.0
             before = y.copy()
-            impulse, w_n, loss = k.impact(y, p, e)
+            impulse, w_n, loss = kern.impact(y, p, e)
             drop = kinetic_energy(before, p) - kinetic_energy(y, p)
             if e == 1.0:
                 assert abs(drop) < 1e-10 * kinetic_energy(before, p)
@@ -86,12 +91,12 @@ def test_each_impact_removes_exactly_its_computed_loss_and_keeps_both_momenta():
             )
             H0 = angular_momentum(before, p)
             np.testing.assert_allclose(angular_momentum(y, p), H0, rtol=0, atol=1e-12 * np.linalg.norm(H0))
-            w_after, *_ = k.normal_velocity_and_mass(y, p)
+            w_after, *_ = kern.normal_velocity_and_mass(y, p)
             assert w_after == pytest.approx(-e * w_n, abs=1e-12 * abs(w_n))
 
 
-def test_with_friction_energy_never_increases_and_the_drop_is_friction_plus_impacts():
-    model, raw = raw_run(cases.isolated(duration=40.0, friction=150.0))
+def test_with_friction_energy_never_increases_and_the_drop_is_friction_plus_impacts(engine):
+    model, raw = raw_run(cases.isolated(duration=40.0, friction=150.0), engine=engine)
     t, Y = states(raw)
     p = model.params
     E = np.array([kinetic_energy(y, p) for y in Y])
@@ -103,8 +108,8 @@ def test_with_friction_energy_never_increases_and_the_drop_is_friction_plus_impa
     np.testing.assert_allclose(E[0] - E, dissipated, rtol=0, atol=1e-8 * E[0])
 
 
-def test_bouncing_particle_conserves_energy_with_elastic_walls():
-    model, raw = raw_run(cases.isolated(duration=20.0, restitution=1.0))
+def test_bouncing_particle_conserves_energy_with_elastic_walls(engine):
+    model, raw = raw_run(cases.isolated(duration=20.0, restitution=1.0), engine=engine)
     t, Y = states(raw)
     p = model.params
     E = np.array([kinetic_energy(y, p) for y in Y])

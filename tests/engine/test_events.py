@@ -16,19 +16,19 @@ from . import cases
 TIME_TOLERANCE = 1e-9  # s, model.md
 
 
-def _events(data, kind):
-    result = simulate(Scenario.model_validate(data))
+def _events(data, kind, engine):
+    result = simulate(Scenario.model_validate(data), engine=engine)
     return [e for e in result.history.events if e["kind"] == kind], result
 
 
-def test_contact_time_under_constant_thrust_matches_the_closed_form():
+def test_contact_time_under_constant_thrust_matches_the_closed_form(engine):
     data = cases.thrust_from_rest()
     tank = data["tanks"][0]
     a1 = tank["semi_axes"][0]
     x0 = tank["particle"]["position"][0]
     accel = -data["thrusters"][0]["force"][0] / data["spacecraft"]["mass"]
     expected = math.sqrt(2.0 * (a1 - x0) / accel)
-    contacts, result = _events(data, "contact")
+    contacts, result = _events(data, "contact", engine)
     assert len(contacts) == 1
     assert abs(contacts[0]["t"] - expected) < TIME_TOLERANCE
     # The relative speed at contact is accel * t, all of it normal at the pole.
@@ -39,7 +39,7 @@ def test_contact_time_under_constant_thrust_matches_the_closed_form():
     assert np.all(result.history.channels["contact"][after] == 1.0)
 
 
-def test_release_from_a_spherical_wall_matches_the_loop_the_loop_answer():
+def test_release_from_a_spherical_wall_matches_the_loop_the_loop_answer(engine):
     """Frictionless sliding round the inside of a sphere in a uniform field A.
 
     It leaves where the wall force vanishes, v^2 = A R cos(phi*), with energy
@@ -59,7 +59,7 @@ def test_release_from_a_spherical_wall_matches_the_loop_the_loop_answer():
         epsrel=1e-13,
     )
     assert error < 1e-12
-    separations, result = _events(data, "separation")
+    separations, result = _events(data, "separation", engine)
     assert len(separations) == 1
     assert abs(separations[0]["t"] - expected) < TIME_TOLERANCE
     # And the particle was there: s = R (cos phi*, sin phi*, 0) at that instant.
@@ -70,7 +70,7 @@ def test_release_from_a_spherical_wall_matches_the_loop_the_loop_answer():
     )
 
 
-def test_thruster_breakpoints_are_never_stepped_across():
+def test_thruster_breakpoints_are_never_stepped_across(engine):
     """A particle pressed on the wall by thrust leaves at the instant the thrust reverses."""
     data = cases.thrust_from_rest(duration=8.0)
     data["thrusters"].append({"name": "reverse", "force": [3600.0, 0.0, 0.0], "torque": [0.0, 0.0, 0.0]})
@@ -78,5 +78,5 @@ def test_thruster_breakpoints_are_never_stepped_across():
         {"thruster": "main", "on": 0.0, "off": 8.0},
         {"thruster": "reverse", "on": 5.123456789, "off": 8.0},
     ]
-    separations, result = _events(data, "separation")
+    separations, result = _events(data, "separation", engine)
     assert separations[0]["t"] == 5.123456789

@@ -57,10 +57,11 @@ NOT_COMPARED = {
 }
 
 
-def test_si_and_english_give_the_same_summary():
+def test_si_and_english_give_the_same_summary(engine):
     english = cases.apollo(40.0)
-    a = simulate(Scenario.model_validate(english), history=False).summary
-    b = simulate(Scenario.model_validate(english_to_si_by_hand(english)), history=False).summary
+    a = simulate(Scenario.model_validate(english), history=False, engine=engine).summary
+    si = english_to_si_by_hand(english)
+    b = simulate(Scenario.model_validate(si), history=False, engine=engine).summary
     assert a["contacts"] >= 2 and a["separations"] >= 2  # the run has events to compare
     assert a["units"]["closest_approach"] == "ft" and b["units"]["closest_approach"] == "m"
     for name, value in a.items():
@@ -73,10 +74,10 @@ def test_si_and_english_give_the_same_summary():
             assert other == value, name
 
 
-def test_a_run_is_deterministic_bit_for_bit():
+def test_a_run_is_deterministic_bit_for_bit(engine):
     data = cases.apollo(30.0)
-    first = simulate(Scenario.model_validate(data))
-    second = simulate(Scenario.model_validate(copy.deepcopy(data)))
+    first = simulate(Scenario.model_validate(data), engine=engine)
+    second = simulate(Scenario.model_validate(copy.deepcopy(data)), engine=engine)
     for name in first.summary:
         if name != "wall_time":
             assert first.summary[name] == second.summary[name], name
