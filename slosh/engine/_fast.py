@@ -32,6 +32,8 @@ from types import SimpleNamespace
 
 import numba
 import numpy as np
+from numba.core import cgutils, types
+from numba.extending import intrinsic
 from scipy.integrate._ivp import dop853_coefficients as _coef
 
 from . import _kernels as k
@@ -48,6 +50,10 @@ C = np.ascontiguousarray(_coef.C, dtype=np.float64)
 E3 = np.ascontiguousarray(_coef.E3, dtype=np.float64)
 E5 = np.ascontiguousarray(_coef.E5, dtype=np.float64)
 D = np.ascontiguousarray(_coef.D, dtype=np.float64)
+# 1-row tables, so that every combination indexes a 2-D table (no array views in the loop)
+B_ROW = B.reshape(1, -1).copy()
+E5_ROW = E5.reshape(1, -1).copy()
+E3_ROW = E3.reshape(1, -1).copy()
 
 SAFETY = 0.9
 MIN_FACTOR = 0.2
@@ -65,6 +71,28 @@ TERMINAL_NAMES = {EV_CONTACT: CONTACT, EV_RELEASE: RELEASE, EV_STOP: STOP}
 OK, FAILED = 0, -1
 
 N = k.N_STATE
+
+
+@intrinsic
+def _void_pointer(typingctx, address):
+    """The integer `address` as a void pointer (for numba.carray)."""
+    sig = types.voidptr(address)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], cgutils.voidptr_t)
+
+    return sig, codegen
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _raw(a):
+    """A view of contiguous `a` that carries no reference count.
+
+    Every kernel call takes its arrays by reference and numba counts each one
+    (an atomic increment and decrement per argument per call, about a third of the
+    run time); views without a meminfo skip that. The caller keeps `a` alive.
+    """
+    return numba.carray(_void_pointer(a.ctypes.data), a.shape, np.float64)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -195,64 +223,96 @@ def _brentq(kind, xa, xb, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _combine(K, coef, n_terms, out):
-    """out[i] = sum_j K[j, i] coef[j], j ascending, as np.dot(K[:n].T, coef[:n]) forms it.
+def _combine(K, table, row, n_terms, out):
+    """out[i] = sum_j K[j, i] table[row, j], j ascending, as np.dot(K[:n].T, coef[:n]) forms it.
 
     Zero coefficients are skipped: adding an exact zero leaves every sum unchanged.
+    Rows are indexed, never sliced: array views cost reference counting in the loop.
     """
     for i in range(N):
         out[i] = 0.0
     for j in range(n_terms):
-        c = coef[j]
+        c = table[row, j]
         if c != 0.0:
             for i in range(N):
                 out[i] += K[j, i] * c
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _stage(K, s, h, y, ytmp):
-    """ytmp = y + (K[:s]^T A[s, :s]) h, as rk_step forms it."""
-    _combine(K, A[s], s, ytmp)
+def _stage(K, s, h, y, ytmp, dy, p, u, mode):
+    """K[s] = f(y + (K[:s]^T A[s, :s]) h), as rk_step forms it."""
+    _combine(K, A, s, s, ytmp)
     for i in range(N):
         ytmp[i] = y[i] + ytmp[i] * h
+    k.rhs_into(ytmp, p, u, mode, dy)
+    for i in range(N):
+        K[s, i] = dy[i]
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _dense_table(K, h, y, y_old, f, ytmp, acc, F, p, u, mode):
+def _dense_table(K, h, y, y_old, f, ytmp, dy, acc, F, p, u, mode):
     """Dop853._dense_output_impl: three extra stages, then the interpolant's F table."""
     for s in range(N_STAGES + 1, N_STAGES_EXTENDED):
-        _stage(K, s, h, y_old, ytmp)
-        k.rhs_into(ytmp, p, u, mode, K[s])
+        _stage(K, s, h, y_old, ytmp, dy, p, u, mode)
     for i in range(N):
         dyi = y[i] - y_old[i]
         F[0, i] = dyi
         F[1, i] = h * K[0, i] - dyi
         F[2, i] = 2 * dyi - h * (f[i] + K[0, i])
     for r in range(INTERPOLATOR_POWER - 3):
-        _combine(K, D[r], N_STAGES_EXTENDED, acc)
+        _combine(K, D, r, N_STAGES_EXTENDED, acc)
         for i in range(N):
             F[3 + r, i] = h * acc[i]
 
 
 @numba.njit(cache=True, error_model="numpy")
 def _integrate(
-    p, u, mode, t0, y0, t1, rtol, atol, max_step, t_eval, kinds, directions, terminal, stop_radius, wall
+    p,
+    u,
+    mode,
+    t0,
+    y0,
+    t1,
+    rtol,
+    atol,
+    max_step,
+    t_eval,
+    kinds,
+    directions,
+    terminal,
+    stop_radius,
+    wall,
+    K,
+    F,
+    work,
 ):
-    """One segment, as solve_ivp(method="DOP853", t_eval=..., events=...) integrates it."""
+    """One segment, as solve_ivp(method="DOP853", t_eval=..., events=...) integrates it.
+
+    K (16 x N), F (7 x N) and work (12 x N) are scratch arrays the caller owns (and so
+    keeps alive); the loop works on reference-count-free views of them and of p, u.
+    """
     n_ev = kinds.size
-    K = np.empty((N_STAGES_EXTENDED, N))
-    F = np.empty((INTERPOLATOR_POWER, N))
-    ytmp = np.empty(N)
-    ybuf = np.empty(N)
-    y = y0.copy()
-    y_old = y0.copy()
-    y_new = np.empty(N)
-    f = np.empty(N)
-    f_new = np.empty(N)
-    scale = np.empty(N)
-    acc = np.empty(N)
-    err5 = np.empty(N)
-    err3 = np.empty(N)
+    p = _raw(p)
+    u = _raw(u)
+    atol = _raw(atol)
+    K = _raw(K)
+    F = _raw(F)
+    W = _raw(work)
+    ytmp = W[0]
+    ybuf = W[1]
+    y = W[2]
+    y_old = W[3]
+    y_new = W[4]
+    f = W[5]
+    f_new = W[6]
+    scale = W[7]
+    acc = W[8]
+    dy = W[9]
+    err5 = W[10]
+    err3 = W[11]
+    for i in range(N):
+        y[i] = y0[i]
+        y_old[i] = y0[i]
     g = np.empty(n_ev)
     g_new = np.empty(n_ev)
     n_eval = t_eval.size
@@ -322,7 +382,7 @@ def _integrate(
                     FAILED,
                     -1,
                     t,
-                    y,
+                    y.copy(),
                     out_t[:n_out],
                     out_y[:n_out],
                     root_ev[:n_root],
@@ -343,9 +403,8 @@ def _integrate(
             for i in range(N):
                 K[0, i] = f[i]
             for s in range(1, N_STAGES):
-                _stage(K, s, h, y, ytmp)
-                k.rhs_into(ytmp, p, u, mode, K[s])
-            _combine(K, B, N_STAGES, acc)
+                _stage(K, s, h, y, ytmp, dy, p, u, mode)
+            _combine(K, B_ROW, 0, N_STAGES, acc)
             for i in range(N):
                 y_new[i] = y[i] + h * acc[i]
             k.rhs_into(y_new, p, u, mode, f_new)
@@ -355,8 +414,8 @@ def _integrate(
             # DOP853._estimate_error_norm
             for i in range(N):
                 scale[i] = atol[i] + max(abs(y[i]), abs(y_new[i])) * rtol
-            _combine(K, E5, N_STAGES + 1, err5)
-            _combine(K, E3, N_STAGES + 1, err3)
+            _combine(K, E5_ROW, 0, N_STAGES + 1, err5)
+            _combine(K, E3_ROW, 0, N_STAGES + 1, err3)
             s5 = 0.0
             s3 = 0.0
             for i in range(N):
@@ -422,7 +481,7 @@ def _integrate(
                     active[n_act] = j
                     n_act += 1
             if n_act > 0:
-                _dense_table(K, h, y, y_old, f, ytmp, acc, F, p, u, mode)
+                _dense_table(K, h, y, y_old, f, ytmp, dy, acc, F, p, u, mode)
                 nfev += N_STAGES_EXTENDED - N_STAGES - 1
                 dense = True
                 for a in range(n_act):
@@ -483,7 +542,7 @@ def _integrate(
             i_new += 1
         if i_new > t_eval_i:
             if not dense:
-                _dense_table(K, h, y, y_old, f, ytmp, acc, F, p, u, mode)
+                _dense_table(K, h, y, y_old, f, ytmp, dy, acc, F, p, u, mode)
                 nfev += N_STAGES_EXTENDED - N_STAGES - 1
                 dense = True
             for q in range(t_eval_i, i_new):
@@ -608,6 +667,9 @@ def integrate_segment(
         terminal,
         float(stop_radius),
         bool(mode == k.MODE_WALL),
+        np.empty((N_STAGES_EXTENDED, N)),
+        np.empty((INTERPOLATOR_POWER, N)),
+        np.empty((12, N)),
     )
     if status != OK:
         raise RuntimeError(
