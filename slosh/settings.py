@@ -39,7 +39,12 @@ class Settings(BaseSettings):
         ge=0,
         description="On SIGTERM, how long a worker may finish its run before releasing it.",
     )
-    claim_batch: int = Field(default=1, ge=1, description="Runs a worker claims at a time.")
+    claim_batch: int = Field(
+        default=8, ge=1, description="Runs a worker claims (and stores) per transaction."
+    )
+    flush_seconds: float = Field(
+        default=1.0, gt=0, description="Longest a finished result waits in a worker before it is stored."
+    )
     log_level: str = Field(default="info", description="Logging level.")
 
 

@@ -624,37 +624,54 @@ class Store:
 
     def complete(self, claim: Claim, worker_id: str, summary: dict, history_blob: bytes | None) -> bool:
         """Store the result of (run, attempt); False (nothing written) if the lease was lost."""
+        return self.complete_many([(claim, summary, history_blob)], worker_id)[0]
+
+    def complete_many(self, results: list[tuple[Claim, dict, bytes | None]], worker_id: str) -> list[bool]:
+        """Store several results in one transaction, each fenced on its (run, attempt).
+
+        Returns, per result, whether it was stored (False: that lease was lost)."""
         stamp = utcnow()
         with self._write() as conn:
-            n = conn.execute(
-                "UPDATE runs SET status = 'succeeded', finished_at = ?, error = NULL, lease_expires = NULL"
-                " WHERE seq = ? AND attempt = ? AND worker_id = ? AND status = 'running'",
-                (stamp, claim.run_seq, claim.attempt, worker_id),
-            ).rowcount
-            if not n:
-                return False
-            retro = summary.get("retrograde")
-            conn.execute(
-                "INSERT INTO results (run_seq, attempt, worker_id, summary, retrograde, "
-                + ", ".join(SUMMARY_COLUMNS)
-                + ", created_at) VALUES (?, ?, ?, ?, ?, "
-                + ", ".join("?" * len(SUMMARY_COLUMNS))
-                + ", ?)",
-                (
-                    claim.run_seq,
-                    claim.attempt,
-                    worker_id,
-                    json.dumps(summary),
-                    None if retro is None else int(bool(retro)),
-                    *(summary.get(c) for c in SUMMARY_COLUMNS),
-                    stamp,
-                ),
-            )
-            if history_blob is not None:
-                conn.execute(
-                    "INSERT INTO histories (run_seq, blob) VALUES (?, ?)", (claim.run_seq, history_blob)
-                )
-            self._finish_sweeps(conn, stamp)
+            stored = [self._store_result(conn, stamp, worker_id, *result) for result in results]
+            if any(stored):
+                self._finish_sweeps(conn, stamp)
+        return stored
+
+    @staticmethod
+    def _store_result(
+        conn: sqlite3.Connection,
+        stamp: str,
+        worker_id: str,
+        claim: Claim,
+        summary: dict,
+        history_blob: bytes | None,
+    ) -> bool:
+        n = conn.execute(
+            "UPDATE runs SET status = 'succeeded', finished_at = ?, error = NULL, lease_expires = NULL"
+            " WHERE seq = ? AND attempt = ? AND worker_id = ? AND status = 'running'",
+            (stamp, claim.run_seq, claim.attempt, worker_id),
+        ).rowcount
+        if not n:
+            return False
+        retro = summary.get("retrograde")
+        conn.execute(
+            "INSERT INTO results (run_seq, attempt, worker_id, summary, retrograde, "
+            + ", ".join(SUMMARY_COLUMNS)
+            + ", created_at) VALUES (?, ?, ?, ?, ?, "
+            + ", ".join("?" * len(SUMMARY_COLUMNS))
+            + ", ?)",
+            (
+                claim.run_seq,
+                claim.attempt,
+                worker_id,
+                json.dumps(summary),
+                None if retro is None else int(bool(retro)),
+                *(summary.get(c) for c in SUMMARY_COLUMNS),
+                stamp,
+            ),
+        )
+        if history_blob is not None:
+            conn.execute("INSERT INTO histories (run_seq, blob) VALUES (?, ?)", (claim.run_seq, history_blob))
         return True
 
     def fail(self, claim: Claim, worker_id: str, error: str) -> bool:

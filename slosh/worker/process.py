@@ -4,8 +4,11 @@ Why it is built this way:
 - The lease of every held run is renewed by a heartbeat thread (its own SQLite
   connection), so a long run keeps its claim while a killed worker's claim expires and
   goes back to the queue.
-- Results are written with `Store.complete`, fenced on (run, attempt, worker): if this
-  worker lost its lease, its late result is dropped, never stored twice.
+- Runs are claimed in batches (`SLOSH_CLAIM_BATCH`) and their results written together
+  with `Store.complete_many`, one transaction per batch (or per `SLOSH_FLUSH_SECONDS`
+  for slow runs), each fenced on (run, attempt, worker): if this worker lost a lease,
+  that late result is dropped, never stored twice. Every claimed run is heartbeated
+  until its result is stored.
 - An engine exception fails that run with a readable error; the worker goes on.
 - SIGTERM (or SIGINT) stops taking work; the current run may finish within
   `shutdown_grace_seconds`, after which it is released back to the queue. A second
@@ -21,6 +24,7 @@ import os
 import signal
 import socket
 import threading
+import time
 import traceback
 import uuid
 from typing import Any
@@ -75,6 +79,8 @@ class Worker:
         self._lock = threading.Lock()
         self._simulating = False
         self._release_now = False
+        self._pending: list[tuple[Claim, dict, bytes | None]] = []
+        self._pending_since = 0.0
 
     # ----- signals ----------------------------------------------------------------------
 
@@ -126,6 +132,9 @@ class Worker:
         """Work until told to stop; returns the exit status."""
         if self.parent_pid is not None:
             _die_with_parent(self.parent_pid)
+        from slosh.engine import warm_up
+
+        warm_up()  # compile (or load from cache) before taking work: never inside a run
         self.store.register_worker(self.id, os.getpid(), socket.gethostname())
         done = threading.Event()
         beat = threading.Thread(target=self._heartbeat_loop, args=(done,), name="heartbeat", daemon=True)
@@ -145,25 +154,60 @@ class Worker:
                 if not claims:
                     self.stopping.wait(self.settings.poll_seconds)
                     continue
-                for n, claim in enumerate(claims):
-                    if self.stopping.is_set() and n > 0:
-                        for rest in claims[n:]:
-                            self.store.release(rest, self.id)
-                        break
-                    self.process(claim)
+                with self._lock:  # every claimed run is heartbeated until its result is stored
+                    self._held.update((c.run_seq, c.attempt) for c in claims)
+                self.process_batch(claims)
         finally:
+            self.flush()
             done.set()
             self.store.unregister_worker(self.id)
             log.info("worker %s stopped", self.id)
         return 0
 
-    def process(self, claim: Claim) -> None:
-        """Simulate one claimed run and store its result (or error, or release it)."""
+    def process_batch(self, claims: list[Claim]) -> None:
+        """Run a batch of claims; results are written together (one transaction per flush)."""
+        for n, claim in enumerate(claims):
+            if self.stopping.is_set():
+                for rest in claims[n:]:
+                    self._let_go(claim=rest, release=True)
+                break
+            outcome = self.process(claim)
+            if outcome is not None:
+                if not self._pending:
+                    self._pending_since = time.monotonic()
+                self._pending.append((claim, *outcome))
+            if time.monotonic() - self._pending_since > self.settings.flush_seconds:
+                self.flush()
+        self.flush()
+
+    def flush(self) -> None:
+        """Store the buffered results in one transaction, fenced run by run."""
+        if not self._pending:
+            return
+        pending, self._pending = self._pending, []
+        stored = self.store.complete_many(pending, self.id)
+        for (claim, _summary, _blob), ok in zip(pending, stored, strict=True):
+            self._let_go(claim)
+            if not ok:
+                log.warning(
+                    "worker %s: run %s attempt %s was taken over; result dropped",
+                    self.id,
+                    claim.run_id,
+                    claim.attempt,
+                )
+
+    def _let_go(self, claim: Claim, release: bool = False) -> None:
+        with self._lock:
+            self._held.pop(claim.run_seq, None)
+        if release:
+            log.info("worker %s: releasing run %s (attempt %s)", self.id, claim.run_id, claim.attempt)
+            self.store.release(claim, self.id)
+
+    def process(self, claim: Claim) -> tuple[dict, bytes | None] | None:
+        """Simulate one claimed run: (summary, history blob), or None if it failed or was released."""
         from slosh.engine import simulate
         from slosh.scenario import Scenario
 
-        with self._lock:
-            self._held[claim.run_seq] = claim.attempt
         try:
             try:
                 self._simulating = True
@@ -175,31 +219,22 @@ class Worker:
                 self._simulating = False
                 signal.setitimer(signal.ITIMER_REAL, 0)
         except Shutdown:
-            log.info("worker %s: releasing run %s (attempt %s)", self.id, claim.run_id, claim.attempt)
-            self.store.release(claim, self.id)
+            self._let_go(claim, release=True)
             self.stopping.set()
-            return
+            return None
         except Exception as error:
             message = f"{type(error).__name__}: {error}"
             log.warning(
                 "worker %s: run %s failed: %s\n%s", self.id, claim.run_id, message, traceback.format_exc()
             )
             self.store.fail(claim, self.id, message)
-            return
-        finally:
-            with self._lock:
-                self._held.pop(claim.run_seq, None)
+            self._let_go(claim)
+            return None
         blob = None
         if result.history is not None:
             h = result.history
             blob = encode(h.t, h.channels, h.units, h.events)
-        if not self.store.complete(claim, self.id, _finite(result.summary), blob):
-            log.warning(
-                "worker %s: run %s attempt %s was taken over; result dropped",
-                self.id,
-                claim.run_id,
-                claim.attempt,
-            )
+        return _finite(result.summary), blob
 
 
 def main(argv: list[str] | None = None) -> int:
