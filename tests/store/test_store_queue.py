@@ -76,6 +76,23 @@ def test_claim_complete_is_fenced_on_attempt(tmp_path):
     assert sweep["counts"]["runs"]["succeeded"] == 1 and sweep["finished_at"]
 
 
+def test_a_batch_of_results_is_fenced_run_by_run(tmp_path):
+    """One stale claim in a batch is dropped; the others are stored in the same transaction."""
+    store = Store(str(tmp_path / "s.db"))
+    make_sweep(store, 3)
+    first, second, third = store.claim("A", batch=3, lease_seconds=0.2, max_attempts=3)
+    store.heartbeat("A", [(first.run_seq, 1), (third.run_seq, 1)], lease_seconds=30)
+    time.sleep(0.3)  # only the second run's lease expires
+    [taken] = store.claim("B", batch=3, **LEASE)
+    assert taken.run_seq == second.run_seq and taken.attempt == 2
+    stored = store.complete_many([(c, summary(i), None) for i, c in enumerate((first, second, third))], "A")
+    assert stored == [True, False, True]
+    assert store.complete_many([(taken, summary(1), None)], "B") == [True]
+    rows = store.result_rows(store.get_sweep("s1")["seq"])
+    assert sorted((r["worker_id"], r["attempt"]) for r in rows) == [("A", 1), ("A", 1), ("B", 2)]
+    assert store.get_sweep("s1")["counts"]["runs"]["succeeded"] == 3
+
+
 def test_attempts_are_capped(tmp_path):
     store = Store(str(tmp_path / "s.db"))
     make_sweep(store, 1)
