@@ -19,7 +19,14 @@ take the same steps and agree to round-off:
   at each accepted step's end while on the wall.
 
 Function evaluations are counted as solve_ivp counts them (one at the start, one for
-the initial step selection, twelve per attempted step, three per dense output built).
+the initial step selection, twelve per attempted step, three per dense output built),
+and the step cap (`model.max_step`) is applied as scipy applies it.
+
+The kernels compiled here give bit-identical values to the same kernels run by the
+reference in Python. The stepping sums stage combinations in index order where numpy
+calls BLAS (another summation order, fused multiply-adds), so the two engines differ
+by round-off in each step: the same steps, summaries equal to ~1e-10 in well-posed
+runs (tests/engine/test_cross_validation.py).
 
 numba compiles with `cache=True`: `warm_up()` in the package compiles (or loads) every
 function once, when a worker starts, never inside a run's timing.
