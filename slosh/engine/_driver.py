@@ -28,6 +28,11 @@ from ._segment import CONTACT, RELEASE, STOP, SegmentResult
 CHATTER_SWITCHES = 20
 CHATTER_WINDOW = 1e-6
 CHATTER_HOLD = 1e-3
+# A free flight that starts on the wall (after a separation or a bounce) starts this far
+# inside it, in C = s^T W s - 1 (about 1e-12 of the tank size): exactly on it, round-off
+# could put C(t0) a hair above zero, and a return to the wall within the first step would
+# then show no upward crossing (the particle would escape the tank).
+FREE_START_MARGIN = 1e-12
 # A run that reaches this many contact/separation events ends there, and says so.
 MAX_EVENTS = 200_000
 
@@ -37,7 +42,7 @@ class Integrator:
     """An engine: how it integrates a segment, and the kernels the jump rules call.
 
     `kernels` offers surface_value, release_indicator, normal_velocity_and_mass, impact,
-    project_to_wall and separation_observables: the `_kernels` module itself for the
+    project_to_wall, place_at_level and separation_observables: the `_kernels` module itself for the
     reference engine, compiled versions of the same functions for a compiled one.
     """
 
@@ -94,6 +99,9 @@ class _Hybrid:
         """Collision impulse; returns the mode after it (wall unless it bounces)."""
         m = self.model
         w_n, *_ = self.kern.normal_velocity_and_mass(y, self.p)
+        if w_n <= 0.0:  # touching without approaching: nothing to absorb, it stays free
+            self.kern.place_at_level(y, self.p, -FREE_START_MARGIN)
+            return k.MODE_FREE
         e = m.restitution
         if e > 0.0 and e * w_n < m.rest_speed:
             e = 0.0  # the rebound would be slower than the resting threshold
@@ -111,6 +119,7 @@ class _Hybrid:
         )
         self.switched(raw, t)
         if e > 0.0:
+            self.kern.place_at_level(y, self.p, -FREE_START_MARGIN)
             return k.MODE_FREE
         raw.energy_projection += self.kern.project_to_wall(y, self.p)
         return self.settle_on_wall(raw, t, y, u)
@@ -120,13 +129,14 @@ class _Hybrid:
         if t < self.hold_until:
             return k.MODE_WALL
         if self.kern.release_indicator(y, self.p, u) > 0.0:
-            self.release(raw, t)
+            self.release(raw, t, y)
             return k.MODE_FREE
         return k.MODE_WALL
 
-    def release(self, raw: RawRun, t: float) -> None:
+    def release(self, raw: RawRun, t: float, y: np.ndarray) -> None:
         raw.events.append({"t": t, "kind": "separation"})
         self.switched(raw, t)
+        self.kern.place_at_level(y, self.p, -FREE_START_MARGIN)
 
     def switched(self, raw: RawRun, t: float) -> None:
         recent = self.recent_switches
@@ -151,6 +161,7 @@ class _Hybrid:
         if w_n > self.model.rest_speed:
             return self.contact(raw, 0.0, y, u)
         if w_n < -self.model.rest_speed:
+            self.kern.place_at_level(y, self.p, -FREE_START_MARGIN)
             return k.MODE_FREE
         raw.energy_projection += self.kern.project_to_wall(y, self.p)
         return self.settle_on_wall(raw, 0.0, y, u)
@@ -204,7 +215,7 @@ class _Hybrid:
             if result.terminal == CONTACT:
                 mode = self.contact(raw, t, y, u)
             elif result.terminal == RELEASE:
-                self.release(raw, t)
+                self.release(raw, t, y)
                 mode = k.MODE_FREE
             self.record(raw, np.array([t]), y[None, :], mode)
             if len(raw.events) >= MAX_EVENTS:

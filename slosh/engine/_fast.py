@@ -723,5 +723,6 @@ KERNELS = SimpleNamespace(
     normal_velocity_and_mass=numba.njit(cache=True)(k.normal_velocity_and_mass),
     impact=numba.njit(cache=True)(k.impact),
     project_to_wall=numba.njit(cache=True)(k.project_to_wall),
+    place_at_level=numba.njit(cache=True)(k.place_at_level),
     separation_observables=numba.njit(cache=True)(k.separation_observables),
 )

@@ -364,21 +364,30 @@ def impact(y, p, restitution):
 
 
 @jitable
-def project_to_wall(y, p):
-    """Put the particle exactly on the wall, in place, keeping both momenta.
+def place_at_level(y, p, level):
+    """Move the particle to the surface C = level (in place), keeping the system centre of mass.
 
-    Position: s is scaled radially to C = 0 and the bus is moved the opposite way so
-    that the system centre of mass stays where it was. Velocity: the residual normal
-    relative velocity is removed by an internal (plastic) impulse, which keeps linear
-    and angular momentum. Returns the kinetic energy that impulse removed.
+    s is scaled radially from the tank centre; the bus moves the opposite way, in
+    proportion to the masses, so that the system centre of mass stays where it was.
     """
     rho_b, rhod_b, s, sd = tank_geometry(y, p)
-    ds_t = scale(s, 1.0 / math.sqrt(constraint_value(s, p) + 1.0) - 1.0)
+    ds_t = scale(s, math.sqrt((1.0 + level) / (constraint_value(s, p) + 1.0)) - 1.0)
     d_rho_i = mat_t_vec(y, DCM, mat_t_vec(p, P_CTB, ds_t))
     share = p[P_MP] / (p[P_MP] + p[P_MB])
     for i in range(3):
         y[RHO + i] += d_rho_i[i]
         y[R_BM + i] -= share * d_rho_i[i]
+
+
+@jitable
+def project_to_wall(y, p):
+    """Put the particle exactly on the wall, in place, keeping both momenta.
+
+    Position: `place_at_level(y, p, 0)`. Velocity: the residual normal relative velocity
+    is removed by an internal (plastic) impulse, which keeps linear and angular
+    momentum. Returns the kinetic energy that impulse removed.
+    """
+    place_at_level(y, p, 0.0)
     impulse, w_n, loss = impact(y, p, 0.0)
     return loss
 

@@ -80,3 +80,24 @@ def test_thruster_breakpoints_are_never_stepped_across(engine):
     ]
     separations, result = _events(data, "separation", engine)
     assert separations[0]["t"] == 5.123456789
+
+
+def test_a_bouncing_particle_never_leaves_its_tank(engine):
+    """A cascade of e = 0.5 bounces down to resting contact: every free-flight sample is
+    inside the ellipsoid (a missed contact would let the particle fly out of the tank)."""
+    from slosh.engine import _kernels as k
+
+    from .helpers import raw_run, states
+
+    for data in (
+        cases.isolated(30.0, friction=50.0, restitution=0.5),
+        cases.apollo(30.0, **{"tanks.0.restitution": 0.5}),
+    ):
+        model, raw = raw_run(data, engine=engine)
+        t, Y = states(raw)
+        order = np.argsort(np.concatenate(raw.rows_t), kind="stable")
+        free = np.concatenate(raw.rows_mode)[order] == k.MODE_FREE
+        C = np.array([k.surface_value(y, model.params) for y in Y])
+        assert sum(e.get("bounce", False) for e in raw.events) >= 15
+        assert np.max(C[free]) <= 0.0
+        assert np.max(np.abs(C[~free])) < 1e-6
