@@ -76,7 +76,7 @@ def all_runs(client: httpx.Client, sweep: str) -> list[dict]:
             return runs
 
 
-def study(engine: str, workers: int) -> tuple[list[dict], dict]:
+def study(engine: str, workers: int, grid: dict) -> tuple[list[dict], dict]:
     port = free_port()
     with tempfile.TemporaryDirectory() as tmp:
         db = Path(tmp) / "study.db"
@@ -101,6 +101,7 @@ def study(engine: str, workers: int) -> tuple[list[dict], dict]:
                 "preset": "apollo-sm-jettison",
                 "include_nominal": True,
                 "engine": engine,
+                "grid": grid,
             }
             started = time.perf_counter()
             response = client.post("/v1/sweeps", json=body)
@@ -144,10 +145,21 @@ def main() -> None:
     parser.add_argument("--engine", default="fast", help="engine the study runs on")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 2)
     parser.add_argument("--reference-runs", type=int, default=20)
+    parser.add_argument(
+        "--rtol", type=float, help="solver.rtol for the study's runs (default: the scenario's)"
+    )
     args = parser.parse_args()
 
-    runs, f = study(args.engine, args.workers)
-    print(f"study: engine={args.engine} workers={args.workers} runs={f['runs']} succeeded={f['succeeded']}")
+    preset = get_preset("apollo-sm-jettison")
+    grid = preset["grid"]
+    if args.rtol is not None:  # the preset's grid with the tolerance set on every run
+        grid["factors"].append({"name": "rtol", "path": "solver.rtol", "values": [args.rtol]})
+        preset["scenario"]["solver"] = {"rtol": args.rtol}
+    runs, f = study(args.engine, args.workers, grid)
+    print(
+        f"study: engine={args.engine} rtol={args.rtol or 'default'} workers={args.workers} runs={f['runs']}"
+    )
+    print(f"  succeeded                     {f['succeeded']:8d}")
     print(f"  submit (POST -> 202)          {f['submit_s']:8.3f} s")
     print(f"  POST -> final tally           {f['wall_s']:8.2f} s")
     print(f"  throughput                    {f['runs'] / f['wall_s']:8.1f} runs/s")
@@ -163,9 +175,9 @@ def main() -> None:
     print(
         f"reference engine on {len(sample)} runs of the grid (index, reference s, {args.engine} ms, ratio):"
     )
-    preset = get_preset("apollo-sm-jettison")
-    grid = Grid.model_validate(preset["grid"])
-    expansion = expand(preset["scenario"], grid, include_nominal=False, max_runs=len(runs))
+    expansion = expand(
+        preset["scenario"], Grid.model_validate(grid), include_nominal=False, max_runs=len(runs)
+    )
     scenarios = {run.index: run.scenario for run in expansion.runs}
     for run in sample:
         reference = timed(Scenario.model_validate(scenarios[run["index"]]), "reference")
