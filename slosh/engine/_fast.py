@@ -245,31 +245,398 @@ def _combine(K, table, row, n_terms, out):
                 out[i] += K[j, i] * c
 
 
-@numba.njit(cache=True, error_model="numpy")
-def _stage(K, s, h, y, ytmp, dy, p, u, mode):
-    """K[s] = f(y + (K[:s]^T A[s, :s]) h), as rk_step forms it."""
-    _combine(K, A, s, s, ytmp)
-    for i in range(N):
-        ytmp[i] = y[i] + ytmp[i] * h
-    k.rhs_into(ytmp, p, u, mode, dy)
-    for i in range(N):
-        K[s, i] = dy[i]
+# --- BEGIN GENERATED (tests/engine/_dop853_source.py) ---
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _dense_table(K, h, y, y_old, f, ytmp, dy, acc, F, p, u, mode):
+def _stage_state_1(K, h, y, ytmp):
+    """ytmp = y + (K[:1]^T A[1, :1]) h."""
+    for i in range(N):
+        a = 0.0
+        a += K[0, i] * 0.05260015195876773
+        ytmp[i] = y[i] + a * h
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _stage_state_2(K, h, y, ytmp):
+    """ytmp = y + (K[:2]^T A[2, :2]) h."""
+    for i in range(N):
+        a = 0.0
+        a += K[0, i] * 0.0197250569845379
+        a += K[1, i] * 0.0591751709536137
+        ytmp[i] = y[i] + a * h
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _stage_state_3(K, h, y, ytmp):
+    """ytmp = y + (K[:3]^T A[3, :3]) h."""
+    for i in range(N):
+        a = 0.0
+        a += K[0, i] * 0.02958758547680685
+        a += K[2, i] * 0.08876275643042054
+        ytmp[i] = y[i] + a * h
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _stage_state_4(K, h, y, ytmp):
+    """ytmp = y + (K[:4]^T A[4, :4]) h."""
+    for i in range(N):
+        a = 0.0
+        a += K[0, i] * 0.2413651341592667
+        a += K[2, i] * -0.8845494793282861
+        a += K[3, i] * 0.924834003261792
+        ytmp[i] = y[i] + a * h
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _stage_state_5(K, h, y, ytmp):
+    """ytmp = y + (K[:5]^T A[5, :5]) h."""
+    for i in range(N):
+        a = 0.0
+        a += K[0, i] * 0.037037037037037035
+        a += K[3, i] * 0.17082860872947386
+        a += K[4, i] * 0.12546768756682242
+        ytmp[i] = y[i] + a * h
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _stage_state_6(K, h, y, ytmp):
+    """ytmp = y + (K[:6]^T A[6, :6]) h."""
+    for i in range(N):
+        a = 0.0
+        a += K[0, i] * 0.037109375
+        a += K[3, i] * 0.17025221101954405
+        a += K[4, i] * 0.06021653898045596
+        a += K[5, i] * -0.017578125
+        ytmp[i] = y[i] + a * h
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _stage_state_7(K, h, y, ytmp):
+    """ytmp = y + (K[:7]^T A[7, :7]) h."""
+    for i in range(N):
+        a = 0.0
+        a += K[0, i] * 0.03709200011850479
+        a += K[3, i] * 0.17038392571223998
+        a += K[4, i] * 0.10726203044637328
+        a += K[5, i] * -0.015319437748624402
+        a += K[6, i] * 0.008273789163814023
+        ytmp[i] = y[i] + a * h
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _stage_state_8(K, h, y, ytmp):
+    """ytmp = y + (K[:8]^T A[8, :8]) h."""
+    for i in range(N):
+        a = 0.0
+        a += K[0, i] * 0.6241109587160757
+        a += K[3, i] * -3.3608926294469414
+        a += K[4, i] * -0.868219346841726
+        a += K[5, i] * 27.59209969944671
+        a += K[6, i] * 20.154067550477894
+        a += K[7, i] * -43.48988418106996
+        ytmp[i] = y[i] + a * h
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _stage_state_9(K, h, y, ytmp):
+    """ytmp = y + (K[:9]^T A[9, :9]) h."""
+    for i in range(N):
+        a = 0.0
+        a += K[0, i] * 0.47766253643826434
+        a += K[3, i] * -2.4881146199716677
+        a += K[4, i] * -0.590290826836843
+        a += K[5, i] * 21.230051448181193
+        a += K[6, i] * 15.279233632882423
+        a += K[7, i] * -33.28821096898486
+        a += K[8, i] * -0.020331201708508627
+        ytmp[i] = y[i] + a * h
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _stage_state_10(K, h, y, ytmp):
+    """ytmp = y + (K[:10]^T A[10, :10]) h."""
+    for i in range(N):
+        a = 0.0
+        a += K[0, i] * -0.9371424300859873
+        a += K[3, i] * 5.186372428844064
+        a += K[4, i] * 1.0914373489967295
+        a += K[5, i] * -8.149787010746927
+        a += K[6, i] * -18.52006565999696
+        a += K[7, i] * 22.739487099350505
+        a += K[8, i] * 2.4936055526796523
+        a += K[9, i] * -3.0467644718982196
+        ytmp[i] = y[i] + a * h
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _stage_state_11(K, h, y, ytmp):
+    """ytmp = y + (K[:11]^T A[11, :11]) h."""
+    for i in range(N):
+        a = 0.0
+        a += K[0, i] * 2.273310147516538
+        a += K[3, i] * -10.53449546673725
+        a += K[4, i] * -2.0008720582248625
+        a += K[5, i] * -17.9589318631188
+        a += K[6, i] * 27.94888452941996
+        a += K[7, i] * -2.8589982771350235
+        a += K[8, i] * -8.87285693353063
+        a += K[9, i] * 12.360567175794303
+        a += K[10, i] * 0.6433927460157636
+        ytmp[i] = y[i] + a * h
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _stage_state_12(K, h, y, ytmp):
+    """ytmp = y + (K[:12]^T A[12, :12]) h."""
+    for i in range(N):
+        a = 0.0
+        a += K[0, i] * 0.054293734116568765
+        a += K[5, i] * 4.450312892752409
+        a += K[6, i] * 1.8915178993145003
+        a += K[7, i] * -5.801203960010585
+        a += K[8, i] * 0.3111643669578199
+        a += K[9, i] * -0.1521609496625161
+        a += K[10, i] * 0.20136540080403034
+        a += K[11, i] * 0.04471061572777259
+        ytmp[i] = y[i] + a * h
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _stage_state_13(K, h, y, ytmp):
+    """ytmp = y + (K[:13]^T A[13, :13]) h."""
+    for i in range(N):
+        a = 0.0
+        a += K[0, i] * 0.056167502283047954
+        a += K[6, i] * 0.25350021021662483
+        a += K[7, i] * -0.2462390374708025
+        a += K[8, i] * -0.12419142326381637
+        a += K[9, i] * 0.15329179827876568
+        a += K[10, i] * 0.00820105229563469
+        a += K[11, i] * 0.007567897660545699
+        a += K[12, i] * -0.008298
+        ytmp[i] = y[i] + a * h
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _stage_state_14(K, h, y, ytmp):
+    """ytmp = y + (K[:14]^T A[14, :14]) h."""
+    for i in range(N):
+        a = 0.0
+        a += K[0, i] * 0.03183464816350214
+        a += K[5, i] * 0.028300909672366776
+        a += K[6, i] * 0.053541988307438566
+        a += K[7, i] * -0.05492374857139099
+        a += K[10, i] * -0.00010834732869724932
+        a += K[11, i] * 0.0003825710908356584
+        a += K[12, i] * -0.00034046500868740456
+        a += K[13, i] * 0.1413124436746325
+        ytmp[i] = y[i] + a * h
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _stage_state_15(K, h, y, ytmp):
+    """ytmp = y + (K[:15]^T A[15, :15]) h."""
+    for i in range(N):
+        a = 0.0
+        a += K[0, i] * -0.42889630158379194
+        a += K[5, i] * -4.697621415361164
+        a += K[6, i] * 7.683421196062599
+        a += K[7, i] * 4.06898981839711
+        a += K[8, i] * 0.3567271874552811
+        a += K[12, i] * -0.0013990241651590145
+        a += K[13, i] * 2.9475147891527724
+        a += K[14, i] * -9.15095847217987
+        ytmp[i] = y[i] + a * h
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _rk_stages(K, h, y, ytmp, p, u, mode):
+    """Stages 1 .. 11 of rk_step into K (K[0] = f(y) already there)."""
+    _stage_state_1(K, h, y, ytmp)
+    k.rhs_into(ytmp, p, u, mode, K[1])
+    _stage_state_2(K, h, y, ytmp)
+    k.rhs_into(ytmp, p, u, mode, K[2])
+    _stage_state_3(K, h, y, ytmp)
+    k.rhs_into(ytmp, p, u, mode, K[3])
+    _stage_state_4(K, h, y, ytmp)
+    k.rhs_into(ytmp, p, u, mode, K[4])
+    _stage_state_5(K, h, y, ytmp)
+    k.rhs_into(ytmp, p, u, mode, K[5])
+    _stage_state_6(K, h, y, ytmp)
+    k.rhs_into(ytmp, p, u, mode, K[6])
+    _stage_state_7(K, h, y, ytmp)
+    k.rhs_into(ytmp, p, u, mode, K[7])
+    _stage_state_8(K, h, y, ytmp)
+    k.rhs_into(ytmp, p, u, mode, K[8])
+    _stage_state_9(K, h, y, ytmp)
+    k.rhs_into(ytmp, p, u, mode, K[9])
+    _stage_state_10(K, h, y, ytmp)
+    k.rhs_into(ytmp, p, u, mode, K[10])
+    _stage_state_11(K, h, y, ytmp)
+    k.rhs_into(ytmp, p, u, mode, K[11])
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _dense_stages(K, h, y_old, ytmp, p, u, mode):
+    """The dense output's extra stages 13 .. 15 into K."""
+    _stage_state_13(K, h, y_old, ytmp)
+    k.rhs_into(ytmp, p, u, mode, K[13])
+    _stage_state_14(K, h, y_old, ytmp)
+    k.rhs_into(ytmp, p, u, mode, K[14])
+    _stage_state_15(K, h, y_old, ytmp)
+    k.rhs_into(ytmp, p, u, mode, K[15])
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _rk_solution(K, h, y, y_new):
+    """y_new = y + h K[:12]^T B."""
+    for i in range(N):
+        b = 0.0
+        b += K[0, i] * 0.054293734116568765
+        b += K[5, i] * 4.450312892752409
+        b += K[6, i] * 1.8915178993145003
+        b += K[7, i] * -5.801203960010585
+        b += K[8, i] * 0.3111643669578199
+        b += K[9, i] * -0.1521609496625161
+        b += K[10, i] * 0.20136540080403034
+        b += K[11, i] * 0.04471061572777259
+        y_new[i] = y[i] + h * b
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _rk_error_sums(K, y, y_new, atol, rtol):
+    """sum (err5 / scale)^2 and sum (err3 / scale)^2 of _estimate_error_norm, i ascending."""
+    s5 = 0.0
+    s3 = 0.0
+    for i in range(N):
+        sc = atol[i] + max(abs(y[i]), abs(y_new[i])) * rtol
+        e5 = 0.0
+        e5 += K[0, i] * 0.01312004499419488
+        e5 += K[5, i] * -1.2251564463762044
+        e5 += K[6, i] * -0.4957589496572502
+        e5 += K[7, i] * 1.6643771824549864
+        e5 += K[8, i] * -0.35032884874997366
+        e5 += K[9, i] * 0.3341791187130175
+        e5 += K[10, i] * 0.08192320648511571
+        e5 += K[11, i] * -0.022355307863886294
+        e3 = 0.0
+        e3 += K[0, i] * -0.18980075407240762
+        e3 += K[5, i] * 4.450312892752409
+        e3 += K[6, i] * 1.8915178993145003
+        e3 += K[7, i] * -5.801203960010585
+        e3 += K[8, i] * -0.4226823213237919
+        e3 += K[9, i] * -0.1521609496625161
+        e3 += K[10, i] * 0.20136540080403034
+        e3 += K[11, i] * 0.02265179219836082
+        e5 /= sc
+        e3 /= sc
+        s5 += e5 * e5
+        s3 += e3 * e3
+    return s5, s3
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _dense_rows(K, h, F):
+    """F[3 + r] = h K^T D[r], r = 0 .. 3."""
+    for i in range(N):
+        d0 = 0.0
+        d0 += K[0, i] * -8.428938276109013
+        d0 += K[5, i] * 0.5667149535193777
+        d0 += K[6, i] * -3.0689499459498917
+        d0 += K[7, i] * 2.38466765651207
+        d0 += K[8, i] * 2.117034582445028
+        d0 += K[9, i] * -0.871391583777973
+        d0 += K[10, i] * 2.2404374302607883
+        d0 += K[11, i] * 0.6315787787694688
+        d0 += K[12, i] * -0.08899033645133331
+        d0 += K[13, i] * 18.148505520854727
+        d0 += K[14, i] * -9.194632392478356
+        d0 += K[15, i] * -4.436036387594894
+        F[3, i] = h * d0
+        d1 = 0.0
+        d1 += K[0, i] * 10.427508642579134
+        d1 += K[5, i] * 242.28349177525817
+        d1 += K[6, i] * 165.20045171727028
+        d1 += K[7, i] * -374.5467547226902
+        d1 += K[8, i] * -22.113666853125306
+        d1 += K[9, i] * 7.733432668472264
+        d1 += K[10, i] * -30.674084731089398
+        d1 += K[11, i] * -9.332130526430229
+        d1 += K[12, i] * 15.697238121770845
+        d1 += K[13, i] * -31.139403219565178
+        d1 += K[14, i] * -9.35292435884448
+        d1 += K[15, i] * 35.81684148639408
+        F[4, i] = h * d1
+        d2 = 0.0
+        d2 += K[0, i] * 19.985053242002433
+        d2 += K[5, i] * -387.0373087493518
+        d2 += K[6, i] * -189.17813819516758
+        d2 += K[7, i] * 527.8081592054236
+        d2 += K[8, i] * -11.57390253995963
+        d2 += K[9, i] * 6.8812326946963
+        d2 += K[10, i] * -1.0006050966910838
+        d2 += K[11, i] * 0.7777137798053443
+        d2 += K[12, i] * -2.778205752353508
+        d2 += K[13, i] * -60.19669523126412
+        d2 += K[14, i] * 84.32040550667716
+        d2 += K[15, i] * 11.99229113618279
+        F[5, i] = h * d2
+        d3 = 0.0
+        d3 += K[0, i] * -25.69393346270375
+        d3 += K[5, i] * -154.18974869023643
+        d3 += K[6, i] * -231.5293791760455
+        d3 += K[7, i] * 357.6391179106141
+        d3 += K[8, i] * 93.40532418362432
+        d3 += K[9, i] * -37.45832313645163
+        d3 += K[10, i] * 104.0996495089623
+        d3 += K[11, i] * 29.8402934266605
+        d3 += K[12, i] * -43.53345659001114
+        d3 += K[13, i] * 96.32455395918828
+        d3 += K[14, i] * -39.17726167561544
+        d3 += K[15, i] * -149.72683625798564
+        F[6, i] = h * d3
+
+
+# --- END GENERATED ---
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _dense_table(K, h, y, y_old, f, ytmp, F, p, u, mode):
     """Dop853._dense_output_impl: three extra stages, then the interpolant's F table."""
-    for s in range(N_STAGES + 1, N_STAGES_EXTENDED):
-        _stage(K, s, h, y_old, ytmp, dy, p, u, mode)
+    _dense_stages(K, h, y_old, ytmp, p, u, mode)
     for i in range(N):
         dyi = y[i] - y_old[i]
         F[0, i] = dyi
         F[1, i] = h * K[0, i] - dyi
         F[2, i] = 2 * dyi - h * (f[i] + K[0, i])
-    for r in range(INTERPOLATOR_POWER - 3):
-        _combine(K, D, r, N_STAGES_EXTENDED, acc)
-        for i in range(N):
-            F[3 + r, i] = h * acc[i]
+    _dense_rows(K, h, F)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _events_at_step_end(kinds, y, p, mode, stop_radius, g, a_bm, lam, c_ddot_free, g_norm):
+    """`_events_into` at an accepted step's end, from the derivative's own evaluation there.
+
+    (a_bm, lam, c_ddot_free, |G|) are what `rhs_into_and_wall` returned for the step's
+    last stage, at this very y, in this mode: the release indicator and the observables
+    are the same expressions of them as `release_indicator` and `separation_observables`
+    form from their own `accelerations` call (test_fast_kernels checks it bit for bit).
+    """
+    have_obs = False
+    obs = (0.0, 0.0, 0.0, 0.0)
+    for j in range(kinds.size):
+        kind = kinds[j]
+        if kind >= OBS_BASE:
+            if not have_obs:
+                obs = k.observables_from(y, p, a_bm)
+                have_obs = True
+            g[j] = obs[kind - OBS_BASE]
+        elif kind == EV_CONTACT:
+            g[j] = k.surface_value(y, p)
+        elif kind == EV_RELEASE:
+            g[j] = min(g_norm * lam - p[k.P_FADH], -c_ddot_free)
+        else:
+            g[j] = k.stop_value(y, stop_radius)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -311,12 +678,7 @@ def _integrate(
     y_old = W[3]
     y_new = W[4]
     f = W[5]
-    f_new = W[6]
     scale = W[7]
-    acc = W[8]
-    dy = W[9]
-    err5 = W[10]
-    err3 = W[11]
     for i in range(N):
         y[i] = y0[i]
         y_old[i] = y0[i]
@@ -371,6 +733,7 @@ def _integrate(
     h_abs = min(100 * h0, h1, interval, max_step)
 
     _events_into(kinds, y, p, u, mode, stop_radius, g)
+    a_bm_new, lam_new, c_ddot_new, c_new, g_norm_new = (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0
     t_eval_i = 0
     finished = False
     while True:
@@ -409,27 +772,15 @@ def _integrate(
             # rk_step
             for i in range(N):
                 K[0, i] = f[i]
-            for s in range(1, N_STAGES):
-                _stage(K, s, h, y, ytmp, dy, p, u, mode)
-            _combine(K, B_ROW, 0, N_STAGES, acc)
-            for i in range(N):
-                y_new[i] = y[i] + h * acc[i]
-            k.rhs_into(y_new, p, u, mode, f_new)
+            _rk_stages(K, h, y, ytmp, p, u, mode)
+            _rk_solution(K, h, y, y_new)
+            # f(y_new) into K[12]; what it found at y_new serves the step-end checks
+            a_bm_new, lam_new, c_ddot_new, c_new, g_norm_new = k.rhs_into_and_wall(
+                y_new, p, u, mode, K[N_STAGES]
+            )
             nfev += N_STAGES
-            for i in range(N):
-                K[N_STAGES, i] = f_new[i]
             # DOP853._estimate_error_norm
-            for i in range(N):
-                scale[i] = atol[i] + max(abs(y[i]), abs(y_new[i])) * rtol
-            _combine(K, E5_ROW, 0, N_STAGES + 1, err5)
-            _combine(K, E3_ROW, 0, N_STAGES + 1, err3)
-            s5 = 0.0
-            s3 = 0.0
-            for i in range(N):
-                e5 = err5[i] / scale[i]
-                e3 = err3[i] / scale[i]
-                s5 += e5 * e5
-                s3 += e3 * e3
+            s5, s3 = _rk_error_sums(K, y, y_new, atol, rtol)
             err5_norm_2 = math.sqrt(s5) ** 2
             err3_norm_2 = math.sqrt(s3) ** 2
             if err5_norm_2 == 0 and err3_norm_2 == 0:
@@ -452,7 +803,7 @@ def _integrate(
         for i in range(N):
             y_old[i] = y[i]
             y[i] = y_new[i]
-            f[i] = f_new[i]
+            f[i] = K[N_STAGES, i]
         t = t_new
         if t - t1 >= 0:
             finished = True
@@ -460,11 +811,12 @@ def _integrate(
         # --- the reference's monitor, at the accepted step's end ---------------------
         steps += 1
         if wall:
-            rho_b, rhod_b, s_t, sd_t = k.tank_geometry(y, p)
-            c_abs = abs(k.constraint_value(s_t, p))
+            # |C| and wall_release(y), as accelerations_and_wall formed them at this y
+            c_abs = abs(c_new)
             if c_abs > max_c:
                 max_c = c_abs
-            excess, c_ddot_free = k.wall_release(y, p, u)
+            excess = g_norm_new * lam_new - p[k.P_FADH]
+            c_ddot_free = c_ddot_new
             if excess > 0.0 and c_ddot_free >= 0.0:
                 held = excess + p[k.P_FADH]
                 if held > max_tension:
@@ -475,7 +827,9 @@ def _integrate(
         t_stop = t
         terminate = False
         if n_ev > 0:
-            _events_into(kinds, y, p, u, mode, stop_radius, g_new)
+            _events_at_step_end(
+                kinds, y, p, mode, stop_radius, g_new, a_bm_new, lam_new, c_ddot_new, g_norm_new
+            )
             n_act = 0
             for j in range(n_ev):
                 up = g[j] <= 0 and g_new[j] >= 0
@@ -488,7 +842,7 @@ def _integrate(
                     active[n_act] = j
                     n_act += 1
             if n_act > 0:
-                _dense_table(K, h, y, y_old, f, ytmp, dy, acc, F, p, u, mode)
+                _dense_table(K, h, y, y_old, f, ytmp, F, p, u, mode)
                 nfev += N_STAGES_EXTENDED - N_STAGES - 1
                 dense = True
                 for a in range(n_act):
@@ -549,7 +903,7 @@ def _integrate(
             i_new += 1
         if i_new > t_eval_i:
             if not dense:
-                _dense_table(K, h, y, y_old, f, ytmp, dy, acc, F, p, u, mode)
+                _dense_table(K, h, y, y_old, f, ytmp, F, p, u, mode)
                 nfev += N_STAGES_EXTENDED - N_STAGES - 1
                 dense = True
             for q in range(t_eval_i, i_new):

@@ -208,6 +208,21 @@ def accelerations(y, p, u, mode, friction_on):
     c_ddot_free the constraint's second derivative if the particle were released
     (no constraint force, no friction); the separation test uses its sign.
     """
+    a_bm, omega_dot, a_rel, lam, power, c_ddot_free, c_val, g_norm = accelerations_and_wall(
+        y, p, u, mode, friction_on
+    )
+    return a_bm, omega_dot, a_rel, lam, power, c_ddot_free
+
+
+@jitable
+def accelerations_and_wall(y, p, u, mode, friction_on):
+    """`accelerations`, plus (C, |G|) of the wall geometry it formed on the way.
+
+    C = constraint_value(s) and |G| = |C_tb^T g| at y, the very values that
+    `tank_geometry` and `constraint_gradient` give there; (0, 0) where no wall
+    geometry is formed (no particle, or free flight). One evaluation then serves the
+    derivative, the monitor and the release indicator at a step's end.
+    """
     mb = p[P_MB]
     mp = p[P_MP]
     mu = p[P_MU]
@@ -219,11 +234,11 @@ def accelerations(y, p, u, mode, friction_on):
     a_bm = axpy(1.0 / mb, thrust_i, gravity_difference(mu, r_m, r_bm))
     omega_dot = mat_vec(p, P_JINV, torque)
     if p[P_HAS_PARTICLE] == 0.0:
-        return a_bm, omega_dot, (0.0, 0.0, 0.0), 0.0, 0.0, 0.0
+        return a_bm, omega_dot, (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0, 0.0
 
     a_rel = axpy(-1.0 / mb, thrust_i, gravity_difference(mu, add(r_m, r_bm), vec(y, RHO)))
     if mode == MODE_FREE:
-        return a_bm, omega_dot, a_rel, 0.0, 0.0, 0.0
+        return a_bm, omega_dot, a_rel, 0.0, 0.0, 0.0, 0.0, 0.0
 
     rho_b, rhod_b, s, sd = tank_geometry(y, p)
     g = constraint_gradient(s, p)
@@ -232,11 +247,12 @@ def accelerations(y, p, u, mode, friction_on):
     c_ddot_free = dot(n_i, a_rel) + dot(lam_w, omega_dot) + ldn
     inv_mass = 1.0 / mp + 1.0 / mb
 
+    g_norm = math.sqrt(dot(G, G))
     power = 0.0
     if friction_on and p[P_CF] > 0.0:
         # Viscous friction on the velocity relative to the wall material, its normal part
         # (round-off while on the wall) projected out; internal to bus + particle.
-        nb = scale(G, 1.0 / math.sqrt(dot(G, G)))
+        nb = scale(G, 1.0 / g_norm)
         slip = axpy(-dot(rhod_b, nb), nb, rhod_b)
         power = p[P_CF] * dot(slip, slip)
         f_b = scale(slip, p[P_CF])
@@ -255,13 +271,21 @@ def accelerations(y, p, u, mode, friction_on):
     a_bm = axpy(-lam / mb, n_i, a_bm)
     omega_dot = axpy(lam, jinv_lw, omega_dot)
     a_rel = axpy(lam * inv_mass, n_i, a_rel)
-    return a_bm, omega_dot, a_rel, lam, power, c_ddot_free
+    return a_bm, omega_dot, a_rel, lam, power, c_ddot_free, c_val, g_norm
 
 
 @jitable
 def rhs_into(y, p, u, mode, dy):
     """dy/dt of the 31-element state in the given contact mode, written into `dy`."""
-    a_bm, omega_dot, a_rel, lam, power, c_ddot_free = accelerations(y, p, u, mode, True)
+    rhs_into_and_wall(y, p, u, mode, dy)
+
+
+@jitable
+def rhs_into_and_wall(y, p, u, mode, dy):
+    """`rhs_into`; returns (a_bm, lam, c_ddot_free, C, |G|) of the `accelerations_and_wall` it used."""
+    a_bm, omega_dot, a_rel, lam, power, c_ddot_free, c_val, g_norm = accelerations_and_wall(
+        y, p, u, mode, True
+    )
     grav_m = gravity(p[P_MU], vec(y, R_M))
     for i in range(3):
         dy[R_M + i] = y[V_M + i]
@@ -281,6 +305,7 @@ def rhs_into(y, p, u, mode, dy):
         dy[DCM + 3 + j] = -(om2 * c0 - om0 * c2)
         dy[DCM + 6 + j] = -(om0 * c1 - om1 * c0)
     dy[E_FRICTION] = power
+    return a_bm, lam, c_ddot_free, c_val, g_norm
 
 
 @jitable
@@ -307,10 +332,10 @@ def wall_release(y, p, u):
     the particle (negative while it pushes). The particle may leave when tension
     exceeds f_adh and its free normal acceleration points inward (c_ddot_free < 0).
     """
-    a_bm, omega_dot, a_rel, lam, power, c_ddot_free = accelerations(y, p, u, MODE_WALL, True)
-    rho_b, rhod_b, s, sd = tank_geometry(y, p)
-    G = mat_t_vec(p, P_CTB, constraint_gradient(s, p))
-    return math.sqrt(dot(G, G)) * lam - p[P_FADH], c_ddot_free
+    a_bm, omega_dot, a_rel, lam, power, c_ddot_free, c_val, g_norm = accelerations_and_wall(
+        y, p, u, MODE_WALL, True
+    )
+    return g_norm * lam - p[P_FADH], c_ddot_free
 
 
 @jitable
@@ -419,9 +444,15 @@ def separation_observables(y, p, u, mode):
     (co-located, as at t = 0) they take their one-sided limits' signs: sdot = |v| and
     d(sdot)/dt = |a|, both >= 0, since from co-location the separation first grows.
     """
+    a_bm, omega_dot, a_rel, lam, power, c_ddot_free = accelerations(y, p, u, mode, True)
+    return observables_from(y, p, a_bm)
+
+
+@jitable
+def observables_from(y, p, a_bm):
+    """`separation_observables` given the bus acceleration a_bm that `accelerations` gives at y."""
     r = vec(y, R_BM)
     v = vec(y, V_BM)
-    a_bm, omega_dot, a_rel, lam, power, c_ddot_free = accelerations(y, p, u, mode, True)
     cos_theta = dot(vec(y, DCM), vec(p, P_XB0))
     d2 = dot(r, r)
     if d2 == 0.0:

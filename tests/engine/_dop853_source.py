@@ -1,0 +1,97 @@
+"""The source of `_fast`'s unrolled DOP853 combinations, from scipy's coefficient tables.
+
+`_fast.py` holds this text between its BEGIN/END GENERATED markers (numba caches only
+functions with a source file); test_fast_kernels checks that it is current and that the
+functions give exactly what the generic `_fast._combine` gives.
+"""
+
+from __future__ import annotations
+
+from scipy.integrate._ivp import dop853_coefficients as coef
+
+N_STAGES = coef.N_STAGES
+N_STAGES_EXTENDED = coef.N_STAGES_EXTENDED
+
+
+def _sum(name: str, row, n_terms: int, indent: str = "        ") -> list[str]:
+    """name = 0.0, then += K[j, i] c for j ascending, zero coefficients left out."""
+    lines = [f"{indent}{name} = 0.0"]
+    for j in range(n_terms):
+        c = float(row[j])
+        if c != 0.0:
+            lines.append(f"{indent}{name} += K[{j}, i] * {c!r}")
+    return lines
+
+
+def source() -> str:
+    out = []
+    emit = out.append
+    emit("# --- BEGIN GENERATED (tests/engine/_dop853_source.py) ---")
+    for s in range(1, N_STAGES_EXTENDED):
+        emit("")
+        emit("")
+        emit(JIT)
+        emit(f"def _stage_state_{s}(K, h, y, ytmp):")
+        emit(f'    """ytmp = y + (K[:{s}]^T A[{s}, :{s}]) h."""')
+        emit("    for i in range(N):")
+        out.extend(_sum("a", coef.A[s], s))
+        emit("        ytmp[i] = y[i] + a * h")
+    emit("")
+    emit("")
+    emit(JIT)
+    emit("def _rk_stages(K, h, y, ytmp, p, u, mode):")
+    emit(f'    """Stages 1 .. {N_STAGES - 1} of rk_step into K (K[0] = f(y) already there)."""')
+    for s in range(1, N_STAGES):
+        emit(f"    _stage_state_{s}(K, h, y, ytmp)")
+        emit(f"    k.rhs_into(ytmp, p, u, mode, K[{s}])")
+    emit("")
+    emit("")
+    emit(JIT)
+    emit("def _dense_stages(K, h, y_old, ytmp, p, u, mode):")
+    emit(f'    """The dense output\'s extra stages {N_STAGES + 1} .. {N_STAGES_EXTENDED - 1} into K."""')
+    for s in range(N_STAGES + 1, N_STAGES_EXTENDED):
+        emit(f"    _stage_state_{s}(K, h, y_old, ytmp)")
+        emit(f"    k.rhs_into(ytmp, p, u, mode, K[{s}])")
+    emit("")
+    emit("")
+    emit(JIT)
+    emit("def _rk_solution(K, h, y, y_new):")
+    emit('    """y_new = y + h K[:12]^T B."""')
+    emit("    for i in range(N):")
+    out.extend(_sum("b", coef.B, N_STAGES))
+    emit("        y_new[i] = y[i] + h * b")
+    emit("")
+    emit("")
+    emit(JIT)
+    emit("def _rk_error_sums(K, y, y_new, atol, rtol):")
+    emit('    """sum (err5 / scale)^2 and sum (err3 / scale)^2 of _estimate_error_norm, i ascending."""')
+    emit("    s5 = 0.0")
+    emit("    s3 = 0.0")
+    emit("    for i in range(N):")
+    emit("        sc = atol[i] + max(abs(y[i]), abs(y_new[i])) * rtol")
+    out.extend(_sum("e5", coef.E5, N_STAGES + 1))
+    out.extend(_sum("e3", coef.E3, N_STAGES + 1))
+    emit("        e5 /= sc")
+    emit("        e3 /= sc")
+    emit("        s5 += e5 * e5")
+    emit("        s3 += e3 * e3")
+    emit("    return s5, s3")
+    emit("")
+    emit("")
+    emit(JIT)
+    emit("def _dense_rows(K, h, F):")
+    emit('    """F[3 + r] = h K^T D[r], r = 0 .. 3."""')
+    emit("    for i in range(N):")
+    for r in range(coef.D.shape[0]):
+        out.extend(_sum(f"d{r}", coef.D[r], N_STAGES_EXTENDED))
+        emit(f"        F[{3 + r}, i] = h * d{r}")
+    emit("")
+    emit("")
+    emit("# --- END GENERATED ---")
+    return "\n".join(out) + "\n"
+
+
+JIT = '@numba.njit(cache=True, error_model="numpy")'
+
+if __name__ == "__main__":
+    print(source(), end="")

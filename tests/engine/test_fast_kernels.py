@@ -1,0 +1,137 @@
+"""The fast engine's fused and unrolled pieces against the generic forms they replace, bit for bit.
+
+The fast engine takes the reference's steps only if it forms the very same numbers in
+each of them, so each shortcut is checked for exact equality (not closeness) with the
+plain computation on thousands of random inputs.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numba
+import numpy as np
+import pytest
+
+from slosh.engine import _fast as fast
+from slosh.engine import _kernels as k
+from slosh.engine._model import build_model
+from slosh.scenario import Scenario
+
+from . import _dop853_source, cases
+
+N = k.N_STATE
+
+
+def test_the_generated_source_in_fast_is_current():
+    text = Path(fast.__file__).read_text()
+    assert _dop853_source.source() in text
+
+
+def _generic_stage(K, s, h, y):
+    out = np.empty(N)
+    fast._combine(K, fast.A, s, s, out)
+    return y + out * h
+
+
+def test_unrolled_combinations_equal_the_generic_sums():
+    rng = np.random.default_rng(11)
+    for trial in range(300):
+        K = rng.normal(0.0, 1.0, (fast.N_STAGES_EXTENDED, N)) * 10.0 ** rng.uniform(-8, 8, (1, N))
+        y = rng.normal(0.0, 1.0, N) * 10.0 ** rng.uniform(-6, 6, N)
+        y_new = y + rng.normal(0.0, 1e-3, N) * np.abs(y)
+        h = 10.0 ** rng.uniform(-6, 1)
+        ytmp = np.empty(N)
+        for s in range(1, fast.N_STAGES_EXTENDED):
+            getattr(fast, f"_stage_state_{s}")(K, h, y, ytmp)
+            expected = np.empty(N)
+            fast._combine(K, fast.A, s, s, expected)
+            for i in range(N):
+                expected[i] = y[i] + expected[i] * h
+            assert np.array_equal(ytmp, expected), (trial, s)
+        got = np.empty(N)
+        fast._rk_solution(K, h, y, got)
+        acc = np.empty(N)
+        fast._combine(K, fast.B_ROW, 0, fast.N_STAGES, acc)
+        assert np.array_equal(got, np.array([y[i] + h * acc[i] for i in range(N)]))
+        atol = 10.0 ** rng.uniform(-12, -6, N)
+        rtol = 10.0 ** rng.uniform(-10, -6)
+        s5, s3 = fast._rk_error_sums(K, y, y_new, atol, rtol)
+        err5 = np.empty(N)
+        err3 = np.empty(N)
+        fast._combine(K, fast.E5_ROW, 0, fast.N_STAGES + 1, err5)
+        fast._combine(K, fast.E3_ROW, 0, fast.N_STAGES + 1, err3)
+        e5_sum = 0.0
+        e3_sum = 0.0
+        for i in range(N):
+            scale = atol[i] + max(abs(y[i]), abs(y_new[i])) * rtol
+            e5 = err5[i] / scale
+            e3 = err3[i] / scale
+            e5_sum += e5 * e5
+            e3_sum += e3 * e3
+        assert (s5, s3) == (e5_sum, e3_sum)
+        F = np.empty((fast.INTERPOLATOR_POWER, N))
+        fast._dense_rows(K, h, F)
+        for r in range(fast.INTERPOLATOR_POWER - 3):
+            fast._combine(K, fast.D, r, fast.N_STAGES_EXTENDED, acc)
+            assert np.array_equal(F[3 + r], h * acc), (trial, r)
+
+
+@numba.njit(cache=False)
+def _fused_and_separate(kinds, y, p, u, mode, stop_radius, dy, g_fused, g_separate):
+    a_bm, lam, c_ddot_free, c_val, g_norm = k.rhs_into_and_wall(y, p, u, mode, dy)
+    fast._events_at_step_end(kinds, y, p, mode, stop_radius, g_fused, a_bm, lam, c_ddot_free, g_norm)
+    fast._events_into(kinds, y, p, u, mode, stop_radius, g_separate)
+    rho_b, rhod_b, s, sd = k.tank_geometry(y, p)
+    c_separate = k.constraint_value(s, p)
+    excess, c_ddot_separate = k.wall_release(y, p, u)
+    return c_val, c_separate, g_norm * lam - p[k.P_FADH], excess, c_ddot_free, c_ddot_separate
+
+
+def _random_states(model, rng, n, on_wall):
+    for _ in range(n):
+        y = model.y0.copy()
+        y[k.OMEGA : k.OMEGA + 3] = rng.normal(0.0, 0.4, 3)
+        y[k.W_REL : k.W_REL + 3] = rng.normal(0.0, 0.8, 3)
+        y[k.RHO : k.RHO + 3] += rng.normal(0.0, 0.3, 3)
+        y[k.R_BM : k.R_BM + 3] = rng.normal(0.0, 5.0, 3)
+        y[k.V_BM : k.V_BM + 3] = rng.normal(0.0, 0.5, 3)
+        if on_wall:
+            k.project_to_wall(y, model.params)
+            y[k.RHO : k.RHO + 3] *= 1.0 + rng.normal(0.0, 1e-9)  # |C| ~ 1e-9, as in a run
+        yield y
+
+
+@pytest.mark.parametrize("mode", [k.MODE_FREE, k.MODE_WALL])
+@pytest.mark.parametrize("with_gravity", [False, True])
+def test_step_end_events_from_the_last_stage_equal_the_separate_kernels(mode, with_gravity):
+    data = cases.isolated(friction=150.0)
+    data["tanks"][0]["adhesion_force"] = 20.0
+    if with_gravity:
+        data["gravity"] = {"mu": 3.986e14}
+        data["spacecraft"]["position"] = [6.6e6, 1.0e5, -2.0e4]
+        data["spacecraft"]["velocity"] = [10.0, 7.7e3, 5.0]
+    model = build_model(Scenario.model_validate(data))
+    p = model.params
+    release = [fast.EV_RELEASE] if mode == k.MODE_WALL else [fast.EV_CONTACT]
+    kinds = np.array(
+        [*release, fast.EV_STOP, fast.OBS_BASE, fast.OBS_BASE + 1, fast.OBS_BASE + 2, fast.OBS_BASE + 3]
+    )
+    rng = np.random.default_rng(5 + mode + 2 * with_gravity)
+    dy = np.empty(N)
+    g_fused = np.empty(kinds.size)
+    g_separate = np.empty(kinds.size)
+    n_checked = 0
+    for y in _random_states(model, rng, 2000, on_wall=mode == k.MODE_WALL):
+        u = rng.normal(0.0, 300.0, k.N_CONTROL)
+        stop_radius = math.sqrt(float(np.dot(y[0:3] + y[6:9], y[0:3] + y[6:9]))) * 0.999
+        c_val, c_sep, excess, excess_sep, cdd, cdd_sep = _fused_and_separate(
+            kinds, y, p, u, mode, stop_radius, dy, g_fused, g_separate
+        )
+        assert np.array_equal(g_fused, g_separate), (g_fused, g_separate)
+        assert np.array_equal(dy, k.rhs(y, p, u, mode))
+        if mode == k.MODE_WALL:
+            assert (c_val, excess, cdd) == (c_sep, excess_sep, cdd_sep)
+        n_checked += 1
+    assert n_checked == 2000
