@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from slosh.scenario import DEFAULT_ENGINE, ENGINE_NAMES
+
 
 def _run(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
@@ -108,7 +110,9 @@ def build_parser() -> argparse.ArgumentParser:
     source.add_argument("scenario", nargs="?", help="scenario JSON file")
     source.add_argument("--preset", help="run a preset's base scenario")
     run.add_argument("--history", metavar="FILE.csv", help="write the time histories as CSV")
-    run.add_argument("--engine", default="reference", help="integrator to use")
+    run.add_argument(
+        "--engine", default=DEFAULT_ENGINE, choices=ENGINE_NAMES, help=f"integrator ({DEFAULT_ENGINE})"
+    )
     run.set_defaults(handler=_run)
 
     serve = commands.add_parser("serve", help="the sweep service: HTTP API plus embedded worker processes")

@@ -2,8 +2,8 @@
 
 Public surface:
 
-- `simulate(scenario, history=True, engine="reference")` -> `RunResult`
-- `nominal_scenario(scenario)`: the no-slosh baseline of a scenario
+- `simulate(scenario, history=True, engine="fast")` -> `RunResult`
+- `nominal_scenario(scenario)`: the no-slosh baseline of a scenario (from slosh.scenario)
 - `warm_up()`: compile (or load from numba's cache) the fast engine, once per process
 - `ENGINES`, `ENGINE_VERSION`, `HISTORY_CHANNELS`, `SUMMARY_FIELDS`
 
@@ -17,7 +17,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from slosh.scenario import Scenario
+from slosh.scenario import DEFAULT_ENGINE, DEFAULT_RTOL, ENGINE_NAMES, Scenario, nominal_scenario
 
 from . import _fast, _kernels, _reference
 from ._driver import Integrator, run_hybrid
@@ -29,6 +29,7 @@ ENGINES = {
     "reference": Integrator("reference", _reference.integrate_segment, _kernels),
     "fast": Integrator("fast", _fast.integrate_segment, _fast.KERNELS),
 }
+assert tuple(sorted(ENGINES)) == tuple(sorted(ENGINE_NAMES)), "slosh.scenario.ENGINE_NAMES is out of date"
 
 __all__ = [
     "ENGINES",
@@ -51,28 +52,20 @@ class RunResult:
     history: History | None
 
 
-def simulate(scenario: Scenario, *, history: bool = True, engine: str = "reference") -> RunResult:
-    """Run one validated scenario to its end time (or its stop condition)."""
+def simulate(scenario: Scenario, *, history: bool = True, engine: str = DEFAULT_ENGINE) -> RunResult:
+    """Run one validated scenario to its end time (or its stop condition).
+
+    The scenario's `solver.rtol` applies to either engine; without one, each engine uses
+    its own default (`slosh.scenario.DEFAULT_RTOL`), and the summary says which.
+    """
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; known: {sorted(ENGINES)}")
     started = time.perf_counter()
-    model = build_model(scenario)
+    model = build_model(scenario, default_rtol=DEFAULT_RTOL[engine])
     raw = run_hybrid(model, ENGINES[engine], history=history)
     wall_time = time.perf_counter() - started
     summary = convert_summary(summarize(raw, engine, ENGINE_VERSION, wall_time), scenario.units)
     return RunResult(summary=summary, history=build_history(raw, scenario.units) if history else None)
-
-
-def nominal_scenario(scenario: Scenario) -> Scenario:
-    """The same scenario with the liquid frozen into the bus: m_B + m_P, no particle.
-
-    Centre of mass and inertia are kept as given (model.md allows shifting them only
-    when a scenario asks; this schema has no such option yet).
-    """
-    data = scenario.model_dump()
-    data["spacecraft"]["mass"] += sum(tank.particle.mass for tank in scenario.tanks)
-    data["tanks"] = []
-    return Scenario.model_validate(data)
 
 
 _WARM = False
@@ -115,7 +108,7 @@ def warm_up() -> float:
         "output": {"interval": 0.1},
     }
     simulate(Scenario.model_validate(data), history=True, engine="fast")
-    model = build_model(Scenario.model_validate(data))
+    model = build_model(Scenario.model_validate(data), default_rtol=DEFAULT_RTOL["fast"])
     y = model.y0.copy()
     y[_kernels.RHO : _kernels.RHO + 3] = (0.2, 0.9, 0.0)  # on the wall, at the tank's +x pole
     kern = ENGINES["fast"].kernels

@@ -86,8 +86,10 @@ def _output_times(duration: float, interval: float) -> np.ndarray:
     return times
 
 
-def build_model(scenario: Scenario) -> Model:
-    """The arrays of a run; `scenario` may be in either unit system."""
+def build_model(scenario: Scenario, default_rtol: float) -> Model:
+    """The arrays of a run; `scenario` may be in either unit system.
+
+    `default_rtol` applies when the scenario's solver names no tolerance."""
     sc = scenario.to_si()
     craft = sc.spacecraft
     p = np.zeros(k.N_PARAM)
@@ -132,7 +134,7 @@ def build_model(scenario: Scenario) -> Model:
     else:
         p[k.P_MP] = 1.0  # unused without a particle; keeps every expression finite
 
-    rtol = sc.solver.rtol
+    rtol = sc.solver.rtol if sc.solver.rtol is not None else default_rtol
     # Absolute tolerances in natural scales: tank length for relative positions (so the
     # bus-CM distance and the particle in the tank are held to the same precision in any
     # unit system), radians for angles, and the orbit radius for the CM's own position.

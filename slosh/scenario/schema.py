@@ -81,13 +81,12 @@ class Spacecraft(_Strict):
         j = j / scale  # the checks are scale-free; this also keeps huge inputs from overflowing
         if float(np.max(np.abs(j - j.T))) > INERTIA_TOLERANCE:
             raise ValueError("inertia is not symmetric")
-        moments = np.linalg.eigvalsh(0.5 * (j + j.T)) * scale
+        moments = np.linalg.eigvalsh(0.5 * (j + j.T))  # in units of `scale`
+        shown = f"{moments.tolist()} x {scale:.6g}"
         if moments[0] <= 0.0:
-            raise ValueError(f"inertia is not positive definite (principal moments {moments.tolist()})")
+            raise ValueError(f"inertia is not positive definite (principal moments {shown})")
         if moments[0] + moments[1] < moments[2] * (1.0 - INERTIA_TOLERANCE):
-            raise ValueError(
-                f"principal moments {moments.tolist()} violate the triangle inequality I1 + I2 >= I3"
-            )
+            raise ValueError(f"principal moments {shown} violate the triangle inequality I1 + I2 >= I3")
         return value
 
     @field_validator("attitude")
@@ -187,8 +186,21 @@ class Output(_Strict):
     interval: float = Field(default=1.0, gt=0.0, description="Uniform history grid spacing.")
 
 
+# The integrators slosh.engine provides, and the relative tolerance each uses when a
+# scenario names none: the reference is the tight yardstick; the fast engine's looser
+# default is what the full-study agreement check (docs/model.md) accepted.
+ENGINE_NAMES = ("fast", "reference")
+DEFAULT_ENGINE = "fast"
+DEFAULT_RTOL = {"fast": 1e-8, "reference": 1e-10}
+
+
 class Solver(_Strict):
-    rtol: float = Field(default=1e-10, ge=1e-14, le=1e-4, description="Relative tolerance of the integrator.")
+    rtol: float | None = Field(
+        default=None,
+        ge=1e-14,
+        le=1e-4,
+        description=f"Relative tolerance of the integrator; default: the engine's own {DEFAULT_RTOL}.",
+    )
     max_step: float = Field(
         default=0.1,
         gt=0.0,

@@ -17,8 +17,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from slosh.engine import nominal_scenario  # a pure function of a scenario: no integrator runs here
-from slosh.scenario import Scenario
+from slosh.scenario import Scenario, nominal_scenario
 
 from .models import Grid
 

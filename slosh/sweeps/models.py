@@ -7,11 +7,10 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, JsonValue, field_validator, model_validator
 from pydantic_core import InitErrorDetails, PydanticCustomError, ValidationError
 
-from slosh.engine import ENGINES as _ENGINES
-from slosh.scenario import Scenario
+from slosh.scenario import DEFAULT_ENGINE, ENGINE_NAMES, Scenario
 
-# Integrators a sweep may ask for (the engine's own list); the worker passes the name to simulate().
-ENGINES: tuple[str, ...] = tuple(sorted(_ENGINES))
+# Integrators a sweep may ask for; the worker passes the name to simulate().
+ENGINES: tuple[str, ...] = tuple(sorted(ENGINE_NAMES))
 
 
 class _Strict(BaseModel):
@@ -95,10 +94,12 @@ class SweepRequest(_Strict):
     scenario: Scenario | None = Field(default=None, description="The base scenario; or give `preset`.")
     preset: str | None = Field(default=None, description="A preset name, e.g. apollo-sm-jettison.")
     grid: Grid | None = Field(default=None, description="Omitted with a preset: the preset's own grid.")
-    include_nominal: bool = Field(default=False, description="Also run the no-slosh baselines.")
+    include_nominal: bool = Field(
+        default=True, description="Also run the no-slosh baselines (model.md: every sweep reports them)."
+    )
     history: Literal["full", "none"] = Field(default="full", description="Store time histories or not.")
     engine: str = Field(
-        default="reference",
+        default=DEFAULT_ENGINE,
         description=f"Integrator, one of {list(ENGINES)}.",
         json_schema_extra={"enum": list(ENGINES)},
     )

@@ -264,7 +264,7 @@ def test_runs_list_filters_and_pages(client, done_sweep):
     for run in runs:
         assert set(run) >= {"id", "index", "factors", "status", "summary", "error"}
         assert run["status"] == "succeeded" and run["error"] is None
-        assert run["summary"]["engine"] == "reference"
+        assert run["summary"]["engine"] == "fast"  # the default engine
     page = client.get(f"/v1/sweeps/{sid}/runs", params={"page_size": 3}).json()
     assert len(page["runs"]) == 3 and page["next_page_token"]
     assert len(all_runs(client, sid, status="succeeded")) == 4

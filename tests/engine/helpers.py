@@ -8,11 +8,11 @@ from slosh.engine import ENGINES
 from slosh.engine import _kernels as k
 from slosh.engine._driver import run_hybrid
 from slosh.engine._model import build_model
-from slosh.scenario import Scenario
+from slosh.scenario import DEFAULT_RTOL, Scenario
 
 
 def raw_run(data: dict, engine: str = "reference"):
-    model = build_model(Scenario.model_validate(data))
+    model = build_model(Scenario.model_validate(data), default_rtol=DEFAULT_RTOL[engine])
     return model, run_hybrid(model, ENGINES[engine], history=True)
 
 

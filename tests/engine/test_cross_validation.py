@@ -140,9 +140,13 @@ def test_there_are_at_least_twenty_short_scenarios():
     assert all(data["duration"] <= 60.0 for data in SCENARIOS.values())
 
 
+@pytest.mark.parametrize("rtol", [1e-10, 1e-8], ids=["rtol1e-10", "rtol1e-8"])
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
-def test_fast_and_reference_agree(name):
-    scenario = Scenario.model_validate(SCENARIOS[name])
+def test_fast_and_reference_agree(name, rtol):
+    """At the reference's default tolerance and at the fast engine's, both set explicitly."""
+    data = copy.deepcopy(SCENARIOS[name])
+    data["solver"] = {"rtol": rtol}
+    scenario = Scenario.model_validate(data)
     fast = simulate(scenario, history=True, engine="fast")
     ref = simulate(scenario, history=True, engine="reference")
     assert fast.summary.keys() == ref.summary.keys()

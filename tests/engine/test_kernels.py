@@ -14,7 +14,7 @@ from .helpers import angular_momentum, linear_momentum
 
 
 def _model(data=None):
-    return build_model(Scenario.model_validate(data or cases.isolated()))
+    return build_model(Scenario.model_validate(data or cases.isolated()), default_rtol=1e-10)
 
 
 def _random_state(model, rng, on_wall: bool):

@@ -31,7 +31,14 @@ SLOW = 20.0
 
 
 def sweep_body(name: str) -> dict:
-    return {"name": name, "scenario": short_scenario(SLOW), "grid": small_grid([100.0, 200.0, 300.0], 2)}
+    # The reference engine: the fast one finishes a run before a test could kill it.
+    return {
+        "name": name,
+        "scenario": short_scenario(SLOW),
+        "grid": small_grid([100.0, 200.0, 300.0], 2),
+        "engine": "reference",
+        "include_nominal": False,  # the counts below are of grid runs
+    }
 
 
 def wait_until(predicate, timeout: float = 60.0, what: str = "condition"):
