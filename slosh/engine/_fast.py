@@ -505,34 +505,38 @@ def _rk_solution(K, h, y, y_new):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _rk_error_sums(K, y, y_new, atol, rtol):
-    """sum (err5 / scale)^2 and sum (err3 / scale)^2 of _estimate_error_norm, i ascending."""
+def _rk_error_sums(K, y, y_new, atol, rtol, e5, e3):
+    """sum (err5 / scale)^2 and sum (err3 / scale)^2 of _estimate_error_norm, i ascending.
+
+    The scaled errors first, into e5 and e3 (a loop the compiler vectorizes), then the
+    two sums in index order."""
+    for i in range(N):
+        sc = atol[i] + max(abs(y[i]), abs(y_new[i])) * rtol
+        a5 = 0.0
+        a5 += K[0, i] * 0.01312004499419488
+        a5 += K[5, i] * -1.2251564463762044
+        a5 += K[6, i] * -0.4957589496572502
+        a5 += K[7, i] * 1.6643771824549864
+        a5 += K[8, i] * -0.35032884874997366
+        a5 += K[9, i] * 0.3341791187130175
+        a5 += K[10, i] * 0.08192320648511571
+        a5 += K[11, i] * -0.022355307863886294
+        a3 = 0.0
+        a3 += K[0, i] * -0.18980075407240762
+        a3 += K[5, i] * 4.450312892752409
+        a3 += K[6, i] * 1.8915178993145003
+        a3 += K[7, i] * -5.801203960010585
+        a3 += K[8, i] * -0.4226823213237919
+        a3 += K[9, i] * -0.1521609496625161
+        a3 += K[10, i] * 0.20136540080403034
+        a3 += K[11, i] * 0.02265179219836082
+        e5[i] = a5 / sc
+        e3[i] = a3 / sc
     s5 = 0.0
     s3 = 0.0
     for i in range(N):
-        sc = atol[i] + max(abs(y[i]), abs(y_new[i])) * rtol
-        e5 = 0.0
-        e5 += K[0, i] * 0.01312004499419488
-        e5 += K[5, i] * -1.2251564463762044
-        e5 += K[6, i] * -0.4957589496572502
-        e5 += K[7, i] * 1.6643771824549864
-        e5 += K[8, i] * -0.35032884874997366
-        e5 += K[9, i] * 0.3341791187130175
-        e5 += K[10, i] * 0.08192320648511571
-        e5 += K[11, i] * -0.022355307863886294
-        e3 = 0.0
-        e3 += K[0, i] * -0.18980075407240762
-        e3 += K[5, i] * 4.450312892752409
-        e3 += K[6, i] * 1.8915178993145003
-        e3 += K[7, i] * -5.801203960010585
-        e3 += K[8, i] * -0.4226823213237919
-        e3 += K[9, i] * -0.1521609496625161
-        e3 += K[10, i] * 0.20136540080403034
-        e3 += K[11, i] * 0.02265179219836082
-        e5 /= sc
-        e3 /= sc
-        s5 += e5 * e5
-        s3 += e3 * e3
+        s5 += e5[i] * e5[i]
+        s3 += e3[i] * e3[i]
     return s5, s3
 
 
@@ -679,6 +683,8 @@ def _integrate(
     y_new = W[4]
     f = W[5]
     scale = W[7]
+    err5 = W[8]
+    err3 = W[9]
     for i in range(N):
         y[i] = y0[i]
         y_old[i] = y0[i]
@@ -780,7 +786,7 @@ def _integrate(
             )
             nfev += N_STAGES
             # DOP853._estimate_error_norm
-            s5, s3 = _rk_error_sums(K, y, y_new, atol, rtol)
+            s5, s3 = _rk_error_sums(K, y, y_new, atol, rtol, err5, err3)
             err5_norm_2 = math.sqrt(s5) ** 2
             err3_norm_2 = math.sqrt(s3) ** 2
             if err5_norm_2 == 0 and err3_norm_2 == 0:
@@ -800,9 +806,9 @@ def _integrate(
             h_abs *= max(MIN_FACTOR, SAFETY * error_norm**ERROR_EXPONENT)
             rejected = True
         t_old = t
+        # y_old <- y <- y_new by passing the three buffers round, no copies
+        y_old, y, y_new = y, y_new, y_old
         for i in range(N):
-            y_old[i] = y[i]
-            y[i] = y_new[i]
             f[i] = K[N_STAGES, i]
         t = t_new
         if t - t1 >= 0:
@@ -1041,17 +1047,22 @@ def integrate_segment(
     if terminal_ev >= 0:
         name_of_terminal = TERMINAL_NAMES[int(kinds[terminal_ev])]
 
-    # Observer roots, grouped by observer as the reference collects them, then in time order.
+    # Observer roots, grouped by observer as the reference collects them, then in time order:
+    # sorted by time, ties by observer, then by the order found (one copy of all their states).
     roots = []
     if root_t.size:
-        n_terminal = int(np.count_nonzero(terminal))
-        for offset in range(len(OBSERVERS)):
-            j = n_terminal + offset
-            for r in np.nonzero(root_ev == j)[0]:
-                t_root = float(root_t[r])
-                if 0.0 < t_root <= t_end:
-                    roots.append((names[j], t_root, root_y[r].copy()))
-        roots.sort(key=lambda root: root[1])
+        offset = root_ev - int(np.count_nonzero(terminal))
+        found = np.nonzero((offset >= 0) & (offset < len(OBSERVERS)) & (root_t > 0.0) & (root_t <= t_end))[0]
+        if found.size:
+            order = found[np.lexsort((found, offset[found], root_t[found]))]
+            roots = list(
+                zip(
+                    [names[j] for j in root_ev[order].tolist()],
+                    root_t[order].tolist(),
+                    root_y[order],
+                    strict=True,
+                )
+            )
 
     keep = out_t <= t_end
     if appended and name_of_terminal is None and keep.size:

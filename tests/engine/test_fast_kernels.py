@@ -57,7 +57,7 @@ def test_unrolled_combinations_equal_the_generic_sums():
         assert np.array_equal(got, np.array([y[i] + h * acc[i] for i in range(N)]))
         atol = 10.0 ** rng.uniform(-12, -6, N)
         rtol = 10.0 ** rng.uniform(-10, -6)
-        s5, s3 = fast._rk_error_sums(K, y, y_new, atol, rtol)
+        s5, s3 = fast._rk_error_sums(K, y, y_new, atol, rtol, np.empty(N), np.empty(N))
         err5 = np.empty(N)
         err3 = np.empty(N)
         fast._combine(K, fast.E5_ROW, 0, fast.N_STAGES + 1, err5)
