@@ -45,6 +45,9 @@ class Settings(BaseSettings):
     flush_seconds: float = Field(
         default=1.0, gt=0, description="Longest a finished result waits in a worker before it is stored."
     )
+    plot_max_runs: int = Field(
+        default=200, ge=1, description="Most runs one plot overlays (max_runs= may ask for fewer)."
+    )
     log_level: str = Field(default="info", description="Logging level.")
 
 

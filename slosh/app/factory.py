@@ -6,13 +6,14 @@ import logging
 
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
+from fastapi.staticfiles import StaticFiles
 
 import slosh
 from slosh.settings import Settings
 from slosh.store import Store
 
 from . import problems
-from .routers import health, presets, runs, sweeps
+from .routers import dashboard, events, health, plots, presets, runs, sweeps
 
 
 def create_app(settings: Settings | None = None, store: Store | None = None) -> FastAPI:
@@ -27,8 +28,9 @@ def create_app(settings: Settings | None = None, store: Store | None = None) -> 
     app.state.settings = settings
     app.state.store = store or Store(settings.db)
     problems.install(app)
-    for module in (presets, sweeps, runs, health):
+    for module in (presets, sweeps, events, runs, plots, health, dashboard):
         app.include_router(module.router)
+    app.mount("/static", StaticFiles(directory=dashboard.STATIC), name="static")
 
     def openapi() -> dict:
         if app.openapi_schema is None:

@@ -439,6 +439,53 @@ class Store:
         )
         return None if row is None else bytes(row[0])
 
+    def plot_runs(
+        self,
+        sweep_seq: int,
+        *,
+        nominal: bool,
+        levels: dict[int, int] | None = None,
+        retrograde: bool | None = None,
+        limit: int = 200,
+        history: bool = True,
+    ) -> list[dict]:
+        """Succeeded runs of a sweep for plotting, in index order: id, factors, levels, summary, blob.
+
+        `levels` maps factor positions to level indices; a nominal run whose level is -1
+        (its baseline serves every level of that factor) matches any level.
+        """
+        sql = [
+            "SELECT r.id, r.idx, r.factors, r.levels, res.summary, res.retrograde"
+            + (", h.blob" if history else ", NULL AS blob"),
+            "FROM runs r JOIN results res ON res.run_seq = r.seq",
+            "JOIN histories h ON h.run_seq = r.seq" if history else "",
+            "WHERE r.sweep_seq = ? AND r.nominal = ? AND r.status = 'succeeded'",
+        ]
+        params: list[Any] = [sweep_seq, int(nominal)]
+        for pos, level in (levels or {}).items():
+            sql.append(
+                "AND json_extract(r.levels, ?) IN (?, -1)" if nominal else "AND json_extract(r.levels, ?) = ?"
+            )
+            params += [f"$[{pos}]", level]
+        if retrograde is not None and not nominal:
+            sql.append("AND res.retrograde = ?")
+            params.append(int(retrograde))
+        sql.append("ORDER BY r.idx LIMIT ?")
+        params.append(limit)
+        with self._read() as conn:
+            return [
+                {
+                    "id": row[0],
+                    "index": row[1],
+                    "factors": json.loads(row[2]),
+                    "levels": json.loads(row[3]),
+                    "summary": json.loads(row[4]),
+                    "retrograde": bool(row[5]),
+                    "blob": None if row[6] is None else bytes(row[6]),
+                }
+                for row in conn.execute(" ".join(p for p in sql if p), params)
+            ]
+
     # ----- tallies (SQL aggregates over the summary columns) ----------------------------
 
     _SUCCEEDED = (

@@ -1,0 +1,185 @@
+"""What the plot routes do: pick the runs a plot shows (factor levels, retrograde), decode, render."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from slosh import plots
+from slosh.settings import Settings
+from slosh.store import Store
+from slosh.store.blobs import decode
+
+from .problems import ApiError
+from .service import find_sweep, sweep_status
+
+# Query parameters every sweep plot understands; any other name must be a factor of the sweep.
+RESERVED = {"format", "retrograde", "max_runs", "nominal", "x", "y", "end", "bins"}
+
+
+def media_type(fmt: str | None, accept: str) -> str:
+    """`format=` wins; else Accept: image/svg+xml gives SVG; else PNG."""
+    if fmt is None:
+        return "svg" if "image/svg+xml" in accept and "image/png" not in accept else "png"
+    return fmt
+
+
+def _invalid(field: str, msg: str) -> ApiError:
+    return ApiError(422, f"{field}: {msg}", slug="validation", errors=[{"loc": ["query", field], "msg": msg}])
+
+
+def unknown_plot(name: str, known: tuple[str, ...]) -> ApiError:
+    return ApiError(
+        422,
+        f"unknown plot {name!r}; known plots: {list(known)}",
+        slug="validation",
+        errors=[{"loc": ["path", "name"], "msg": f"unknown plot; known: {list(known)}"}],
+    )
+
+
+def _level_index(factor: dict, text: str) -> int | None:
+    for j, level in enumerate(factor["levels"]):
+        if str(level) == text:
+            return j
+        if isinstance(level, int | float) and not isinstance(level, bool):
+            try:
+                if float(text) == float(level):
+                    return j
+            except ValueError:
+                pass
+    return None
+
+
+def _selection(row: dict, query: Mapping[str, str]) -> dict[int, int]:
+    """Factor-level filters from the query (`?fill=3&sequence=original`): position -> level index."""
+    names = [f["name"] for f in row["factors"]]
+    out = {}
+    for key, value in query.items():
+        if key in RESERVED:
+            continue
+        if key not in names:
+            raise _invalid(key, f"not a factor of this sweep nor a plot parameter; factors: {names}")
+        pos = names.index(key)
+        j = _level_index(row["factors"][pos], value)
+        if j is None:
+            levels = row["factors"][pos]["levels"]
+            raise _invalid(key, f"no level {value!r}; levels: {levels}")
+        out[pos] = j
+    return out
+
+
+def _finished(row: dict) -> None:
+    status = sweep_status(row)
+    if status in ("queued", "running"):
+        raise ApiError(409, f"sweep {row['id']} is {status}; its plots come when it has finished")
+
+
+def _label(factors: dict) -> str:
+    return ", ".join(f"{k}={v}" for k, v in factors.items())
+
+
+def _traces(store: Store, row: dict, levels: dict[int, int], retrograde, limit: int, nominal: bool):
+    runs = store.plot_runs(row["seq"], nominal=False, levels=levels, retrograde=retrograde, limit=limit)
+    traces = [plots.Trace(_label(r["factors"]), decode(r["blob"]), retrograde=r["retrograde"]) for r in runs]
+    if nominal:
+        for r in store.plot_runs(row["seq"], nominal=True, levels=levels, limit=limit):
+            traces.append(plots.Trace("nominal " + _label(r["factors"]), decode(r["blob"]), nominal=True))
+    return traces
+
+
+def _title(name: str, levels: dict[int, int], row: dict, retrograde, shown: int, limit: int) -> str:
+    base = {
+        "separation_distance": "Separation distance",
+        "separation_speed": "Separation speed (below 0: retrograde)",
+        "cos_theta": "cos θ",
+        "particle_x": "Particle x along the tank axis",
+        "hill": "SM relative to CM, Hill frame",
+    }[name]
+    parts = [f"{row['factors'][p]['name']}={row['factors'][p]['levels'][j]}" for p, j in levels.items()]
+    if retrograde is not None:
+        parts.append("retrograde" if retrograde else "not retrograde")
+    text = base + (f" — {', '.join(parts)}" if parts else "")
+    if shown >= limit:
+        text += f" (first {limit} runs)"
+    return text
+
+
+def sweep_plot(
+    store: Store,
+    settings: Settings,
+    sweep_id: str,
+    name: str,
+    query: Mapping[str, str],
+    *,
+    fmt: str,
+    retrograde: bool | None,
+    max_runs: int | None,
+    nominal: bool,
+    x: str | None,
+    y: str | None,
+    end: float | None,
+    bins: int,
+) -> bytes:
+    if name not in plots.SWEEP_PLOTS:
+        raise unknown_plot(name, plots.SWEEP_PLOTS)
+    row = find_sweep(store, sweep_id)
+    levels = _selection(row, query)
+    _finished(row)
+    limit = min(max_runs or settings.plot_max_runs, settings.plot_max_runs)
+    names = [f["name"] for f in row["factors"]]
+    if name == "retrograde_heatmap":
+        if len(names) < 2 and (x is None or y is None):
+            raise _invalid("x", f"a heatmap needs two factors; this sweep has {names}")
+        x = x or names[0]
+        y = y or next(n for n in names if n != x)
+        for field, value in (("x", x), ("y", y)):
+            if value not in names:
+                raise _invalid(field, f"unknown factor {value!r}; factors: {names}")
+        if x == y:
+            raise _invalid("y", "x and y must be two different factors")
+        px, py = names.index(x), names.index(y)
+        raw = store.tally(row["seq"], [px, py])
+        return plots.retrograde_heatmap(
+            x, row["factors"][px]["levels"], y, row["factors"][py]["levels"], raw["cross"], fmt=fmt
+        )
+    if name == "closest_approach":
+        runs = store.plot_runs(
+            row["seq"], nominal=False, levels=levels, limit=settings.max_runs_per_sweep, history=False
+        )
+        values = [r["summary"].get("closest_approach") for r in runs if r["retrograde"]]
+        unit = next((r["summary"].get("units", {}).get("closest_approach") for r in runs), None) or "?"
+        return plots.closest_approach_histogram(values, unit, runs=len(runs), bins=bins, fmt=fmt)
+    if not row["store_history"]:
+        raise ApiError(409, f"sweep {sweep_id} was submitted with history 'none': nothing to plot over time")
+    traces = _traces(store, row, levels, retrograde, limit, nominal)
+    shown = sum(1 for t in traces if not t.nominal)
+    title = _title(name, levels, row, retrograde, shown, limit)
+    return plots.render_traces(name, traces, fmt=fmt, title=title, end=end)
+
+
+def run_plot(store: Store, run_id: str, name: str, *, fmt: str, nominal: bool, end: float | None) -> bytes:
+    if name not in plots.RUN_PLOTS:
+        raise unknown_plot(name, plots.RUN_PLOTS)
+    run = store.get_run(run_id)
+    if run is None:
+        raise ApiError(404, f"no run {run_id!r}")
+    if run["status"] in ("queued", "running"):
+        raise ApiError(409, f"run {run_id} is {run['status']}; its plots come when it has finished")
+    blob = store.get_history_blob(run_id)
+    if blob is None:
+        raise ApiError(404, f"run {run_id} has no stored history (status {run['status']}, or history 'none')")
+    retro = bool((run["summary"] or {}).get("retrograde"))
+    traces = [plots.Trace(_label(run["factors"]) or "run", decode(blob), retrograde=retro)]
+    if nominal and not run["nominal"]:
+        row = find_sweep(store, run["sweep_id"])
+        names = [f["name"] for f in row["factors"]]
+        levels = {}
+        for pos, factor in enumerate(row["factors"]):
+            j = _level_index(factor, str(run["factors"].get(names[pos])))
+            if j is not None:
+                levels[pos] = j
+        for r in store.plot_runs(row["seq"], nominal=True, levels=levels, limit=1):
+            traces.append(plots.Trace("nominal", decode(r["blob"]), nominal=True))
+    title = f"{name.replace('_', ' ')} — run {run['index']}" + (
+        f" ({_label(run['factors'])})" if run["factors"] else ""
+    )
+    return plots.render_traces(name, traces, fmt=fmt, title=title, end=end)

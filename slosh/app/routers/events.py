@@ -1,0 +1,88 @@
+"""Server-sent events: a sweep's progress as it changes (`id:` lines let a client resume)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import time
+from typing import Annotated
+
+from fastapi import APIRouter, Header, Query, Request
+from fastapi.responses import StreamingResponse
+from starlette.concurrency import run_in_threadpool
+
+from .. import service
+from ..deps import StoreDep
+from ..problems import problem_responses
+
+router = APIRouter(prefix="/v1/sweeps", tags=["sweeps"])
+TERMINAL = ("succeeded", "failed", "cancelled")
+
+
+def _position(resource: dict) -> int:
+    """Finished runs (grid and nominal): the event id, which only grows."""
+    return sum(resource[k][s] for k in ("runs", "nominal") for s in ("succeeded", "failed", "cancelled"))
+
+
+def _event(kind: str, position: int, resource: dict) -> str:
+    return f"id: {position}\nevent: {kind}\ndata: {json.dumps(resource, separators=(',', ':'))}\n\n"
+
+
+@router.get(
+    "/{sweep_id}/events",
+    responses={
+        200: {"content": {"text/event-stream": {}}, "description": "progress events"},
+        **problem_responses(404),
+    },
+)
+async def sweep_events(
+    sweep_id: str,
+    request: Request,
+    store: StoreDep,
+    last_event_id: Annotated[str | None, Header(alias="Last-Event-ID", max_length=40)] = None,
+    interval: Annotated[float, Query(ge=0.05, le=10, description="Seconds between checks.")] = 0.5,
+) -> StreamingResponse:
+    """`event: progress` with the sweep resource whenever it changes, `event: end` when it is done.
+
+    The `id:` of each event is the number of finished runs; a client that reconnects with
+    `Last-Event-ID` gets the current state at once only if it moved on since. No API key
+    is needed (it reads, and EventSource cannot send headers).
+    """
+    row = await run_in_threadpool(service.find_sweep, store, sweep_id)
+    try:
+        seen = int(last_event_id) if last_event_id is not None else -1
+    except ValueError:
+        seen = -1
+
+    async def stream():
+        nonlocal row
+        last = None
+        beat = time.monotonic()
+        yield "retry: 1000\n\n"
+        while True:
+            resource = service.sweep_resource(row)
+            position = _position(resource)
+            done = resource["status"] in TERMINAL
+            key = json.dumps([resource["status"], resource["runs"], resource["nominal"]])
+            if key != last and (position > seen or last is not None or done):
+                yield _event("end" if done else "progress", position, resource)
+                beat = time.monotonic()
+            last = key
+            if done:
+                return
+            if time.monotonic() - beat > 15:
+                yield ": keep-alive\n\n"
+                beat = time.monotonic()
+            await asyncio.sleep(interval)
+            if await request.is_disconnected():
+                return
+            row = await run_in_threadpool(store.get_sweep, sweep_id)
+            if row is None:  # deleted meanwhile
+                yield f"id: {position}\nevent: gone\ndata: {{}}\n\n"
+                return
+
+    return StreamingResponse(
+        stream(),
+        media_type="text/event-stream",
+        headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
+    )

@@ -1,0 +1,85 @@
+"""Plots of sweeps and runs (PNG, or SVG with format=svg or Accept: image/svg+xml)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Query, Request, Response
+
+from slosh import plots
+
+from .. import plotting
+from ..deps import SettingsDep, StoreDep
+from ..problems import problem_responses
+
+router = APIRouter(tags=["plots"])
+IMAGES = {200: {"content": {"image/png": {}, "image/svg+xml": {}}, "description": "The figure."}}
+Format = Annotated[Literal["png", "svg"] | None, Query(description="png (default) or svg.")]
+End = Annotated[float | None, Query(gt=0, allow_inf_nan=False, description="Plot up to this time.")]
+Nominal = Annotated[bool, Query(description="Overlay the nominal (no-slosh) baselines.")]
+
+
+def _image(body: bytes, fmt: str) -> Response:
+    return Response(body, media_type=plots.FORMATS[fmt], headers={"Cache-Control": "max-age=60"})
+
+
+@router.get(
+    "/v1/sweeps/{sweep_id}/plots/{name}",
+    responses={**IMAGES, **problem_responses(404, 409, 422)},
+    description="Plot names: "
+    + "; ".join(f"`{n}`: {plots.DESCRIPTIONS[n]}" for n in plots.SWEEP_PLOTS)
+    + ". Select runs by factor level with the factor's name as a query parameter"
+    " (`?fill=3&sequence=original`).",
+)
+def sweep_plot(
+    sweep_id: str,
+    name: str,
+    request: Request,
+    store: StoreDep,
+    settings: SettingsDep,
+    format: Format = None,
+    retrograde: Annotated[bool | None, Query(description="Only runs that came back (or not).")] = None,
+    max_runs: Annotated[int | None, Query(ge=1, description="Overlay at most this many runs.")] = None,
+    nominal: Nominal = True,
+    x: Annotated[str | None, Query(max_length=200, description="Heatmap: factor on the x axis.")] = None,
+    y: Annotated[str | None, Query(max_length=200, description="Heatmap: factor on the y axis.")] = None,
+    end: End = None,
+    bins: Annotated[int, Query(ge=1, le=200, description="Histogram bins.")] = 30,
+) -> Response:
+    """One figure of a finished sweep; 409 while it runs, 422 naming a bad plot, factor or level."""
+    fmt = plotting.media_type(format, request.headers.get("accept", ""))
+    body = plotting.sweep_plot(
+        store,
+        settings,
+        sweep_id,
+        name,
+        request.query_params,
+        fmt=fmt,
+        retrograde=retrograde,
+        max_runs=max_runs,
+        nominal=nominal,
+        x=x,
+        y=y,
+        end=end,
+        bins=bins,
+    )
+    return _image(body, fmt)
+
+
+@router.get(
+    "/v1/runs/{run_id}/plots/{name}",
+    responses={**IMAGES, **problem_responses(404, 409, 422)},
+    description="Plot names: " + "; ".join(f"`{n}`: {plots.DESCRIPTIONS[n]}" for n in plots.RUN_PLOTS) + ".",
+)
+def run_plot(
+    run_id: str,
+    name: str,
+    request: Request,
+    store: StoreDep,
+    format: Format = None,
+    nominal: Nominal = True,
+    end: End = None,
+) -> Response:
+    """One figure of one finished run, over its nominal baseline."""
+    fmt = plotting.media_type(format, request.headers.get("accept", ""))
+    return _image(plotting.run_plot(store, run_id, name, fmt=fmt, nominal=nominal, end=end), fmt)

@@ -1,0 +1,264 @@
+// The slosh dashboard: plain JS against the v1 API (no build step, no CDN).
+"use strict";
+
+const $ = (sel) => document.querySelector(sel);
+const KEY = "slosh.apiKey";
+const TERMINAL = ["succeeded", "failed", "cancelled"];
+const SWEEP_PLOTS = ["separation_distance", "separation_speed", "cos_theta", "particle_x", "hill", "closest_approach"];
+const RUN_PLOTS = ["separation_distance", "separation_speed", "cos_theta", "particle_x", "hill"];
+const streams = new Map(); // sweep id -> EventSource
+let current = null; // the sweep shown on the right
+
+function apiKey() { return localStorage.getItem(KEY) || ""; }
+
+async function api(path, options = {}) {
+  const headers = Object.assign({ Accept: "application/json" }, options.headers || {});
+  if (options.body) headers["Content-Type"] = "application/json";
+  if (apiKey()) headers.Authorization = "Bearer " + apiKey();
+  const r = await fetch(path, Object.assign({}, options, { headers }));
+  const text = await r.text();
+  const body = text ? JSON.parse(text) : null;
+  if (!r.ok) {
+    const detail = body && body.detail ? body.detail : r.statusText;
+    throw new Error(`${r.status}: ${detail}`);
+  }
+  return body;
+}
+
+function el(tag, attrs = {}, ...children) {
+  const e = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs)) {
+    if (k === "class") e.className = v; else if (k.startsWith("on")) e.addEventListener(k.slice(2), v); else e.setAttribute(k, v);
+  }
+  for (const c of children) e.append(c instanceof Node ? c : document.createTextNode(String(c)));
+  return e;
+}
+
+function fmt(v) {
+  if (v === null || v === undefined) return "—";
+  if (typeof v === "number") return Number.isInteger(v) ? String(v) : v.toPrecision(5);
+  return String(v);
+}
+
+// ----- progress ---------------------------------------------------------------------------
+
+function progress(sweep) {
+  const total = sweep.runs.total + sweep.nominal.total;
+  const done = ["succeeded", "failed", "cancelled"].reduce((n, s) => n + sweep.runs[s] + sweep.nominal[s], 0);
+  const failed = sweep.runs.failed + sweep.nominal.failed;
+  const pct = total ? Math.round((100 * done) / total) : 100;
+  const bar = el("span", { class: "bar", role: "progressbar", "aria-valuenow": pct, "aria-valuemin": 0, "aria-valuemax": 100 },
+    el("span", { class: failed ? "failed" : "", style: `width:${pct}%` }));
+  return el("span", {}, bar, el("span", { class: "pct" }, `${done}/${total} (${pct}%)`));
+}
+
+function sweepRow(sweep) {
+  const tr = el("tr", { class: "pick" + (current === sweep.id ? " current" : ""), "data-id": sweep.id, onclick: () => showSweep(sweep.id) },
+    el("td", {}, sweep.name || sweep.id.slice(0, 8)),
+    el("td", { class: "status" }, sweep.status),
+    el("td", { class: "progress" }, progress(sweep)),
+    el("td", {}, new Date(sweep.created_at).toLocaleTimeString()));
+  return tr;
+}
+
+function updateRow(sweep) {
+  const old = document.querySelector(`#sweeps tr[data-id="${sweep.id}"]`);
+  const row = sweepRow(sweep);
+  if (old) old.replaceWith(row); else $("#sweeps tbody").prepend(row);
+  if (current === sweep.id) renderMeta(sweep);
+}
+
+function watch(sweep) {
+  if (TERMINAL.includes(sweep.status) || streams.has(sweep.id)) return;
+  const source = new EventSource(`/v1/sweeps/${sweep.id}/events`);
+  streams.set(sweep.id, source);
+  const onEvent = (e) => {
+    const s = JSON.parse(e.data);
+    updateRow(s);
+    if (e.type === "end") {
+      source.close();
+      streams.delete(sweep.id);
+      if (current === s.id) showSweep(s.id);
+    }
+  };
+  source.addEventListener("progress", onEvent);
+  source.addEventListener("end", onEvent);
+  source.addEventListener("gone", () => { source.close(); streams.delete(sweep.id); loadSweeps(); });
+}
+
+async function loadSweeps() {
+  const page = await api("/v1/sweeps?page_size=50");
+  const body = $("#sweeps tbody");
+  body.replaceChildren(...page.sweeps.map(sweepRow));
+  page.sweeps.forEach(watch);
+}
+
+// ----- one sweep --------------------------------------------------------------------------
+
+function renderMeta(sweep) {
+  $("#sweep-title").textContent = `${sweep.name || "sweep"} — ${sweep.status}`;
+  $("#sweep-meta").replaceChildren(progress(sweep),
+    ` engine ${sweep.engine} · ${sweep.runs.total} runs + ${sweep.nominal.total} nominal · id ${sweep.id}`);
+}
+
+function plotUrl(path, params) {
+  const q = new URLSearchParams();
+  for (const [k, v] of Object.entries(params)) if (v !== "" && v !== null && v !== undefined) q.set(k, v);
+  return `${path}?${q}`;
+}
+
+async function showSweep(id) {
+  current = id;
+  document.querySelectorAll("#sweeps tr").forEach((tr) => tr.classList.toggle("current", tr.dataset.id === id));
+  const sweep = await api(`/v1/sweeps/${id}`);
+  $("#placeholder").hidden = true;
+  $("#run-detail").hidden = true;
+  $("#sweep-detail").hidden = false;
+  renderMeta(sweep);
+  const names = sweep.factors.map((f) => f.name);
+  for (const [sel, pick] of [["#tally-a", 0], ["#tally-b", 1]]) {
+    const s = $(sel);
+    const keep = names.includes(s.value) && s.dataset.sweep === id ? s.value : names[pick] || "";
+    s.replaceChildren(...["", ...names].map((n) => el("option", { value: n }, n || "—")));
+    s.value = keep;
+    s.dataset.sweep = id;
+  }
+  const filters = $("#plot-filters");
+  filters.replaceChildren(...sweep.factors.map((f) => el("label", {}, f.name + " ",
+    el("select", { "data-factor": f.name, onchange: () => drawPlots(sweep) },
+      el("option", { value: "" }, "all"), ...f.levels.map((l) => el("option", { value: String(l) }, fmt(l)))))));
+  await Promise.all([drawTally(sweep), drawPlots(sweep), drawRuns(sweep)]);
+}
+
+async function drawTally(sweep) {
+  const box = $("#tally");
+  if (!TERMINAL.includes(sweep.status) && sweep.runs.succeeded === 0) {
+    box.replaceChildren(el("p", { class: "muted" }, "no finished runs yet"));
+    return;
+  }
+  const a = $("#tally-a").value, b = $("#tally-b").value;
+  const by = [a, b].filter((x, i, all) => x && all.indexOf(x) === i);
+  const q = new URLSearchParams(); by.forEach((n) => q.append("by", n));
+  const t = await api(`/v1/sweeps/${sweep.id}/tally?${q}`);
+  const parts = [el("p", { id: "tally-total" }, `Retrograde: ${t.retrograde} of ${t.runs} runs`)];
+  for (const [name, rows] of Object.entries(t.by)) {
+    parts.push(el("table", { class: "marginal" },
+      el("thead", {}, el("tr", {}, el("th", {}, name), el("th", {}, "runs"), el("th", {}, "retrograde"))),
+      el("tbody", {}, ...rows.map((r) => el("tr", {}, el("td", {}, fmt(r.level)), el("td", {}, r.runs),
+        el("td", { class: r.retrograde ? "retro" : "" }, r.retrograde))))));
+  }
+  if (t.cross) {
+    const [fa, fb] = t.cross.factors;
+    const la = [...new Set(t.cross.cells.map((c) => JSON.stringify(c.levels[0])))];
+    const lb = [...new Set(t.cross.cells.map((c) => JSON.stringify(c.levels[1])))];
+    const cell = new Map(t.cross.cells.map((c) => [JSON.stringify(c.levels), c]));
+    parts.push(el("table", { class: "cross" },
+      el("thead", {}, el("tr", {}, el("th", {}, `${fa} \\ ${fb}`), ...lb.map((l) => el("th", {}, fmt(JSON.parse(l)))))),
+      el("tbody", {}, ...la.map((x) => el("tr", {}, el("th", {}, fmt(JSON.parse(x))), ...lb.map((y) => {
+        const c = cell.get(`[${x},${y}]`) || { runs: 0, retrograde: 0 };
+        return el("td", { class: c.retrograde ? "retro" : "" }, `${c.retrograde}/${c.runs}`);
+      }))))));
+    $("#heatmap").hidden = false;
+    $("#heatmap").src = plotUrl(`/v1/sweeps/${sweep.id}/plots/retrograde_heatmap`, { x: fb, y: fa, _: sweep.finished_at || "" });
+  } else {
+    $("#heatmap").hidden = true;
+  }
+  const s = t.stats || {};
+  if (s.closest_approach) {
+    parts.push(el("p", { class: "muted" }, Object.entries(s).map(([k, v]) =>
+      `${k}: min ${fmt(v.min)} / median ${fmt(v.median)} / max ${fmt(v.max)} ${v.unit || ""} (${v.runs} runs)`).join(" · ")));
+  }
+  box.replaceChildren(...parts);
+}
+
+async function drawPlots(sweep) {
+  const img = $("#sweep-plot");
+  if (!TERMINAL.includes(sweep.status)) { img.hidden = true; return; }
+  img.hidden = false;
+  const params = { retrograde: $("#plot-retro").value, max_runs: $("#plot-max").value };
+  document.querySelectorAll("#plot-filters select").forEach((s) => { params[s.dataset.factor] = s.value; });
+  if ($("#plot-name").value === "closest_approach") delete params.max_runs;
+  img.src = plotUrl(`/v1/sweeps/${sweep.id}/plots/${$("#plot-name").value}`, params);
+}
+
+async function drawRuns(sweep) {
+  const q = new URLSearchParams({ page_size: "100" });
+  if ($("#runs-retro").checked) q.set("retrograde", "true");
+  const page = await api(`/v1/sweeps/${sweep.id}/runs?${q}`);
+  $("#runs tbody").replaceChildren(...page.runs.map((r) => el("tr", { class: "pick", onclick: () => showRun(r.id) },
+    el("td", {}, r.index),
+    el("td", {}, Object.entries(r.factors).map(([k, v]) => `${k}=${fmt(v)}`).join(", ")),
+    el("td", {}, r.status),
+    el("td", { class: r.summary && r.summary.retrograde ? "retro" : "" }, r.summary ? String(r.summary.retrograde) : "—"),
+    el("td", {}, r.summary ? fmt(r.summary.closest_approach) : "—"))));
+}
+
+// ----- one run ----------------------------------------------------------------------------
+
+async function showRun(id) {
+  const run = await api(`/v1/runs/${id}`);
+  $("#sweep-detail").hidden = true;
+  $("#run-detail").hidden = false;
+  $("#run-title").textContent = `Run ${run.index} — ${Object.entries(run.factors).map(([k, v]) => `${k}=${fmt(v)}`).join(", ")}`;
+  $("#run-plot").dataset.run = id;
+  drawRunPlot();
+  const units = (run.summary && run.summary.units) || {};
+  $("#run-summary tbody").replaceChildren(...Object.entries(run.summary || {}).filter(([k]) => k !== "units")
+    .map(([k, v]) => el("tr", {}, el("th", {}, k), el("td", {}, typeof v === "object" ? JSON.stringify(v) : fmt(v) + (units[k] ? " " + units[k] : "")))));
+}
+
+function drawRunPlot() {
+  const img = $("#run-plot");
+  img.src = `/v1/runs/${img.dataset.run}/plots/${$("#run-plot-name").value}`;
+}
+
+// ----- wiring -----------------------------------------------------------------------------
+
+async function submit(e) {
+  e.preventDefault();
+  const state = $("#submit-state");
+  const body = { name: $("#sweep-name").value || null, include_nominal: $("#include-nominal").checked, engine: $("#engine").value };
+  try {
+    if (document.querySelector("input[name=source]:checked").value === "preset") {
+      body.preset = $("#preset").value;
+    } else {
+      body.scenario = JSON.parse($("#scenario").value);
+    }
+    if ($("#grid").value.trim()) body.grid = JSON.parse($("#grid").value);
+  } catch (err) {
+    state.className = "error"; state.textContent = "not JSON: " + err.message; return;
+  }
+  state.className = "muted"; state.textContent = "submitting…";
+  try {
+    const sweep = await api("/v1/sweeps", { method: "POST", body: JSON.stringify(body) });
+    state.textContent = `submitted ${sweep.id}`;
+    updateRow(sweep);
+    watch(sweep);
+    showSweep(sweep.id);
+  } catch (err) {
+    state.className = "error"; state.textContent = err.message;
+  }
+}
+
+function showKeyState() { $("#key-state").textContent = apiKey() ? "key set" : "no key"; }
+
+async function init() {
+  $("#api-key").value = apiKey();
+  showKeyState();
+  $("#key-form").addEventListener("submit", (e) => { e.preventDefault(); localStorage.setItem(KEY, $("#api-key").value.trim()); showKeyState(); });
+  $("#submit-form").addEventListener("submit", submit);
+  $("#refresh").addEventListener("click", loadSweeps);
+  $("#back").addEventListener("click", () => current && showSweep(current));
+  $("#plot-name").replaceChildren(...SWEEP_PLOTS.map((n) => el("option", {}, n)));
+  $("#run-plot-name").replaceChildren(...RUN_PLOTS.map((n) => el("option", {}, n)));
+  const redraw = () => current && api(`/v1/sweeps/${current}`).then(drawPlots);
+  ["#plot-name", "#plot-retro", "#plot-max"].forEach((s) => $(s).addEventListener("change", redraw));
+  ["#tally-a", "#tally-b"].forEach((s) => $(s).addEventListener("change", () => current && api(`/v1/sweeps/${current}`).then(drawTally)));
+  $("#runs-retro").addEventListener("change", () => current && api(`/v1/sweeps/${current}`).then(drawRuns));
+  $("#run-plot-name").addEventListener("change", drawRunPlot);
+  const presets = await api("/v1/presets");
+  $("#preset").replaceChildren(...presets.presets.map((p) => el("option", { value: p.name }, `${p.name} (${p.runs} runs)`)));
+  await loadSweeps();
+}
+
+init().catch((err) => { document.body.prepend(el("p", { class: "error" }, "dashboard failed to start: " + err.message)); });

@@ -1,0 +1,341 @@
+"""Plots of sweeps and runs: data in, figure bytes out (matplotlib, Agg backend; no HTTP here).
+
+Every function takes plain data (decoded histories, summaries, tally cells) and returns
+the encoded figure (`fmt` "png" or "svg"). The service's plot router selects the data;
+`render(name, ...)` dispatches by plot name.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from slosh.store.blobs import StoredHistory
+
+FORMATS = {"png": "image/png", "svg": "image/svg+xml"}
+SIZE = (9.0, 5.0)  # inches; at DPI 100 a PNG is 900 x 500
+DPI = 100
+RETRO = "#d62728"
+PROGRADE = "#1f77b4"
+NOMINAL = "black"
+
+matplotlib.rcParams.update(
+    {
+        "font.size": 11,
+        "axes.titlesize": 12,
+        "axes.labelsize": 11,
+        "legend.fontsize": 9,
+        "axes.grid": True,
+        "grid.alpha": 0.3,
+        "svg.fonttype": "none",
+    }
+)
+
+
+@dataclass
+class Trace:
+    """One run's history for an overlay plot."""
+
+    label: str
+    history: StoredHistory
+    retrograde: bool | None = None
+    nominal: bool = False
+
+
+def _figure(size: tuple[float, float] = SIZE) -> Figure:
+    return Figure(figsize=size, dpi=DPI, layout="constrained")
+
+
+def _encode(fig: Figure, fmt: str) -> bytes:
+    if fmt not in FORMATS:
+        raise ValueError(f"unknown format {fmt!r}; known: {list(FORMATS)}")
+    out = io.BytesIO()
+    fig.savefig(out, format=fmt, dpi=DPI)
+    return out.getvalue()
+
+
+def _unit(traces: Sequence[Trace], channel: str) -> str:
+    for tr in traces:
+        if channel in tr.history.units:
+            return tr.history.units[channel]
+    return "?"
+
+
+def _t_unit(traces: Sequence[Trace]) -> str:
+    for tr in traces:
+        return tr.history.units.get("t", "s")
+    return "s"
+
+
+def _style(tr: Trace, many: bool) -> dict:
+    if tr.nominal:
+        return {"color": NOMINAL, "lw": 1.6, "ls": "--", "alpha": 0.9, "zorder": 3}
+    color = RETRO if tr.retrograde else PROGRADE
+    return {"color": color, "lw": 0.8 if many else 1.4, "alpha": 0.35 if many else 0.9, "zorder": 2}
+
+
+def _legend(ax, traces: Sequence[Trace]) -> None:
+    from matplotlib.lines import Line2D
+
+    handles = []
+    runs = [t for t in traces if not t.nominal]
+    if any(t.retrograde for t in runs):
+        n = sum(1 for t in runs if t.retrograde)
+        handles.append(Line2D([], [], color=RETRO, lw=1.5, label=f"retrograde slosh runs ({n})"))
+    if any(not t.retrograde for t in runs):
+        n = sum(1 for t in runs if not t.retrograde)
+        handles.append(Line2D([], [], color=PROGRADE, lw=1.5, label=f"other slosh runs ({n})"))
+    nominal = [t for t in traces if t.nominal]
+    if nominal:
+        handles.append(
+            Line2D([], [], color=NOMINAL, lw=1.6, ls="--", label=f"nominal, no slosh ({len(nominal)})")
+        )
+    if len(runs) == 1 and len(traces) <= 2 and runs[0].label:
+        handles[0].set_label(runs[0].label)
+    if handles:
+        ax.legend(handles=handles, loc="best")
+
+
+def _empty(ax, text: str = "no runs match this selection") -> None:
+    ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes, fontsize=13, color="grey")
+
+
+def _window(h: StoredHistory, end: float | None) -> slice:
+    if end is None:
+        return slice(None)
+    return slice(0, int(np.searchsorted(h.t, end, side="right")))
+
+
+def channel_vs_time(
+    traces: Sequence[Trace],
+    channel: str,
+    *,
+    component: int | None = None,
+    ylabel: str,
+    title: str,
+    end: float | None = None,
+    zero_line: bool = False,
+    fmt: str = "png",
+) -> bytes:
+    """One channel (or one component of a vector channel) against time, every trace overlaid."""
+    fig = _figure()
+    ax = fig.add_subplot()
+    many = sum(1 for t in traces if not t.nominal) > 8
+    drawn = 0
+    for tr in sorted(traces, key=lambda t: (t.nominal, bool(t.retrograde))):
+        h = tr.history
+        if channel not in h.channels:
+            continue
+        w = _window(h, end)
+        y = np.asarray(h.channels[channel], dtype=float)[w]
+        if component is not None:
+            y = y[:, component]
+        ax.plot(h.t[w], y, **_style(tr, many))
+        drawn += 1
+    if zero_line:
+        ax.axhline(0.0, color="grey", lw=1.0, zorder=1)
+    if not drawn:
+        _empty(ax)
+    else:
+        _legend(ax, traces)
+    if end is not None:
+        ax.set_xlim(left=0.0, right=end)
+    ax.set_xlabel(f"time t [{_t_unit(traces)}]")
+    ax.set_ylabel(f"{ylabel} [{_unit(traces, channel)}]")
+    ax.set_title(title)
+    return _encode(fig, fmt)
+
+
+def separation_distance(traces: Sequence[Trace], *, title: str = "", fmt: str = "png", end=None) -> bytes:
+    return channel_vs_time(
+        traces,
+        "separation_distance",
+        ylabel="separation distance",
+        title=title or "Separation distance, SM to CM",
+        end=end,
+        fmt=fmt,
+    )
+
+
+def separation_speed(traces: Sequence[Trace], *, title: str = "", fmt: str = "png", end=None) -> bytes:
+    return channel_vs_time(
+        traces,
+        "separation_speed",
+        ylabel="separation speed",
+        title=title or "Separation speed (negative: retrograde, closing)",
+        end=end,
+        zero_line=True,
+        fmt=fmt,
+    )
+
+
+def cos_theta(traces: Sequence[Trace], *, title: str = "", fmt: str = "png", end=60.0) -> bytes:
+    return channel_vs_time(
+        traces,
+        "cos_theta",
+        ylabel="cos θ (SM axis vs. separation line)",
+        title=title or f"cos θ over the first {end:g} s",
+        end=end,
+        zero_line=True,
+        fmt=fmt,
+    )
+
+
+def particle_x(traces: Sequence[Trace], *, title: str = "", fmt: str = "png", end=None) -> bytes:
+    return channel_vs_time(
+        traces,
+        "particle_s",
+        component=0,
+        ylabel="particle x along the tank axis",
+        title=title or "Slosh: particle position along the tank axis",
+        end=end,
+        fmt=fmt,
+    )
+
+
+HILL_AXES = ("forward (h1)", "left (h2)", "up (h3)")
+
+
+def hill_projections(traces: Sequence[Trace], *, title: str = "", fmt: str = "png", end=None) -> bytes:
+    """SM position relative to the CM in the Hill frame: forward-left, forward-up, left-up."""
+    fig = _figure((13.0, 4.8))
+    axes = fig.subplots(1, 3)
+    unit = _unit(traces, "hill_r")
+    many = sum(1 for t in traces if not t.nominal) > 8
+    drawn = 0
+    pairs = ((0, 1), (0, 2), (1, 2))
+    for tr in sorted(traces, key=lambda t: (t.nominal, bool(t.retrograde))):
+        if "hill_r" not in tr.history.channels:
+            continue
+        r = np.asarray(tr.history.channels["hill_r"], dtype=float)[_window(tr.history, end)]
+        for ax, (i, j) in zip(axes, pairs, strict=True):
+            ax.plot(r[:, i], r[:, j], **_style(tr, many))
+            ax.plot(r[-1:, i], r[-1:, j], "o", ms=3, color=_style(tr, many)["color"])
+        drawn += 1
+    for ax, (i, j) in zip(axes, pairs, strict=True):
+        ax.plot([0], [0], marker="*", ms=12, color="goldenrod", ls="none", zorder=4, label="CM")
+        ax.set_xlabel(f"{HILL_AXES[i]} [{unit}]")
+        ax.set_ylabel(f"{HILL_AXES[j]} [{unit}]")
+        ax.set_aspect("equal", adjustable="datalim")
+    if not drawn:
+        _empty(axes[1])
+    else:
+        _legend(axes[0], traces)
+    fig.suptitle(title or "SM trajectory relative to the CM, Hill frame projections (● end)")
+    return _encode(fig, fmt)
+
+
+def retrograde_heatmap(
+    x_name: str,
+    x_levels: Sequence,
+    y_name: str,
+    y_levels: Sequence,
+    cells: dict[tuple[int, int], tuple[int, int]],
+    *,
+    title: str = "",
+    fmt: str = "png",
+) -> bytes:
+    """Retrograde runs per cell of two factors; each cell prints `retrograde/runs`.
+
+    `cells[(i, j)] = (runs, retrograde)` for x level i and y level j.
+    """
+    nx, ny = len(x_levels), len(y_levels)
+    counts = np.zeros((ny, nx))
+    for (i, j), (_, retro) in cells.items():
+        counts[j, i] = retro
+    width = min(18.0, max(7.0, 0.45 * nx + 3.0))
+    height = min(14.0, max(4.5, 0.35 * ny + 2.0))
+    fig = _figure((width, height))
+    ax = fig.add_subplot()
+    vmax = max(1.0, float(counts.max()))
+    image = ax.imshow(counts, origin="lower", cmap="Reds", vmin=0, vmax=vmax, aspect="auto")
+    small = nx * ny > 120
+    for (i, j), (runs, retro) in cells.items():
+        text = f"{retro}" if small else f"{retro}/{runs}"
+        color = "white" if retro > 0.6 * vmax else "black"
+        ax.text(i, j, text, ha="center", va="center", fontsize=7 if small else 10, color=color)
+    ax.set_xticks(range(nx), [_fmt_level(v) for v in x_levels], rotation=60 if nx > 8 else 0)
+    ax.set_yticks(range(ny), [_fmt_level(v) for v in y_levels])
+    ax.set_xlabel(x_name)
+    ax.set_ylabel(y_name)
+    ax.grid(False)
+    fig.colorbar(image, ax=ax, label="retrograde runs [count]")
+    total = sum(r for r, _ in cells.values())
+    retro_total = sum(k for _, k in cells.values())
+    ax.set_title(
+        title or f"Retrograde runs by {y_name} × {x_name} ({retro_total} of {total}; cell: retro/runs)"
+    )
+    return _encode(fig, fmt)
+
+
+def _fmt_level(v) -> str:
+    if isinstance(v, float) and v.is_integer():
+        return str(int(v))
+    return str(v)
+
+
+def closest_approach_histogram(
+    values: Sequence[float], unit: str, *, runs: int, bins: int = 30, title: str = "", fmt: str = "png"
+) -> bytes:
+    """Histogram of closest approach over the retrograde runs (where it occurs)."""
+    fig = _figure()
+    ax = fig.add_subplot()
+    data = np.asarray([v for v in values if v is not None and np.isfinite(v)], dtype=float)
+    if data.size:
+        ax.hist(data, bins=min(bins, max(5, data.size)), color=RETRO, edgecolor="white")
+        ax.axvline(
+            float(np.median(data)),
+            color="black",
+            ls="--",
+            lw=1.2,
+            label=f"median {np.median(data):.4g} {unit}",
+        )
+        ax.legend(loc="best")
+    else:
+        _empty(ax, f"no run came back (0 of {runs} retrograde): no closest approach")
+    ax.set_xlabel(f"closest approach after retrograde [{unit}]")
+    ax.set_ylabel("runs [count]")
+    ax.set_title(title or f"Closest approach ({data.size} of {runs} runs retrograde)")
+    return _encode(fig, fmt)
+
+
+# ----- the names the service exposes -------------------------------------------------------
+
+TRACE_PLOTS = {
+    "separation_distance": separation_distance,
+    "separation_speed": separation_speed,
+    "cos_theta": cos_theta,
+    "particle_x": particle_x,
+    "hill": hill_projections,
+}
+SWEEP_PLOTS = (*TRACE_PLOTS, "retrograde_heatmap", "closest_approach")
+RUN_PLOTS = tuple(TRACE_PLOTS)
+DESCRIPTIONS = {
+    "separation_distance": "separation distance vs time, slosh runs over the nominal baselines",
+    "separation_speed": "separation speed vs time (below zero: retrograde)",
+    "cos_theta": "cos θ over the first 60 s (end= to change)",
+    "particle_x": "particle x along the tank axis vs time (the slosh)",
+    "hill": "SM trajectory relative to the CM, Hill frame forward/left/up projections",
+    "retrograde_heatmap": "retrograde counts for two factors (x=, y=), counts printed in the cells",
+    "closest_approach": "histogram of closest approach over the retrograde runs",
+}
+
+
+def render_traces(
+    name: str, traces: Sequence[Trace], *, fmt: str = "png", title: str = "", end=None
+) -> bytes:
+    """One of TRACE_PLOTS over the given traces."""
+    fn = TRACE_PLOTS[name]
+    kwargs = {"title": title, "fmt": fmt}
+    if end is not None:
+        kwargs["end"] = end
+    return fn(traces, **kwargs)
