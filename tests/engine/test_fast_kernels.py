@@ -112,7 +112,7 @@ def test_step_end_events_from_the_last_stage_equal_the_separate_kernels(mode, wi
         data["gravity"] = {"mu": 3.986e14}
         data["spacecraft"]["position"] = [6.6e6, 1.0e5, -2.0e4]
         data["spacecraft"]["velocity"] = [10.0, 7.7e3, 5.0]
-    model = build_model(Scenario.model_validate(data))
+    model = build_model(Scenario.model_validate(data), default_rtol=1e-8)
     p = model.params
     release = [fast.EV_RELEASE] if mode == k.MODE_WALL else [fast.EV_CONTACT]
     kinds = np.array(
