@@ -12,7 +12,7 @@ from itertools import pairwise
 
 import numpy as np
 
-from slosh.scenario import Scenario
+from slosh.scenario import DEFAULT_RTOL, Scenario
 
 from . import _kernels as k
 
@@ -86,10 +86,11 @@ def _output_times(duration: float, interval: float) -> np.ndarray:
     return times
 
 
-def build_model(scenario: Scenario, default_rtol: float) -> Model:
+def build_model(scenario: Scenario, default_rtol: float = DEFAULT_RTOL["reference"]) -> Model:
     """The arrays of a run; `scenario` may be in either unit system.
 
-    `default_rtol` applies when the scenario's solver names no tolerance."""
+    `default_rtol` applies when the scenario's solver names no tolerance (`simulate`
+    passes the engine's own default)."""
     sc = scenario.to_si()
     craft = sc.spacecraft
     p = np.zeros(k.N_PARAM)
