@@ -1,4 +1,4 @@
-"""The `slosh` command: one run without a server, and (from the service) serve/worker."""
+"""The `slosh` command: one run without a server, serve/worker, and the submit/tally/history client."""
 
 from __future__ import annotations
 
@@ -126,6 +126,36 @@ def build_parser() -> argparse.ArgumentParser:
     worker.add_argument("--db", help="SQLite database file (SLOSH_DB, default slosh.db)")
     worker.add_argument("--workers", type=int, help="worker processes (SLOSH_WORKERS, default: cores)")
     worker.set_defaults(handler=_worker)
+
+    from slosh import client
+
+    submit = commands.add_parser("submit", help="submit a sweep to a running server (client)")
+    what = submit.add_mutually_exclusive_group(required=True)
+    what.add_argument(
+        "file", nargs="?", help="sweep request JSON ({scenario|preset, grid, ...}) or a scenario"
+    )
+    what.add_argument("--preset", help="submit a preset study, e.g. apollo-sm-jettison")
+    submit.add_argument("--name", help="label of the sweep")
+    submit.add_argument("--history", choices=["full", "none"], help="store time histories (full)")
+    submit.add_argument("--wait", action="store_true", help="show progress and return when the sweep ends")
+    submit.add_argument("--quiet", action="store_true", help="no progress bar")
+    client.add_connection(submit)
+    submit.set_defaults(handler=client.guarded(client.cmd_submit))
+
+    tally = commands.add_parser("tally", help="a sweep's retrograde tally (client)")
+    tally.add_argument("sweep", help="sweep id")
+    tally.add_argument("--by", nargs="+", metavar="FACTOR", help="factors (default: all)")
+    tally.add_argument("--json", action="store_true", help="the raw JSON instead of tables")
+    client.add_connection(tally)
+    tally.set_defaults(handler=client.guarded(client.cmd_tally))
+
+    history = commands.add_parser("history", help="a run's time histories as CSV on stdout (client)")
+    history.add_argument("run", help="run id")
+    history.add_argument("--channels", help="comma-separated channel names (default: all)")
+    history.add_argument("--start", type=float, help="window start time")
+    history.add_argument("--end", type=float, help="window end time")
+    client.add_connection(history)
+    history.set_defaults(handler=client.guarded(client.cmd_history))
     return parser
 
 

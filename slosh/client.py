@@ -1,0 +1,217 @@
+"""The `slosh submit | tally | history` client: talks to a running server over HTTP (httpx).
+
+The server URL comes from `--url` or SLOSH_URL (default http://127.0.0.1:8000); the API
+key for submissions from `--api-key` or SLOSH_API_KEY.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+DEFAULT_URL = "http://127.0.0.1:8000"
+TERMINAL = ("succeeded", "failed", "cancelled")
+
+
+class ClientError(Exception):
+    """A problem answer of the server, or no server at all; printed as one line."""
+
+
+def connect(url: str | None, api_key: str | None, timeout: float = 60.0) -> httpx.Client:
+    base = url or os.environ.get("SLOSH_URL") or DEFAULT_URL
+    key = api_key if api_key is not None else os.environ.get("SLOSH_API_KEY")
+    headers = {"Authorization": f"Bearer {key}"} if key else {}
+    return httpx.Client(base_url=base.rstrip("/"), headers=headers, timeout=timeout)
+
+
+def _check(response: httpx.Response) -> httpx.Response:
+    if response.is_success:
+        return response
+    try:
+        body = response.json()
+        detail = body.get("detail") or body
+    except ValueError:
+        detail = response.text
+    raise ClientError(f"HTTP {response.status_code}: {detail}")
+
+
+def _request(client: httpx.Client, method: str, path: str, **kwargs: Any) -> httpx.Response:
+    try:
+        return _check(client.request(method, path, **kwargs))
+    except httpx.HTTPError as error:
+        raise ClientError(f"cannot reach {client.base_url}: {error}") from None
+
+
+def submission(file: str | None, preset: str | None, name: str | None, history: str | None) -> dict:
+    """The POST body: a file holding a sweep request, or a bare scenario; or a preset."""
+    if preset:
+        body: dict[str, Any] = {"preset": preset}
+    else:
+        assert file is not None
+        doc = json.loads(Path(file).read_text() if file != "-" else sys.stdin.read())
+        body = doc if ("scenario" in doc or "preset" in doc) else {"scenario": doc}
+    if name:
+        body["name"] = name
+    if history:
+        body["history"] = history
+    return body
+
+
+def _finished(sweep: dict) -> int:
+    return sum(sweep[k][s] for k in ("runs", "nominal") for s in TERMINAL)
+
+
+def _total(sweep: dict) -> int:
+    return sweep["runs"]["total"] + sweep["nominal"]["total"]
+
+
+def wait(client: httpx.Client, sweep: dict, *, progress: bool = True, poll: float = 0.5) -> dict:
+    """Follow the sweep's event stream (polling if it breaks) with a progress bar, until it ends."""
+    from tqdm import tqdm
+
+    bar = tqdm(
+        total=_total(sweep),
+        unit="run",
+        desc=sweep.get("name") or sweep["id"][:8],
+        disable=not progress,
+        file=sys.stderr,
+        dynamic_ncols=True,
+    )
+
+    def show(s: dict) -> None:
+        bar.n = _finished(s)
+        bar.set_postfix_str(f"{s['status']}, failed {s['runs']['failed'] + s['nominal']['failed']}")
+        bar.refresh()
+
+    show(sweep)
+    last_id: str | None = None
+    try:
+        while sweep["status"] not in TERMINAL:
+            try:
+                headers = {"Last-Event-ID": last_id} if last_id else {}
+                with client.stream(
+                    "GET",
+                    f"/v1/sweeps/{sweep['id']}/events",
+                    headers=headers,
+                    timeout=httpx.Timeout(60, read=60),
+                ) as stream:
+                    if not stream.is_success:
+                        stream.read()
+                        _check(stream)
+                    for line in stream.iter_lines():
+                        if line.startswith("id:"):
+                            last_id = line[3:].strip()
+                        elif line.startswith("data:"):
+                            data = json.loads(line[5:])
+                            if data:
+                                sweep = data
+                                show(sweep)
+                    if sweep["status"] in TERMINAL:
+                        break
+            except httpx.HTTPError:
+                time.sleep(poll)
+            sweep = _request(client, "GET", f"/v1/sweeps/{sweep['id']}").json()
+            show(sweep)
+    finally:
+        bar.close()
+    return sweep
+
+
+def submit(client: httpx.Client, body: dict, *, wait_for_end: bool, progress: bool = True) -> dict:
+    sweep = _request(client, "POST", "/v1/sweeps", json=body).json()
+    print(f"submitted sweep {sweep['id']} ({_total(sweep)} runs)", file=sys.stderr)
+    if wait_for_end:
+        sweep = wait(client, sweep, progress=progress)
+    return sweep
+
+
+def tally(client: httpx.Client, sweep_id: str, by: list[str] | None) -> dict:
+    return _request(client, "GET", f"/v1/sweeps/{sweep_id}/tally", params={"by": by or []}).json()
+
+
+def format_tally(t: dict) -> str:
+    """A plain-text table: totals, marginals and the cross table (retrograde/runs)."""
+    lines = [f"retrograde: {t['retrograde']} of {t['runs']} succeeded runs", ""]
+    for name, rows in t["by"].items():
+        width = max([len(name)] + [len(str(r["level"])) for r in rows])
+        lines.append(f"{name:<{width}}  {'runs':>6}  {'retrograde':>10}")
+        lines += [f"{r['level']!s:<{width}}  {r['runs']:>6}  {r['retrograde']:>10}" for r in rows]
+        lines.append("")
+    cross = t.get("cross")
+    if cross:
+        a, b = cross["factors"]
+        rows_a = list(dict.fromkeys(json.dumps(c["levels"][0]) for c in cross["cells"]))
+        cols_b = list(dict.fromkeys(json.dumps(c["levels"][1]) for c in cross["cells"]))
+        cells = {(json.dumps(c["levels"][0]), json.dumps(c["levels"][1])): c for c in cross["cells"]}
+        lines.append(f"{a} \\ {b} (retrograde/runs)")
+        lines.append("".ljust(14) + "".join(json.loads(c).__str__().rjust(10) for c in cols_b))
+        for ra in rows_a:
+            row = str(json.loads(ra)).ljust(14)
+            row += "".join(
+                f"{cells[(ra, cb)]['retrograde']}/{cells[(ra, cb)]['runs']}".rjust(10) for cb in cols_b
+            )
+            lines.append(row)
+        lines.append("")
+    for name, s in (t.get("stats") or {}).items():
+        lines.append(
+            f"{name}: min {s['min']} median {s['median']} max {s['max']} {s['unit'] or ''} ({s['runs']} runs)"
+        )
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def history_csv(client: httpx.Client, run_id: str, channels: str | None, start, end) -> str:
+    params = {k: v for k, v in (("channels", channels), ("start", start), ("end", end)) if v is not None}
+    return _request(
+        client, "GET", f"/v1/runs/{run_id}/history", params=params, headers={"Accept": "text/csv"}
+    ).text
+
+
+# ----- the subcommands (registered in slosh/cli.py) ----------------------------------------
+
+
+def add_connection(parser) -> None:
+    parser.add_argument("--url", help=f"server URL (SLOSH_URL, default {DEFAULT_URL})")
+    parser.add_argument("--api-key", help="Bearer key for submissions (SLOSH_API_KEY)")
+
+
+def cmd_submit(args) -> int:
+    body = submission(args.file, args.preset, args.name, args.history)
+    with connect(args.url, args.api_key) as client:
+        sweep = submit(client, body, wait_for_end=args.wait, progress=not args.quiet)
+    print(json.dumps(sweep, indent=2))
+    if args.wait and sweep["status"] != "succeeded":
+        return 1
+    return 0
+
+
+def cmd_tally(args) -> int:
+    with connect(args.url, args.api_key) as client:
+        t = tally(client, args.sweep, args.by)
+    print(json.dumps(t, indent=2) if args.json else format_tally(t), end="" if not args.json else "\n")
+    return 0
+
+
+def cmd_history(args) -> int:
+    with connect(args.url, args.api_key) as client:
+        text = history_csv(client, args.run, args.channels, args.start, args.end)
+    sys.stdout.write(text)
+    return 0
+
+
+def guarded(handler):
+    """Print a ClientError as one line on stderr, exit status 1."""
+
+    def run(args) -> int:
+        try:
+            return handler(args)
+        except ClientError as error:
+            print(f"slosh: {error}", file=sys.stderr)
+            return 1
+
+    return run
