@@ -1,0 +1,193 @@
+"""Plot endpoints, the SSE progress stream and the dashboard assets, against a real `slosh serve`."""
+
+from __future__ import annotations
+
+import json
+import re
+import struct
+import xml.etree.ElementTree as ET
+
+import httpx
+import pytest
+
+from tests.app.conftest import API_KEY
+from tests.app.test_api_contract import assert_problem
+from tests.service_helpers import short_scenario, small_grid, wait_for
+
+SWEEP_PLOTS = [
+    "separation_distance",
+    "separation_speed",
+    "cos_theta",
+    "particle_x",
+    "hill",
+    "retrograde_heatmap",
+    "closest_approach",
+]
+RUN_PLOTS = ["separation_distance", "separation_speed", "cos_theta", "particle_x", "hill"]
+
+
+def png_size(data: bytes) -> tuple[int, int]:
+    """Width and height from the IHDR chunk; fails unless this is a PNG."""
+    assert data[:8] == b"\x89PNG\r\n\x1a\n", data[:16]
+    length, kind = struct.unpack(">I4s", data[8:16])
+    assert kind == b"IHDR" and length == 13
+    return struct.unpack(">II", data[16:24])
+
+
+def svg_root(data: bytes) -> ET.Element:
+    root = ET.fromstring(data)
+    assert root.tag == "{http://www.w3.org/2000/svg}svg", root.tag
+    return root
+
+
+@pytest.fixture(scope="module")
+def sweep(service):
+    with service.client(Authorization=f"Bearer {API_KEY}") as c:
+        body = {"name": "plots", "scenario": short_scenario(), "grid": small_grid(), "include_nominal": True}
+        r = c.post("/v1/sweeps", json=body)
+        assert r.status_code == 202, r.text
+        return wait_for(c, r.json()["id"])
+
+
+@pytest.fixture(scope="module")
+def run_id(service, sweep):
+    with service.client() as c:
+        return c.get(f"/v1/sweeps/{sweep['id']}/runs", params={"page_size": 1}).json()["runs"][0]["id"]
+
+
+@pytest.mark.parametrize("name", SWEEP_PLOTS)
+def test_sweep_plots_are_pngs_of_the_stated_size(anon, sweep, name):
+    assert sweep["status"] == "succeeded"
+    r = anon.get(f"/v1/sweeps/{sweep['id']}/plots/{name}")
+    assert r.status_code == 200, r.text
+    assert r.headers["content-type"] == "image/png"
+    width, height = png_size(r.content)
+    if name == "hill":
+        assert (width, height) == (1300, 480)
+    elif name == "retrograde_heatmap":
+        assert 600 <= width <= 1800 and 400 <= height <= 1400
+    else:
+        assert (width, height) == (900, 500)
+    assert len(r.content) > 5000  # drawn, not blank
+
+
+@pytest.mark.parametrize("name", ["separation_speed", "hill", "retrograde_heatmap"])
+def test_svg_by_format_or_accept(anon, sweep, name):
+    r = anon.get(f"/v1/sweeps/{sweep['id']}/plots/{name}", params={"format": "svg"})
+    assert r.status_code == 200 and r.headers["content-type"] == "image/svg+xml"
+    root = svg_root(r.content)
+    assert root.get("width", "").endswith("pt")
+    r = anon.get(f"/v1/sweeps/{sweep['id']}/plots/{name}", headers={"Accept": "image/svg+xml"})
+    assert r.headers["content-type"] == "image/svg+xml"
+    svg_root(r.content)
+
+
+def test_axes_carry_units(anon, sweep):
+    """SVG text is kept as text: the axis labels name their units."""
+    text = anon.get(f"/v1/sweeps/{sweep['id']}/plots/separation_distance", params={"format": "svg"}).text
+    assert "time t [s]" in text and "separation distance [ft]" in text
+    text = anon.get(f"/v1/sweeps/{sweep['id']}/plots/hill", params={"format": "svg"}).text
+    assert "forward (h1) [ft]" in text and "left (h2) [ft]" in text and "up (h3) [ft]" in text
+    text = anon.get(
+        f"/v1/sweeps/{sweep['id']}/plots/retrograde_heatmap",
+        params={"format": "svg", "x": "C_f", "y": "fill"},
+    ).text
+    assert text.count("0/1") == 4  # counts printed in the cells: retrograde/runs
+
+
+def test_selection_by_factor_level_and_retrograde(anon, sweep):
+    url = f"/v1/sweeps/{sweep['id']}/plots/separation_speed"
+    for params in ({"fill": "2"}, {"C_f": "300", "fill": "1"}, {"retrograde": "false", "max_runs": "1"}):
+        r = anon.get(url, params=params)
+        assert r.status_code == 200, (params, r.text)
+        png_size(r.content)
+    svg = anon.get(url, params={"fill": "2", "format": "svg"}).text
+    assert "fill=2" in svg and "other slosh runs (2)" in svg and "nominal, no slosh (1)" in svg
+    svg = anon.get(url, params={"retrograde": "true", "format": "svg", "nominal": "false"}).text
+    assert "no runs match this selection" in svg  # these short runs never come back
+
+
+def test_bad_plot_name_factor_and_level_are_422(anon, sweep):
+    r = anon.get(f"/v1/sweeps/{sweep['id']}/plots/nope")
+    body = assert_problem(r, 422)
+    for name in SWEEP_PLOTS:
+        assert name in body["detail"]
+    assert body["errors"][0]["loc"] == ["path", "name"]
+    body = assert_problem(anon.get(f"/v1/sweeps/{sweep['id']}/plots/hill", params={"fil": "1"}), 422)
+    assert body["errors"][0]["loc"] == ["query", "fil"] and "fill" in body["detail"]
+    body = assert_problem(anon.get(f"/v1/sweeps/{sweep['id']}/plots/hill", params={"fill": "7"}), 422)
+    assert body["errors"][0]["loc"] == ["query", "fill"]
+    r = anon.get(f"/v1/sweeps/{sweep['id']}/plots/retrograde_heatmap", params={"x": "C_f", "y": "nope"})
+    assert assert_problem(r, 422)["errors"][0]["loc"] == ["query", "y"]
+    r = anon.get(f"/v1/sweeps/{sweep['id']}/plots/hill", params={"format": "gif"})
+    assert assert_problem(r, 422)["errors"][0]["loc"] == ["query", "format"]
+    body = assert_problem(anon.get("/v1/runs/x/plots/nope"), 422)
+    assert all(name in body["detail"] for name in RUN_PLOTS)
+
+
+def test_unknown_is_404_and_unfinished_is_409(anon, idle_client):
+    assert_problem(anon.get("/v1/sweeps/nope/plots/hill"), 404)
+    assert_problem(anon.get("/v1/runs/nope/plots/hill"), 404)
+    r = idle_client.post("/v1/sweeps", json={"scenario": short_scenario(), "grid": small_grid()})
+    assert r.status_code == 202
+    queued = r.json()["id"]
+    body = assert_problem(idle_client.get(f"/v1/sweeps/{queued}/plots/separation_speed"), 409)
+    assert "queued" in body["detail"]
+    run = idle_client.get(f"/v1/sweeps/{queued}/runs").json()["runs"][0]["id"]
+    assert_problem(idle_client.get(f"/v1/runs/{run}/plots/hill"), 409)
+
+
+@pytest.mark.parametrize("name", RUN_PLOTS)
+def test_run_plots(anon, run_id, name):
+    r = anon.get(f"/v1/runs/{run_id}/plots/{name}")
+    assert r.status_code == 200, r.text
+    width, height = png_size(r.content)
+    assert (width, height) == ((1300, 480) if name == "hill" else (900, 500))
+    r = anon.get(f"/v1/runs/{run_id}/plots/{name}", params={"format": "svg"})
+    svg_root(r.content)
+    assert "nominal" in r.text  # the run's own baseline is overlaid
+
+
+def _events(client: httpx.Client, sweep_id: str, **headers: str) -> list[dict]:
+    out, event = [], {}
+    with client.stream("GET", f"/v1/sweeps/{sweep_id}/events", headers=headers, timeout=60) as stream:
+        assert stream.status_code == 200
+        assert stream.headers["content-type"].startswith("text/event-stream")
+        for line in stream.iter_lines():
+            if not line:
+                if "event" in event:
+                    out.append(event)
+                event = {}
+            elif ":" in line and not line.startswith(":"):
+                key, _, value = line.partition(":")
+                event[key] = value.strip()
+    return out
+
+
+def test_events_stream_follows_a_sweep_to_its_end(service, client):
+    r = client.post("/v1/sweeps", json={"scenario": short_scenario(), "grid": small_grid(cf=[100, 200, 300])})
+    sweep_id = r.json()["id"]
+    with service.client() as anon:  # no key: the stream is a read
+        events = _events(anon, sweep_id)
+    assert events[-1]["event"] == "end"
+    ids = [int(e["id"]) for e in events]
+    assert ids == sorted(ids) and ids[-1] == 6 + 2  # 6 runs + 2 nominal
+    last = json.loads(events[-1]["data"])
+    assert last["status"] == "succeeded" and last["runs"]["succeeded"] == 6
+    # resuming from the last id of a finished sweep gives its end at once
+    with service.client() as anon:
+        again = _events(anon, sweep_id, **{"Last-Event-ID": events[-1]["id"]})
+    assert [e["event"] for e in again] == ["end"]
+    assert_problem(client.get("/v1/sweeps/nope/events"), 404)
+
+
+def test_dashboard_and_its_assets_are_served_without_a_cdn(anon):
+    r = anon.get("/")
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
+    assets = re.findall(r'(?:src|href)="([^"]+)"', r.text)
+    assert "/static/dashboard.js" in assets and "/static/dashboard.css" in assets
+    for path in assets:
+        assert path.startswith("/static/"), path  # nothing from another origin
+        a = anon.get(path)
+        assert a.status_code == 200 and a.content
+        assert "https://" not in a.text and "http://" not in a.text
