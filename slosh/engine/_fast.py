@@ -141,20 +141,23 @@ def _events_into(kinds, y, p, u, mode, stop_radius, g):
 
 @numba.njit(cache=True, error_model="numpy")
 def _dense_eval(t, t_old, h, y_old, F, out):
-    """Dop853DenseOutput._call_impl at one time, into `out`."""
+    """Dop853DenseOutput._call_impl at one time, into `out`.
+
+    Horner's scheme in x and 1 - x over F[6] .. F[0], as scipy forms it row by row,
+    here kept in a register per component.
+    """
     x = (t - t_old) / h
+    x1 = 1 - x
     for i in range(N):
-        out[i] = 0.0
-    for j in range(INTERPOLATOR_POWER):
-        f = F[INTERPOLATOR_POWER - 1 - j]
-        if j % 2 == 0:
-            for i in range(N):
-                out[i] = (out[i] + f[i]) * x
-        else:
-            for i in range(N):
-                out[i] = (out[i] + f[i]) * (1 - x)
-    for i in range(N):
-        out[i] += y_old[i]
+        v = 0.0
+        v = (v + F[6, i]) * x
+        v = (v + F[5, i]) * x1
+        v = (v + F[4, i]) * x
+        v = (v + F[3, i]) * x1
+        v = (v + F[2, i]) * x
+        v = (v + F[1, i]) * x1
+        v = (v + F[0, i]) * x
+        out[i] = v + y_old[i]
 
 
 @numba.njit(cache=True, error_model="numpy")

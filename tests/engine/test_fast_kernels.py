@@ -135,3 +135,23 @@ def test_step_end_events_from_the_last_stage_equal_the_separate_kernels(mode, wi
             assert (c_val, excess, cdd) == (c_sep, excess_sep, cdd_sep)
         n_checked += 1
     assert n_checked == 2000
+
+
+def test_dense_evaluation_equals_scipys_row_by_row_horner_scheme():
+    """Dop853DenseOutput._call_impl for one t, the rows of F taken from the last."""
+    rng = np.random.default_rng(17)
+    for _ in range(500):
+        F = rng.normal(0.0, 1.0, (fast.INTERPOLATOR_POWER, N)) * 10.0 ** rng.uniform(-8, 4, (1, N))
+        y_old = rng.normal(0.0, 1.0, N) * 10.0 ** rng.uniform(-6, 6, N)
+        t_old = rng.uniform(-10.0, 10.0)
+        h = 10.0 ** rng.uniform(-6, 1)
+        t = t_old + h * rng.choice([0.0, 1.0, rng.uniform(0.0, 1.0)])
+        x = (t - t_old) / h
+        expected = np.zeros(N)
+        for j, f in enumerate(reversed(F)):
+            expected += f
+            expected *= x if j % 2 == 0 else 1 - x
+        expected += y_old
+        got = np.empty(N)
+        fast._dense_eval(t, t_old, h, y_old, F, got)
+        assert np.array_equal(got, expected)
