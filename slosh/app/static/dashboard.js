@@ -158,8 +158,9 @@ async function drawTally(sweep) {
         const c = cell.get(`[${x},${y}]`) || { runs: 0, retrograde: 0 };
         return el("td", { class: c.retrograde ? "retro" : "" }, `${c.retrograde}/${c.runs}`);
       }))))));
-    $("#heatmap").hidden = false;
-    $("#heatmap").src = plotUrl(`/v1/sweeps/${sweep.id}/plots/retrograde_heatmap`, { x: fb, y: fa, _: sweep.finished_at || "" });
+    const done = TERMINAL.includes(sweep.status);
+    $("#heatmap").hidden = !done;  // the plot endpoints answer 409 until the sweep has finished
+    if (done) $("#heatmap").src = plotUrl(`/v1/sweeps/${sweep.id}/plots/retrograde_heatmap`, { x: fb, y: fa });
   } else {
     $("#heatmap").hidden = true;
   }

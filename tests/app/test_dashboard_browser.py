@@ -1,0 +1,89 @@
+"""The dashboard in a real headless Chromium (Debian's `chromium`, driven by Playwright).
+
+It loads `/` of a running `slosh serve` (API key configured), enters the key, submits a
+small pasted sweep, watches its progress bar reach the end and reads the tally. Skipped,
+with the reason, when Playwright or the browser is not there or the browser cannot start.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import pytest
+
+from tests.app.conftest import API_KEY
+from tests.service_helpers import short_scenario, small_grid
+
+LAUNCH_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-dev-shm-usage",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+
+
+@pytest.fixture(scope="module")
+def browser():
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError as error:
+        pytest.skip(f"the Python playwright package is not installed ({error}); pip install -e '.[test]'")
+    executable = shutil.which("chromium")
+    if executable is None:
+        pytest.skip("no `chromium` on PATH (Debian: apt-get install chromium); the browser test cannot run")
+    with sync_playwright() as p:
+        try:
+            b = p.chromium.launch(executable_path=executable, args=LAUNCH_ARGS, timeout=60_000)
+        except Exception as error:
+            pytest.skip(f"chromium at {executable} could not be launched: {error}")
+        yield b
+        b.close()
+
+
+def test_dashboard_submits_a_sweep_and_shows_its_tally(service, browser):
+    page = browser.new_page(viewport={"width": 1400, "height": 1000})
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(service.url + "/")
+    page.wait_for_selector("#preset option", state="attached")
+    # without the key a submission is refused, and the page says so
+    page.check("input[name=source][value=pasted]")
+    page.fill("#sweep-name", "browser")
+    page.fill("#scenario", json.dumps(short_scenario()))
+    page.fill("#grid", json.dumps(small_grid()))
+    page.click("#submit")
+    page.wait_for_selector("#submit-state.error")
+    assert "401" in page.inner_text("#submit-state")
+    # with the key (kept in localStorage) it goes through
+    page.fill("#api-key", API_KEY)
+    page.click("#key-form button")
+    assert page.evaluate("localStorage.getItem('slosh.apiKey')") == API_KEY
+    page.click("#submit")
+    page.wait_for_function("document.querySelector('#submit-state').textContent.startsWith('submitted')")
+    sweep_id = page.inner_text("#submit-state").split()[-1]
+    row = f'#sweeps tr[data-id="{sweep_id}"]'
+    page.wait_for_selector(row)
+    # the progress bar (fed by the event stream) reaches the end
+    page.wait_for_function(
+        f"document.querySelector('{row} td.status')?.textContent === 'succeeded'", timeout=60_000
+    )
+    assert page.get_attribute(f"{row} [role=progressbar]", "aria-valuenow") == "100"
+    assert "6/6" in page.inner_text(f"{row} td.progress")
+    # the tally shows for the finished sweep
+    page.wait_for_selector("#tally-total", timeout=30_000)
+    assert page.inner_text("#tally-total") == "Retrograde: 0 of 4 runs"
+    assert page.locator("table.cross td").all_inner_texts() == ["0/1"] * 4
+    page.wait_for_function("document.querySelector('#heatmap').naturalWidth > 0", timeout=30_000)
+    page.wait_for_function("document.querySelector('#sweep-plot').naturalWidth > 0", timeout=30_000)
+    # drill down to one run and its plot
+    page.click("#runs tbody tr >> nth=0")
+    page.wait_for_selector("#run-detail:not([hidden])")
+    page.wait_for_function("document.querySelector('#run-plot').naturalWidth > 0", timeout=30_000)
+    assert "closest_approach" in page.inner_text("#run-summary")
+    assert errors == []
+    page.close()
