@@ -78,6 +78,10 @@ TERMINAL_NAMES = {EV_CONTACT: CONTACT, EV_RELEASE: RELEASE, EV_STOP: STOP}
 OK, FAILED = 0, -1
 
 N = k.N_STATE
+# The stepping buffers are NP = 32 wide: the unrolled combinations then run in whole
+# SIMD vectors with no scalar remainder. Column 31 stays 0 throughout (f never writes
+# it, combinations of zeros are zeros, its atol is 1) and no norm or result reads it.
+NP = 32
 
 
 @intrinsic
@@ -104,11 +108,11 @@ def _raw(a):
 
 @numba.njit(cache=True, error_model="numpy")
 def _norm(x):
-    """scipy's RMS norm: np.linalg.norm(x) / sqrt(n)."""
+    """scipy's RMS norm over the N state components: np.linalg.norm(x) / sqrt(n)."""
     s = 0.0
-    for i in range(x.size):
+    for i in range(N):
         s += x[i] * x[i]
-    return math.sqrt(s) / math.sqrt(x.size)
+    return math.sqrt(s) / math.sqrt(N)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -254,7 +258,7 @@ def _combine(K, table, row, n_terms, out):
 @numba.njit(cache=True, error_model="numpy")
 def _stage_state_1(K, h, y, ytmp):
     """ytmp = y + (K[:1]^T A[1, :1]) h."""
-    for i in range(N):
+    for i in range(NP):
         a = 0.0
         a += K[0, i] * 0.05260015195876773
         ytmp[i] = y[i] + a * h
@@ -263,7 +267,7 @@ def _stage_state_1(K, h, y, ytmp):
 @numba.njit(cache=True, error_model="numpy")
 def _stage_state_2(K, h, y, ytmp):
     """ytmp = y + (K[:2]^T A[2, :2]) h."""
-    for i in range(N):
+    for i in range(NP):
         a = 0.0
         a += K[0, i] * 0.0197250569845379
         a += K[1, i] * 0.0591751709536137
@@ -273,7 +277,7 @@ def _stage_state_2(K, h, y, ytmp):
 @numba.njit(cache=True, error_model="numpy")
 def _stage_state_3(K, h, y, ytmp):
     """ytmp = y + (K[:3]^T A[3, :3]) h."""
-    for i in range(N):
+    for i in range(NP):
         a = 0.0
         a += K[0, i] * 0.02958758547680685
         a += K[2, i] * 0.08876275643042054
@@ -283,7 +287,7 @@ def _stage_state_3(K, h, y, ytmp):
 @numba.njit(cache=True, error_model="numpy")
 def _stage_state_4(K, h, y, ytmp):
     """ytmp = y + (K[:4]^T A[4, :4]) h."""
-    for i in range(N):
+    for i in range(NP):
         a = 0.0
         a += K[0, i] * 0.2413651341592667
         a += K[2, i] * -0.8845494793282861
@@ -294,7 +298,7 @@ def _stage_state_4(K, h, y, ytmp):
 @numba.njit(cache=True, error_model="numpy")
 def _stage_state_5(K, h, y, ytmp):
     """ytmp = y + (K[:5]^T A[5, :5]) h."""
-    for i in range(N):
+    for i in range(NP):
         a = 0.0
         a += K[0, i] * 0.037037037037037035
         a += K[3, i] * 0.17082860872947386
@@ -305,7 +309,7 @@ def _stage_state_5(K, h, y, ytmp):
 @numba.njit(cache=True, error_model="numpy")
 def _stage_state_6(K, h, y, ytmp):
     """ytmp = y + (K[:6]^T A[6, :6]) h."""
-    for i in range(N):
+    for i in range(NP):
         a = 0.0
         a += K[0, i] * 0.037109375
         a += K[3, i] * 0.17025221101954405
@@ -317,7 +321,7 @@ def _stage_state_6(K, h, y, ytmp):
 @numba.njit(cache=True, error_model="numpy")
 def _stage_state_7(K, h, y, ytmp):
     """ytmp = y + (K[:7]^T A[7, :7]) h."""
-    for i in range(N):
+    for i in range(NP):
         a = 0.0
         a += K[0, i] * 0.03709200011850479
         a += K[3, i] * 0.17038392571223998
@@ -330,7 +334,7 @@ def _stage_state_7(K, h, y, ytmp):
 @numba.njit(cache=True, error_model="numpy")
 def _stage_state_8(K, h, y, ytmp):
     """ytmp = y + (K[:8]^T A[8, :8]) h."""
-    for i in range(N):
+    for i in range(NP):
         a = 0.0
         a += K[0, i] * 0.6241109587160757
         a += K[3, i] * -3.3608926294469414
@@ -344,7 +348,7 @@ def _stage_state_8(K, h, y, ytmp):
 @numba.njit(cache=True, error_model="numpy")
 def _stage_state_9(K, h, y, ytmp):
     """ytmp = y + (K[:9]^T A[9, :9]) h."""
-    for i in range(N):
+    for i in range(NP):
         a = 0.0
         a += K[0, i] * 0.47766253643826434
         a += K[3, i] * -2.4881146199716677
@@ -359,7 +363,7 @@ def _stage_state_9(K, h, y, ytmp):
 @numba.njit(cache=True, error_model="numpy")
 def _stage_state_10(K, h, y, ytmp):
     """ytmp = y + (K[:10]^T A[10, :10]) h."""
-    for i in range(N):
+    for i in range(NP):
         a = 0.0
         a += K[0, i] * -0.9371424300859873
         a += K[3, i] * 5.186372428844064
@@ -375,7 +379,7 @@ def _stage_state_10(K, h, y, ytmp):
 @numba.njit(cache=True, error_model="numpy")
 def _stage_state_11(K, h, y, ytmp):
     """ytmp = y + (K[:11]^T A[11, :11]) h."""
-    for i in range(N):
+    for i in range(NP):
         a = 0.0
         a += K[0, i] * 2.273310147516538
         a += K[3, i] * -10.53449546673725
@@ -392,7 +396,7 @@ def _stage_state_11(K, h, y, ytmp):
 @numba.njit(cache=True, error_model="numpy")
 def _stage_state_12(K, h, y, ytmp):
     """ytmp = y + (K[:12]^T A[12, :12]) h."""
-    for i in range(N):
+    for i in range(NP):
         a = 0.0
         a += K[0, i] * 0.054293734116568765
         a += K[5, i] * 4.450312892752409
@@ -408,7 +412,7 @@ def _stage_state_12(K, h, y, ytmp):
 @numba.njit(cache=True, error_model="numpy")
 def _stage_state_13(K, h, y, ytmp):
     """ytmp = y + (K[:13]^T A[13, :13]) h."""
-    for i in range(N):
+    for i in range(NP):
         a = 0.0
         a += K[0, i] * 0.056167502283047954
         a += K[6, i] * 0.25350021021662483
@@ -424,7 +428,7 @@ def _stage_state_13(K, h, y, ytmp):
 @numba.njit(cache=True, error_model="numpy")
 def _stage_state_14(K, h, y, ytmp):
     """ytmp = y + (K[:14]^T A[14, :14]) h."""
-    for i in range(N):
+    for i in range(NP):
         a = 0.0
         a += K[0, i] * 0.03183464816350214
         a += K[5, i] * 0.028300909672366776
@@ -440,7 +444,7 @@ def _stage_state_14(K, h, y, ytmp):
 @numba.njit(cache=True, error_model="numpy")
 def _stage_state_15(K, h, y, ytmp):
     """ytmp = y + (K[:15]^T A[15, :15]) h."""
-    for i in range(N):
+    for i in range(NP):
         a = 0.0
         a += K[0, i] * -0.42889630158379194
         a += K[5, i] * -4.697621415361164
@@ -494,7 +498,7 @@ def _dense_stages(K, h, y_old, ytmp, p, u, mode):
 @numba.njit(cache=True, error_model="numpy")
 def _rk_solution(K, h, y, y_new):
     """y_new = y + h K[:12]^T B."""
-    for i in range(N):
+    for i in range(NP):
         b = 0.0
         b += K[0, i] * 0.054293734116568765
         b += K[5, i] * 4.450312892752409
@@ -511,9 +515,9 @@ def _rk_solution(K, h, y, y_new):
 def _rk_error_sums(K, y, y_new, atol, rtol, e5, e3):
     """sum (err5 / scale)^2 and sum (err3 / scale)^2 of _estimate_error_norm, i ascending.
 
-    The scaled errors first, into e5 and e3 (a loop the compiler vectorizes), then the
-    two sums in index order."""
-    for i in range(N):
+    The scaled errors first, all NP columns into e5 and e3 (a loop the compiler
+    vectorizes), then the two sums over the N state components in index order."""
+    for i in range(NP):
         sc = atol[i] + max(abs(y[i]), abs(y_new[i])) * rtol
         a5 = 0.0
         a5 += K[0, i] * 0.01312004499419488
@@ -546,7 +550,7 @@ def _rk_error_sums(K, y, y_new, atol, rtol, e5, e3):
 @numba.njit(cache=True, error_model="numpy")
 def _dense_rows(K, h, F):
     """F[3 + r] = h K^T D[r], r = 0 .. 3."""
-    for i in range(N):
+    for i in range(NP):
         d0 = 0.0
         d0 += K[0, i] * -8.428938276109013
         d0 += K[5, i] * 0.5667149535193777
@@ -669,7 +673,7 @@ def _integrate(
 ):
     """One segment, as solve_ivp(method="DOP853", t_eval=..., events=...) integrates it.
 
-    K (16 x N), F (7 x N) and work (12 x N) are scratch arrays the caller owns (and so
+    K (16 x NP), F (7 x NP) and work (12 x NP), zeroed, are scratch arrays the caller owns (and so
     keeps alive); the loop works on reference-count-free views of them and of p, u.
     """
     n_ev = kinds.size
@@ -761,7 +765,7 @@ def _integrate(
                     FAILED,
                     -1,
                     t,
-                    y.copy(),
+                    y[:N].copy(),
                     out_t[:n_out],
                     out_y[:n_out],
                     root_ev[:n_root],
@@ -988,6 +992,13 @@ def _event_table(model: Model, mode: int, release_enabled: bool):
     return table
 
 
+def _padded_atol(atol: np.ndarray) -> np.ndarray:
+    """atol, NP wide: the padding column gets 1 (its scaled errors are then 0 / 1)."""
+    out = np.ones(NP)
+    out[:N] = atol
+    return out
+
+
 def integrate_segment(
     model: Model,
     mode: int,
@@ -1029,7 +1040,7 @@ def integrate_segment(
         np.asarray(y0, dtype=np.float64),
         float(t1),
         float(model.rtol),
-        model.atol,
+        _padded_atol(model.atol),
         float(getattr(model, "max_step", None) or np.inf),
         t_eval,
         kinds,
@@ -1037,9 +1048,9 @@ def integrate_segment(
         terminal,
         float(stop_radius),
         bool(mode == k.MODE_WALL),
-        np.empty((N_STAGES_EXTENDED, N)),
-        np.empty((INTERPOLATOR_POWER, N)),
-        np.empty((12, N)),
+        np.zeros((N_STAGES_EXTENDED, NP)),
+        np.zeros((INTERPOLATOR_POWER, NP)),
+        np.zeros((12, NP)),
     )
     if status != OK:
         raise RuntimeError(

@@ -38,26 +38,32 @@ def _generic_stage(K, s, h, y):
 def test_unrolled_combinations_equal_the_generic_sums():
     rng = np.random.default_rng(11)
     for trial in range(300):
-        K = rng.normal(0.0, 1.0, (fast.N_STAGES_EXTENDED, N)) * 10.0 ** rng.uniform(-8, 8, (1, N))
-        y = rng.normal(0.0, 1.0, N) * 10.0 ** rng.uniform(-6, 6, N)
-        y_new = y + rng.normal(0.0, 1e-3, N) * np.abs(y)
+        # NP wide as the stepper's buffers, the padding column zero
+        K = np.zeros((fast.N_STAGES_EXTENDED, fast.NP))
+        K[:, :N] = rng.normal(0.0, 1.0, (fast.N_STAGES_EXTENDED, N)) * 10.0 ** rng.uniform(-8, 8, (1, N))
+        y = np.zeros(fast.NP)
+        y[:N] = rng.normal(0.0, 1.0, N) * 10.0 ** rng.uniform(-6, 6, N)
+        y_new = y + rng.normal(0.0, 1e-3, fast.NP) * np.abs(y)
         h = 10.0 ** rng.uniform(-6, 1)
-        ytmp = np.empty(N)
+        ytmp = np.empty(fast.NP)
         for s in range(1, fast.N_STAGES_EXTENDED):
             getattr(fast, f"_stage_state_{s}")(K, h, y, ytmp)
             expected = np.empty(N)
             fast._combine(K, fast.A, s, s, expected)
             for i in range(N):
                 expected[i] = y[i] + expected[i] * h
-            assert np.array_equal(ytmp, expected), (trial, s)
-        got = np.empty(N)
+            assert np.array_equal(ytmp[:N], expected), (trial, s)
+            assert ytmp[N] == 0.0
+        got = np.empty(fast.NP)
         fast._rk_solution(K, h, y, got)
+        assert got[N] == 0.0
+        got = got[:N]
         acc = np.empty(N)
         fast._combine(K, fast.B_ROW, 0, fast.N_STAGES, acc)
         assert np.array_equal(got, np.array([y[i] + h * acc[i] for i in range(N)]))
-        atol = 10.0 ** rng.uniform(-12, -6, N)
+        atol = fast._padded_atol(10.0 ** rng.uniform(-12, -6, N))
         rtol = 10.0 ** rng.uniform(-10, -6)
-        s5, s3 = fast._rk_error_sums(K, y, y_new, atol, rtol, np.empty(N), np.empty(N))
+        s5, s3 = fast._rk_error_sums(K, y, y_new, atol, rtol, np.empty(fast.NP), np.empty(fast.NP))
         err5 = np.empty(N)
         err3 = np.empty(N)
         fast._combine(K, fast.E5_ROW, 0, fast.N_STAGES + 1, err5)
@@ -71,11 +77,12 @@ def test_unrolled_combinations_equal_the_generic_sums():
             e5_sum += e5 * e5
             e3_sum += e3 * e3
         assert (s5, s3) == (e5_sum, e3_sum)
-        F = np.empty((fast.INTERPOLATOR_POWER, N))
+        F = np.zeros((fast.INTERPOLATOR_POWER, fast.NP))
         fast._dense_rows(K, h, F)
         for r in range(fast.INTERPOLATOR_POWER - 3):
             fast._combine(K, fast.D, r, fast.N_STAGES_EXTENDED, acc)
-            assert np.array_equal(F[3 + r], h * acc), (trial, r)
+            assert np.array_equal(F[3 + r, :N], h * acc), (trial, r)
+            assert F[3 + r, N] == 0.0
 
 
 @numba.njit(cache=False)
