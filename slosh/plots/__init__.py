@@ -2,7 +2,7 @@
 
 Every function takes plain data (decoded histories, summaries, tally cells) and returns
 the encoded figure (`fmt` "png" or "svg"). The service's plot router selects the data;
-`render(name, ...)` dispatches by plot name.
+`render_traces(name, ...)` dispatches the time-history plots by name.
 """
 
 from __future__ import annotations
@@ -129,12 +129,11 @@ def channel_vs_time(
     """One channel (or one component of a vector channel) against time, every trace overlaid."""
     fig = _figure()
     ax = fig.add_subplot()
+    traces = [t for t in traces if channel in t.history.channels]  # nominal runs have no particle
     many = sum(1 for t in traces if not t.nominal) > 8
     drawn = 0
     for tr in sorted(traces, key=lambda t: (t.nominal, bool(t.retrograde))):
         h = tr.history
-        if channel not in h.channels:
-            continue
         w = _window(h, end)
         y = np.asarray(h.channels[channel], dtype=float)[w]
         if component is not None:
@@ -271,9 +270,13 @@ def retrograde_heatmap(
     fig.colorbar(image, ax=ax, label="retrograde runs [count]")
     total = sum(r for r, _ in cells.values())
     retro_total = sum(k for _, k in cells.values())
-    ax.set_title(
-        title or f"Retrograde runs by {y_name} × {x_name} ({retro_total} of {total}; cell: retro/runs)"
+    per_cell = sorted({r for r, _ in cells.values()})
+    legend = (
+        "cell: retrograde/runs"
+        if not small
+        else "cell: retrograde runs, of " + (str(per_cell[0]) if len(per_cell) == 1 else "varying") + " each"
     )
+    ax.set_title(title or f"Retrograde runs by {y_name} × {x_name} ({retro_total} of {total}; {legend})")
     return _encode(fig, fmt)
 
 
