@@ -424,6 +424,6 @@ def test_apollo_submission_is_fast(idle_client):
 
 def test_unknown_route_and_method_are_problems(anon):
     assert_problem(anon.get("/v1/nothing-here"), 404)
-    assert_problem(anon.get("/"), 404)
+    assert_problem(anon.get("/nothing-here"), 404)  # `/` itself is the dashboard (test_plots.py)
     r = anon.put("/v1/health")
     assert_problem(r, 405)

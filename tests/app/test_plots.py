@@ -145,7 +145,8 @@ def test_run_plots(anon, run_id, name):
     assert (width, height) == ((1300, 480) if name == "hill" else (900, 500))
     r = anon.get(f"/v1/runs/{run_id}/plots/{name}", params={"format": "svg"})
     svg_root(r.content)
-    assert "nominal" in r.text  # the run's own baseline is overlaid
+    if name != "particle_x":  # a nominal run has no particle
+        assert "nominal" in r.text  # the run's own baseline is overlaid
 
 
 def _events(client: httpx.Client, sweep_id: str, **headers: str) -> list[dict]:
@@ -191,3 +192,4 @@ def test_dashboard_and_its_assets_are_served_without_a_cdn(anon):
         a = anon.get(path)
         assert a.status_code == 200 and a.content
         assert "https://" not in a.text and "http://" not in a.text
+    assert_problem(anon.get("/static/nope.js"), 404)
