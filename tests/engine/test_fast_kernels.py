@@ -7,6 +7,7 @@ plain computation on thousands of random inputs.
 
 from __future__ import annotations
 
+import hashlib
 import math
 from pathlib import Path
 
@@ -27,6 +28,14 @@ N = k.N_STATE
 def test_the_generated_source_in_fast_is_current():
     text = Path(fast.__file__).read_text()
     assert _dop853_source.source() in text
+
+
+def test_the_recorded_kernels_digest_is_current():
+    """_fast.py records the digest of _kernels.py so that numba's cache (keyed on _fast.py
+    alone) is invalidated when the kernels change: update KERNELS_SHA256 with them."""
+    digest = hashlib.sha256(Path(k.__file__).read_bytes()).hexdigest()
+    assert digest == fast.KERNELS_SHA256, f"set KERNELS_SHA256 = {digest!r} in slosh/engine/_fast.py"
+    assert fast._CACHE
 
 
 def _generic_stage(K, s, h, y):
