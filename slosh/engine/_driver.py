@@ -190,8 +190,13 @@ class _Hybrid:
             raw.rhs_evaluations += result.rhs_evaluations
             raw.max_constraint_violation = max(raw.max_constraint_violation, result.max_constraint_violation)
             raw.max_held_tension = max(raw.max_held_tension, result.max_held_tension)
-            for name, t_root, y_root in result.roots:
-                raw.marks.append(self.mark(t_root, name, y_root, p, u, mode))
+            observed = result.root_observables
+            for n, (name, t_root, y_root) in enumerate(result.roots):
+                if observed is None:
+                    raw.marks.append(self.mark(t_root, name, y_root, p, u, mode))
+                else:
+                    d, sdot, sddot = observed[n]
+                    raw.marks.append(Mark(t_root, name, float(d), float(sdot), float(np.sign(sddot))))
             if result.output_t.size:
                 self.record(raw, result.output_t, result.output_y, mode)
             t, y = result.t_end, result.y_end

@@ -1072,20 +1072,17 @@ def integrate_segment(
 
     # Observer roots, grouped by observer as the reference collects them, then in time order:
     # sorted by time, ties by observer, then by the order found (one copy of all their states).
-    roots = []
+    roots, observed = [], None
     if root_t.size:
         offset = root_ev - int(np.count_nonzero(terminal))
         found = np.nonzero((offset >= 0) & (offset < len(OBSERVERS)) & (root_t > 0.0) & (root_t <= t_end))[0]
         if found.size:
             order = found[np.lexsort((found, offset[found], root_t[found]))]
+            states = root_y[order]
             roots = list(
-                zip(
-                    [names[j] for j in root_ev[order].tolist()],
-                    root_t[order].tolist(),
-                    root_y[order],
-                    strict=True,
-                )
+                zip([names[j] for j in root_ev[order].tolist()], root_t[order].tolist(), states, strict=True)
             )
+            observed = _observe_all(states, model.params, np.asarray(u, dtype=np.float64), int(mode))
 
     keep = out_t <= t_end
     if appended and name_of_terminal is None and keep.size:
@@ -1101,7 +1098,20 @@ def integrate_segment(
         rhs_evaluations=int(nfev),
         max_constraint_violation=float(max_c),
         max_held_tension=float(max_tension),
+        root_observables=observed,
     )
+
+
+@numba.njit(cache=_CACHE, error_model="numpy")
+def _observe_all(states, p, u, mode):
+    """(d, sdot, d(sdot)/dt) at each root state: the driver's marks, without a Python call per root."""
+    out = np.empty((states.shape[0], 3))
+    for i in range(states.shape[0]):
+        d, sdot, sddot, cos_theta = k.separation_observables(states[i], p, u, mode)
+        out[i, 0] = d
+        out[i, 1] = sdot
+        out[i, 2] = sddot
+    return out
 
 
 # --- compiled kernels for the driver's jump rules --------------------------------------

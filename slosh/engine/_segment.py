@@ -52,3 +52,5 @@ class SegmentResult:
     rhs_evaluations: int = 0
     max_constraint_violation: float = 0.0
     max_held_tension: float = 0.0
+    # (d, sdot, d(sdot)/dt) at each root, when the integrator computed them already
+    root_observables: np.ndarray | None = None
