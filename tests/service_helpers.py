@@ -106,14 +106,9 @@ class Service:
         self.proc.wait(10)
 
     def stop(self) -> int:
-        if self.proc is None or self.proc.poll() is not None:
-            return self.proc.returncode if self.proc else 0
-        self.proc.send_signal(signal.SIGTERM)
-        try:
-            return self.proc.wait(30)
-        except subprocess.TimeoutExpired:
-            os.killpg(self.proc.pid, signal.SIGKILL)
-            return self.proc.wait(10)
+        if self.proc is None:
+            return 0
+        return terminate(self.proc)
 
 
 class Workers:
@@ -124,13 +119,28 @@ class Workers:
         self.proc = subprocess.Popen([*_slosh(), "worker"], env=self.env, cwd=ROOT, start_new_session=True)
 
     def stop(self) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                return self.proc.wait(30)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-        return self.proc.wait(10)
+        return terminate(self.proc)
+
+
+def terminate(proc: subprocess.Popen) -> int:
+    """SIGTERM (graceful shutdown), SIGKILL to the whole group after 30 s; the exit status."""
+    if proc.poll() is not None:
+        return proc.returncode
+    proc.send_signal(signal.SIGTERM)
+    try:
+        return proc.wait(30)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        return proc.wait(10)
+
+
+def finished_sweep(service: Service, name: str, api_key: str) -> dict:
+    """Submit a short 4-run sweep with nominal baselines and wait until it is done."""
+    with service.client(Authorization=f"Bearer {api_key}") as c:
+        body = {"name": name, "scenario": short_scenario(), "grid": small_grid(), "include_nominal": True}
+        r = c.post("/v1/sweeps", json=body)
+        assert r.status_code == 202, r.text
+        return wait_for(c, r.json()["id"])
 
 
 def wait_for(

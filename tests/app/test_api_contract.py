@@ -8,7 +8,7 @@ import time
 import pytest
 
 from tests.app.conftest import MAX_POINTS, MAX_RUNS
-from tests.service_helpers import all_runs, db_rows, short_scenario, small_grid, wait_for
+from tests.service_helpers import all_runs, db_rows, finished_sweep, short_scenario, small_grid, wait_for
 
 PROBLEM = "application/problem+json"
 
@@ -31,11 +31,7 @@ def done_sweep(service):
     """A finished 4-run sweep with nominal baselines (the read-only tests share it)."""
     from tests.app.conftest import API_KEY
 
-    with service.client(Authorization=f"Bearer {API_KEY}") as c:
-        body = {"name": "small", "scenario": short_scenario(), "grid": small_grid(), "include_nominal": True}
-        r = c.post("/v1/sweeps", json=body)
-        assert r.status_code == 202, r.text
-        return wait_for(c, r.json()["id"])
+    return finished_sweep(service, "small", API_KEY)
 
 
 # ----- health and presets --------------------------------------------------------------

@@ -12,7 +12,7 @@ import pytest
 
 from tests.app.conftest import API_KEY
 from tests.app.test_api_contract import assert_problem
-from tests.service_helpers import short_scenario, small_grid, wait_for
+from tests.service_helpers import finished_sweep, short_scenario, small_grid
 
 SWEEP_PLOTS = [
     "separation_distance",
@@ -42,11 +42,7 @@ def svg_root(data: bytes) -> ET.Element:
 
 @pytest.fixture(scope="module")
 def sweep(service):
-    with service.client(Authorization=f"Bearer {API_KEY}") as c:
-        body = {"name": "plots", "scenario": short_scenario(), "grid": small_grid(), "include_nominal": True}
-        r = c.post("/v1/sweeps", json=body)
-        assert r.status_code == 202, r.text
-        return wait_for(c, r.json()["id"])
+    return finished_sweep(service, "plots", API_KEY)
 
 
 @pytest.fixture(scope="module")
