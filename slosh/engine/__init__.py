@@ -8,8 +8,9 @@ Public surface:
 - `ENGINES`, `ENGINE_VERSION`, `HISTORY_CHANNELS`, `SUMMARY_FIELDS`
 
 The machinery lives in private modules: `_kernels` (the physics on flat arrays),
-`_model` (scenario -> arrays), `_driver` (the hybrid loop), `_reference` (solve_ivp),
-`_results` (summary and histories). docs/model.md gives the equations.
+`_model` (scenario -> arrays), `_driver` (the hybrid loop), `_segment` (what a segment
+integrator returns), `_reference` (solve_ivp), `_fast` (the same DOP853 stepping under
+numba), `_results` (summary and histories). docs/model.md gives the equations.
 """
 
 from __future__ import annotations
