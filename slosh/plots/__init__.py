@@ -181,7 +181,7 @@ def cos_theta(traces: Sequence[Trace], *, title: str = "", fmt: str = "png", end
     return channel_vs_time(
         traces,
         "cos_theta",
-        ylabel="cos θ (SM axis vs. separation line)",
+        ylabel="cos θ (SM x axis now vs. at t = 0)",
         title=title or f"cos θ over the first {end:g} s",
         end=end,
         zero_line=True,
