@@ -31,10 +31,22 @@ import numpy as np
 
 try:  # numba is the fast path's compiler; without it these stay plain Python functions.
     from numba.extending import register_jitable as jitable
+
+    def inlined(function):
+        """`jitable`, and inlined into its callers by numba, not called.
+
+        Each compiled call passes its arrays by value and counts their references; the
+        few large kernels the right-hand side is made of are inlined so that none of
+        that happens inside an evaluation, and LLVM optimizes across them.
+        """
+        return jitable(inline="always")(function)
+
 except ImportError:  # pragma: no cover - exercised only where numba is absent
 
     def jitable(function):
         return function
+
+    inlined = jitable
 
 
 # --- state layout -----------------------------------------------------------------
@@ -51,7 +63,8 @@ P_CF, P_E, P_FADH, P_MU = 35, 36, 37, 38
 P_BAUMGARTE = 39  # constraint-stabilization rate, 1/s
 P_HAS_PARTICLE = 40
 P_XB0 = 41  # 3: body x axis at t = 0, inertial components
-N_PARAM = 44
+P_INV_MB, P_INV_MASS = 44, 45  # 1/m_B and 1/m_P + 1/m_B, so that the inner loop multiplies
+N_PARAM = 46
 
 # --- controls: piecewise-constant thruster force and torque, body axes ------------
 U_FORCE, U_TORQUE = 0, 3
@@ -119,39 +132,65 @@ def mat_t_vec(m, offset, v):
 
 
 # --- gravity ----------------------------------------------------------------------
+@inlined
+def radius_terms(r):
+    """(|r|^2, |r|, 1/|r|^3): what point-mass gravity at r needs, one sqrt and one division."""
+    r2 = dot(r, r)
+    rn = math.sqrt(r2)
+    return r2, rn, 1.0 / (r2 * rn)
+
+
 @jitable
 def gravity(mu, r):
     """Point-mass gravity -mu r / |r|^3 (zero when mu = 0)."""
     if mu == 0.0:
         return (0.0, 0.0, 0.0)
-    rn = math.sqrt(dot(r, r))
-    return scale(r, -mu / (rn * rn * rn))
+    return scale(r, -mu * radius_terms(r)[2])
+
+
+@inlined
+def gravity_step(mu, r_ref, ref_terms, d):
+    """(g(r_ref + d) - g(r_ref), radius_terms(r_ref + d)), free of cancellation.
+
+    With r = r_ref + d, a = |r_ref|, b = |r|: g(r) - g(r_ref) = -mu (d / b^3 +
+    (1/b^3 - 1/a^3) r_ref), and 1/b^3 - 1/a^3 = -(b^2 - a^2)(a^2 + ab + b^2) / ((a + b) a^3 b^3)
+    is formed from b^2 - a^2 = d . (2 r_ref + d), which is small and exact to round-off.
+    `ref_terms` = radius_terms(r_ref), so that a chain of points shares its radii.
+    """
+    a2, a, inv_a3 = ref_terms
+    b_terms = radius_terms(add(r_ref, d))
+    b2, b, inv_b3 = b_terms
+    diff_sq = dot(d, axpy(2.0, r_ref, d))
+    inv_diff = -diff_sq * (a2 + a * b + b2) * inv_a3 * inv_b3 / (a + b)
+    return scale(axpy(inv_diff, r_ref, scale(d, inv_b3)), -mu), b_terms
 
 
 @jitable
 def gravity_difference(mu, r_ref, d):
-    """g(r_ref + d) - g(r_ref), free of the cancellation of subtracting two big vectors.
-
-    With r = r_ref + d: 1/|r|^3 - 1/|r_ref|^3 is formed from
-    |r|^2 - |r_ref|^2 = d . (2 r_ref + d), which is small and exact to round-off.
-    """
+    """g(r_ref + d) - g(r_ref), free of the cancellation of subtracting two big vectors."""
     if mu == 0.0:
         return (0.0, 0.0, 0.0)
-    r = add(r_ref, d)
-    a2 = dot(r_ref, r_ref)
-    b2 = dot(r, r)
-    a = math.sqrt(a2)
-    b = math.sqrt(b2)
-    diff_sq = dot(d, axpy(2.0, r_ref, d))
-    # 1/b^3 - 1/a^3 = (a^3 - b^3) / (a^3 b^3), with a^3 - b^3 = (a - b)(a^2 + ab + b^2)
-    # and a - b = -(b^2 - a^2) / (a + b)
-    inv_diff = (-diff_sq / (a + b)) * (a2 + a * b + b2) / (a2 * a * b2 * b)
-    inv_b3 = 1.0 / (b2 * b)
-    return scale(axpy(inv_diff / inv_b3, r_ref, d), -mu * inv_b3)
+    return gravity_step(mu, r_ref, radius_terms(r_ref), d)[0]
+
+
+@inlined
+def gravity_field(mu, r_m, r_bm, rho):
+    """(g(r_m), g(r_b) - g(r_m), g(r_p) - g(r_b)) for r_b = r_m + r_bm, r_p = r_b + rho.
+
+    The CM's gravity and the two differences the bus and the particle feel, the three
+    radii computed once each (gravity and gravity_difference give the same values).
+    """
+    if mu == 0.0:
+        zero = (0.0, 0.0, 0.0)
+        return zero, zero, zero
+    m_terms = radius_terms(r_m)
+    dg_b, b_terms = gravity_step(mu, r_m, m_terms, r_bm)
+    dg_p, p_terms = gravity_step(mu, add(r_m, r_bm), b_terms, rho)
+    return scale(r_m, -mu * m_terms[2]), dg_b, dg_p
 
 
 # --- geometry of the particle in the tank -------------------------------------------
-@jitable
+@inlined
 def tank_geometry(y, p):
     """Particle position rho_b and its body-frame rate rhod_b (body axes), s, ds/dt (tank).
 
@@ -208,44 +247,42 @@ def accelerations(y, p, u, mode, friction_on):
     c_ddot_free the constraint's second derivative if the particle were released
     (no constraint force, no friction); the separation test uses its sign.
     """
-    a_bm, omega_dot, a_rel, lam, power, c_ddot_free, c_val, g_norm = accelerations_and_wall(
+    a_bm, omega_dot, a_rel, lam, power, c_ddot_free, c_val, g_norm, g_m = accelerations_and_wall(
         y, p, u, mode, friction_on
     )
     return a_bm, omega_dot, a_rel, lam, power, c_ddot_free
 
 
-@jitable
+@inlined
 def accelerations_and_wall(y, p, u, mode, friction_on):
-    """`accelerations`, plus (C, |G|) of the wall geometry it formed on the way.
+    """`accelerations`, plus (C, |G|) of the wall geometry it formed on the way, and g(r_m).
 
     C = constraint_value(s) and |G| = |C_tb^T g| at y, the very values that
     `tank_geometry` and `constraint_gradient` give there; (0, 0) where no wall
-    geometry is formed (no particle, or free flight). One evaluation then serves the
-    derivative, the monitor and the release indicator at a step's end.
+    geometry is formed (no particle, or free flight). g(r_m) is the CM's own gravity,
+    from the radii the differences share. One evaluation then serves the derivative,
+    the monitor and the release indicator at a step's end.
     """
-    mb = p[P_MB]
-    mp = p[P_MP]
-    mu = p[P_MU]
+    inv_mb = p[P_INV_MB]
     om = vec(y, OMEGA)
     torque = sub(vec(u, U_TORQUE), cross(om, mat_vec(p, P_J, om)))
     thrust_i = mat_t_vec(y, DCM, vec(u, U_FORCE))
-    r_m = vec(y, R_M)
-    r_bm = vec(y, R_BM)
-    a_bm = axpy(1.0 / mb, thrust_i, gravity_difference(mu, r_m, r_bm))
+    g_m, dg_b, dg_p = gravity_field(p[P_MU], vec(y, R_M), vec(y, R_BM), vec(y, RHO))
+    a_bm = axpy(inv_mb, thrust_i, dg_b)
     omega_dot = mat_vec(p, P_JINV, torque)
     if p[P_HAS_PARTICLE] == 0.0:
-        return a_bm, omega_dot, (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0, 0.0
+        return a_bm, omega_dot, (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0, 0.0, g_m
 
-    a_rel = axpy(-1.0 / mb, thrust_i, gravity_difference(mu, add(r_m, r_bm), vec(y, RHO)))
+    a_rel = axpy(-inv_mb, thrust_i, dg_p)
     if mode == MODE_FREE:
-        return a_bm, omega_dot, a_rel, 0.0, 0.0, 0.0, 0.0, 0.0
+        return a_bm, omega_dot, a_rel, 0.0, 0.0, 0.0, 0.0, 0.0, g_m
 
     rho_b, rhod_b, s, sd = tank_geometry(y, p)
     g = constraint_gradient(s, p)
     n_i, G, lam_w = constraint_jacobian(y, p, rho_b, g)
     ldn = lambda_dot_nu(y, p, rho_b, rhod_b, s, sd, g)
     c_ddot_free = dot(n_i, a_rel) + dot(lam_w, omega_dot) + ldn
-    inv_mass = 1.0 / mp + 1.0 / mb
+    inv_mass = p[P_INV_MASS]
 
     g_norm = math.sqrt(dot(G, G))
     power = 0.0
@@ -257,7 +294,7 @@ def accelerations_and_wall(y, p, u, mode, friction_on):
         power = p[P_CF] * dot(slip, slip)
         f_b = scale(slip, p[P_CF])
         f_i = mat_t_vec(y, DCM, f_b)
-        a_bm = axpy(1.0 / mb, f_i, a_bm)
+        a_bm = axpy(inv_mb, f_i, a_bm)
         a_rel = axpy(-inv_mass, f_i, a_rel)
         omega_dot = add(omega_dot, mat_vec(p, P_JINV, cross(rho_b, f_b)))
 
@@ -268,10 +305,10 @@ def accelerations_and_wall(y, p, u, mode, friction_on):
     denom = dot(n_i, n_i) * inv_mass + dot(lam_w, jinv_lw)
     stabilization = 2.0 * k_rate * c_dot + k_rate * k_rate * c_val
     lam = -(dot(n_i, a_rel) + dot(lam_w, omega_dot) + ldn + stabilization) / denom
-    a_bm = axpy(-lam / mb, n_i, a_bm)
+    a_bm = axpy(-lam * inv_mb, n_i, a_bm)
     omega_dot = axpy(lam, jinv_lw, omega_dot)
     a_rel = axpy(lam * inv_mass, n_i, a_rel)
-    return a_bm, omega_dot, a_rel, lam, power, c_ddot_free, c_val, g_norm
+    return a_bm, omega_dot, a_rel, lam, power, c_ddot_free, c_val, g_norm, g_m
 
 
 @jitable
@@ -283,10 +320,9 @@ def rhs_into(y, p, u, mode, dy):
 @jitable
 def rhs_into_and_wall(y, p, u, mode, dy):
     """`rhs_into`; returns (a_bm, lam, c_ddot_free, C, |G|) of the `accelerations_and_wall` it used."""
-    a_bm, omega_dot, a_rel, lam, power, c_ddot_free, c_val, g_norm = accelerations_and_wall(
+    a_bm, omega_dot, a_rel, lam, power, c_ddot_free, c_val, g_norm, grav_m = accelerations_and_wall(
         y, p, u, mode, True
     )
-    grav_m = gravity(p[P_MU], vec(y, R_M))
     for i in range(3):
         dy[R_M + i] = y[V_M + i]
         dy[V_M + i] = grav_m[i]
@@ -332,7 +368,7 @@ def wall_release(y, p, u):
     the particle (negative while it pushes). The particle may leave when tension
     exceeds f_adh and its free normal acceleration points inward (c_ddot_free < 0).
     """
-    a_bm, omega_dot, a_rel, lam, power, c_ddot_free, c_val, g_norm = accelerations_and_wall(
+    a_bm, omega_dot, a_rel, lam, power, c_ddot_free, c_val, g_norm, g_m = accelerations_and_wall(
         y, p, u, MODE_WALL, True
     )
     return g_norm * lam - p[P_FADH], c_ddot_free
@@ -357,7 +393,7 @@ def normal_velocity_and_mass(y, p):
     G = mat_t_vec(p, P_CTB, constraint_gradient(s, p))
     nb = scale(G, 1.0 / math.sqrt(dot(G, G)))
     rxn = cross(rho_b, nb)
-    k = 1.0 / p[P_MP] + 1.0 / p[P_MB] + dot(rxn, mat_vec(p, P_JINV, rxn))
+    k = p[P_INV_MASS] + dot(rxn, mat_vec(p, P_JINV, rxn))
     return dot(rhod_b, nb), k, mat_t_vec(y, DCM, nb), rho_b, nb
 
 
@@ -369,9 +405,9 @@ def apply_impulse(y, p, impulse):
     """
     w_n, k, n_i, rho_b, nb = normal_velocity_and_mass(y, p)
     dw = mat_vec(p, P_JINV, cross(rho_b, nb))
-    inv_mass = 1.0 / p[P_MP] + 1.0 / p[P_MB]
+    inv_mass = p[P_INV_MASS]
     for i in range(3):
-        y[V_BM + i] += impulse * n_i[i] / p[P_MB]
+        y[V_BM + i] += impulse * n_i[i] * p[P_INV_MB]
         y[W_REL + i] -= impulse * n_i[i] * inv_mass
         y[OMEGA + i] += impulse * dw[i]
 

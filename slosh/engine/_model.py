@@ -134,6 +134,8 @@ def build_model(scenario: Scenario, default_rtol: float = DEFAULT_RTOL["referenc
         rest_speed = REST_SPEED_PER_LENGTH * a1
     else:
         p[k.P_MP] = 1.0  # unused without a particle; keeps every expression finite
+    p[k.P_INV_MB] = 1.0 / p[k.P_MB]
+    p[k.P_INV_MASS] = 1.0 / p[k.P_MP] + 1.0 / p[k.P_MB]
 
     rtol = sc.solver.rtol if sc.solver.rtol is not None else default_rtol
     # Absolute tolerances in natural scales: tank length for relative positions (so the
