@@ -20,7 +20,7 @@ from slosh.scenario.schema import SURFACE_TOLERANCE
 
 from . import _kernels as k
 from ._model import Model
-from ._segment import CONTACT, RELEASE, STOP, SegmentResult
+from ._segment import CONTACT, FIRST_ONLY, OBSERVER_NAMES, RELEASE, STOP, SegmentResult
 
 # Chattering guard: this many contact/separation switches, each within CHATTER_WINDOW
 # seconds of the one before, trip the guard; the particle is then held on the wall,
@@ -51,7 +51,12 @@ class Integrator:
     kernels: Any
 
 
-@dataclass
+def _sign(x: float) -> float:
+    """np.sign for a Python float (NaN stays NaN), without a numpy call per mark."""
+    return 1.0 if x > 0.0 else -1.0 if x < 0.0 else 0.0 if x == 0.0 else x
+
+
+@dataclass(slots=True)
 class Mark:
     """Relative-motion values at one instant; `kind` is an observer root or a boundary side."""
 
@@ -93,6 +98,7 @@ class _Hybrid:
         self.history = history
         self.recent_switches: list[float] = []
         self.hold_until = -np.inf
+        self.first_found: set[str] = set()  # FIRST_ONLY observers whose first root is marked
 
     # --- jump rules -------------------------------------------------------------------
     def contact(self, raw: RawRun, t: float, y: np.ndarray, u: np.ndarray) -> int:
@@ -185,18 +191,25 @@ class _Hybrid:
                 t_stop = min(t_stop, self.hold_until)
             outputs = grid[(grid > t) & (grid <= t_stop)] if self.history else grid[:0]
             raw.marks.append(self.mark(t, "boundary_post", y, p, u, mode))
-            result = self.integrate(m, mode, t, y, t_stop, u, outputs, release_enabled=t >= self.hold_until)
+            observers = tuple(name for name in OBSERVER_NAMES if name not in self.first_found)
+            result = self.integrate(
+                m, mode, t, y, t_stop, u, outputs, release_enabled=t >= self.hold_until, observers=observers
+            )
             raw.steps += result.steps
             raw.rhs_evaluations += result.rhs_evaluations
             raw.max_constraint_violation = max(raw.max_constraint_violation, result.max_constraint_violation)
             raw.max_held_tension = max(raw.max_held_tension, result.max_held_tension)
-            observed = result.root_observables
+            observed = None if result.root_observables is None else result.root_observables.tolist()
             for n, (name, t_root, y_root) in enumerate(result.roots):
+                if name in FIRST_ONLY:
+                    if name in self.first_found:
+                        continue
+                    self.first_found.add(name)
                 if observed is None:
                     raw.marks.append(self.mark(t_root, name, y_root, p, u, mode))
                 else:
                     d, sdot, sddot = observed[n]
-                    raw.marks.append(Mark(t_root, name, float(d), float(sdot), float(np.sign(sddot))))
+                    raw.marks.append(Mark(t_root, name, d, sdot, _sign(sddot)))
             if result.output_t.size:
                 self.record(raw, result.output_t, result.output_y, mode)
             t, y = result.t_end, result.y_end
@@ -234,7 +247,7 @@ class _Hybrid:
 
     def mark(self, t: float, kind: str, y: np.ndarray, p: np.ndarray, u: np.ndarray, mode: int) -> Mark:
         d, sdot, sddot, _cos = self.kern.separation_observables(y, p, u, mode)
-        return Mark(t, kind, d, sdot, float(np.sign(sddot)))
+        return Mark(t, kind, d, sdot, _sign(sddot))
 
     def record(self, raw: RawRun, t: np.ndarray, y: np.ndarray, mode: int) -> None:
         if not self.history:

@@ -47,13 +47,13 @@ from scipy.integrate._ivp import dop853_coefficients as _coef
 
 from . import _kernels as k
 from ._model import Model
-from ._segment import CONTACT, OBSERVERS, RELEASE, STOP, SegmentResult
+from ._segment import CONTACT, FIRST_ONLY, OBSERVER_NAMES, OBSERVERS, RELEASE, STOP, SegmentResult
 
 # numba keys this module's on-disk cache on this file alone, while the functions here
 # compile in the kernels of _kernels.py. So the kernels' digest is recorded here (a test
 # keeps it current): updating it changes this file, which invalidates the cache; an edit
 # of _kernels.py without it turns the cache off rather than loading stale physics.
-KERNELS_SHA256 = "d5ffab37bb451f395a6b916fdd435d4fb604bdfe3f9896d7cbc43bf58836f0ae"
+KERNELS_SHA256 = "0c3924b5f567bf66737317321ac18a8a0308843feefdb94b3d13d29ca5837755"
 _CACHE = hashlib.sha256(Path(k.__file__).read_bytes()).hexdigest() == KERNELS_SHA256
 
 # --- DOP853 tables (numba freezes global arrays as constants) -------------------------
@@ -470,38 +470,38 @@ def _stage_state_15(K, h, y, ytmp):
 def _rk_stages(K, h, y, ytmp, p, u, mode):
     """Stages 1 .. 11 of rk_step into K (K[0] = f(y) already there)."""
     _stage_state_1(K, h, y, ytmp)
-    k.rhs_into(ytmp, p, u, mode, K[1])
+    k.rhs_into_and_wall(ytmp, p, u, mode, K[1])
     _stage_state_2(K, h, y, ytmp)
-    k.rhs_into(ytmp, p, u, mode, K[2])
+    k.rhs_into_and_wall(ytmp, p, u, mode, K[2])
     _stage_state_3(K, h, y, ytmp)
-    k.rhs_into(ytmp, p, u, mode, K[3])
+    k.rhs_into_and_wall(ytmp, p, u, mode, K[3])
     _stage_state_4(K, h, y, ytmp)
-    k.rhs_into(ytmp, p, u, mode, K[4])
+    k.rhs_into_and_wall(ytmp, p, u, mode, K[4])
     _stage_state_5(K, h, y, ytmp)
-    k.rhs_into(ytmp, p, u, mode, K[5])
+    k.rhs_into_and_wall(ytmp, p, u, mode, K[5])
     _stage_state_6(K, h, y, ytmp)
-    k.rhs_into(ytmp, p, u, mode, K[6])
+    k.rhs_into_and_wall(ytmp, p, u, mode, K[6])
     _stage_state_7(K, h, y, ytmp)
-    k.rhs_into(ytmp, p, u, mode, K[7])
+    k.rhs_into_and_wall(ytmp, p, u, mode, K[7])
     _stage_state_8(K, h, y, ytmp)
-    k.rhs_into(ytmp, p, u, mode, K[8])
+    k.rhs_into_and_wall(ytmp, p, u, mode, K[8])
     _stage_state_9(K, h, y, ytmp)
-    k.rhs_into(ytmp, p, u, mode, K[9])
+    k.rhs_into_and_wall(ytmp, p, u, mode, K[9])
     _stage_state_10(K, h, y, ytmp)
-    k.rhs_into(ytmp, p, u, mode, K[10])
+    k.rhs_into_and_wall(ytmp, p, u, mode, K[10])
     _stage_state_11(K, h, y, ytmp)
-    k.rhs_into(ytmp, p, u, mode, K[11])
+    k.rhs_into_and_wall(ytmp, p, u, mode, K[11])
 
 
 @numba.njit(cache=_CACHE, error_model="numpy")
 def _dense_stages(K, h, y_old, ytmp, p, u, mode):
     """The dense output's extra stages 13 .. 15 into K."""
     _stage_state_13(K, h, y_old, ytmp)
-    k.rhs_into(ytmp, p, u, mode, K[13])
+    k.rhs_into_and_wall(ytmp, p, u, mode, K[13])
     _stage_state_14(K, h, y_old, ytmp)
-    k.rhs_into(ytmp, p, u, mode, K[14])
+    k.rhs_into_and_wall(ytmp, p, u, mode, K[14])
     _stage_state_15(K, h, y_old, ytmp)
-    k.rhs_into(ytmp, p, u, mode, K[15])
+    k.rhs_into_and_wall(ytmp, p, u, mode, K[15])
 
 
 @numba.njit(cache=_CACHE, error_model="numpy")
@@ -674,6 +674,7 @@ def _integrate(
     kinds,
     directions,
     terminal,
+    first_only,
     stop_radius,
     wall,
     K,
@@ -681,6 +682,9 @@ def _integrate(
     work,
 ):
     """One segment, as solve_ivp(method="DOP853", t_eval=..., events=...) integrates it.
+
+    An event flagged `first_only` is no longer watched once a root of it at t > 0 is
+    recorded (FIRST_ONLY observers; it never changes the steps).
 
     K (16 x NP), F (7 x NP) and work (12 x NP), zeroed, are scratch arrays the caller owns (and so
     keeps alive); the loop works on reference-count-free views of them and of p, u.
@@ -716,6 +720,7 @@ def _integrate(
     root_y = np.empty((cap, N))
     n_root = 0
     active = np.empty(n_ev, dtype=np.int64)
+    watching = np.ones(n_ev, dtype=np.bool_)
     act_t = np.empty(n_ev)
     order_buf = np.empty(n_ev, dtype=np.int64)
 
@@ -726,7 +731,7 @@ def _integrate(
     t_end = t1
     y_end = y0.copy()
 
-    k.rhs_into(y, p, u, mode, f)
+    k.rhs_into_and_wall(y, p, u, mode, f)
     nfev = 1
     t = t0
     if t1 == t0:
@@ -746,7 +751,7 @@ def _integrate(
     h0 = min(h0, interval)
     for i in range(N):
         ytmp[i] = y[i] + h0 * f[i]
-    k.rhs_into(ytmp, p, u, mode, ybuf)
+    k.rhs_into_and_wall(ytmp, p, u, mode, ybuf)
     nfev += 1
     for i in range(N):
         ytmp[i] = (ybuf[i] - f[i]) / scale[i]
@@ -854,6 +859,8 @@ def _integrate(
             )
             n_act = 0
             for j in range(n_ev):
+                if not watching[j]:
+                    continue
                 up = g[j] <= 0 and g_new[j] >= 0
                 down = g[j] >= 0 and g_new[j] <= 0
                 if (
@@ -908,6 +915,8 @@ def _integrate(
                         root_ev, root_t, root_y = new_ev, new_t, new_y
                     root_ev[n_root] = j
                     root_t[n_root] = act_t[order_buf[a]]
+                    if first_only[j] and root_t[n_root] > 0.0:
+                        watching[j] = False
                     _dense_eval(root_t[n_root], t_old, h, y_old, F, root_y[n_root])
                     n_root += 1
                 if terminate:
@@ -965,9 +974,9 @@ def _integrate(
 _EVENT_TABLES: dict = {}
 
 
-def _event_table(model: Model, mode: int, release_enabled: bool):
-    """(kinds, directions, terminal, names) of the segment's events, in the reference's order."""
-    key = (model.has_particle, model.stop_radius is not None, mode, release_enabled)
+def _event_table(model: Model, mode: int, release_enabled: bool, observers: tuple[str, ...]):
+    """(kinds, directions, terminal, first_only, names) of the segment's events, in the reference's order."""
+    key = (model.has_particle, model.stop_radius is not None, mode, release_enabled, observers)
     table = _EVENT_TABLES.get(key)
     if table is None:
         kinds, directions, terminal, names = [], [], [], []
@@ -987,14 +996,16 @@ def _event_table(model: Model, mode: int, release_enabled: bool):
             terminal.append(True)
             names.append(STOP)
         for name, index, direction in OBSERVERS:
-            kinds.append(OBS_BASE + index)
-            directions.append(direction)
-            terminal.append(False)
-            names.append(name)
+            if name in observers:
+                kinds.append(OBS_BASE + index)
+                directions.append(direction)
+                terminal.append(False)
+                names.append(name)
         table = (
             np.array(kinds, dtype=np.int64),
             np.array(directions, dtype=np.float64),
             np.array(terminal, dtype=np.bool_),
+            np.array([name in FIRST_ONLY for name in names], dtype=np.bool_),
             tuple(names),
         )
         _EVENT_TABLES[key] = table
@@ -1017,12 +1028,14 @@ def integrate_segment(
     u: np.ndarray,
     output_times: np.ndarray,
     release_enabled: bool = True,
+    observers: tuple[str, ...] = OBSERVER_NAMES,
 ) -> SegmentResult:
     """Integrate from t0 to t1 (or the first terminal event) in one contact mode.
 
-    Same signature and meaning as `_reference.integrate_segment`.
+    Same signature and meaning as `_reference.integrate_segment`, except that a
+    FIRST_ONLY observer reports only its first root.
     """
-    kinds, directions, terminal, names = _event_table(model, mode, release_enabled)
+    kinds, directions, terminal, first_only, names = _event_table(model, mode, release_enabled, observers)
     output_times = np.asarray(output_times, dtype=np.float64)
     appended = not (output_times.size and output_times[-1] == t1)
     t_eval = np.append(output_times, t1) if appended else output_times
@@ -1055,6 +1068,7 @@ def integrate_segment(
         kinds,
         directions,
         terminal,
+        first_only,
         float(stop_radius),
         bool(mode == k.MODE_WALL),
         np.zeros((N_STAGES_EXTENDED, NP)),

@@ -12,7 +12,7 @@ from scipy.integrate import solve_ivp
 
 from . import _kernels as k
 from ._model import Model
-from ._segment import CONTACT, OBSERVERS, RELEASE, STOP, SegmentResult
+from ._segment import CONTACT, OBSERVER_NAMES, OBSERVERS, RELEASE, STOP, SegmentResult
 
 METHOD = "DOP853"
 
@@ -48,8 +48,12 @@ def integrate_segment(
     u: np.ndarray,
     output_times: np.ndarray,
     release_enabled: bool = True,
+    observers: tuple[str, ...] = OBSERVER_NAMES,
 ) -> SegmentResult:
-    """Integrate from t0 to t1 (or the first terminal event) in one contact mode."""
+    """Integrate from t0 to t1 (or the first terminal event) in one contact mode.
+
+    `observers` names the observer functions to watch (every root of each is reported).
+    """
     p = model.params
     stats = {"steps": 0, "last_t": t0, "max_c": 0.0, "max_tension": 0.0}
 
@@ -84,7 +88,8 @@ def integrate_segment(
         terminal_names.append(STOP)
     observe = _Observer(p, u, mode)
     n_terminal = len(events)
-    for _name, index, direction in OBSERVERS:
+    watched = [(name, index, direction) for name, index, direction in OBSERVERS if name in observers]
+    for _name, index, direction in watched:
         events.append(_event(lambda t, y, i=index: observe(t, y)[i], direction, False))
 
     # The segment end is always an output point, so the final state comes from the
@@ -115,7 +120,7 @@ def integrate_segment(
             break
 
     roots = []
-    for offset, (name, _index, _direction) in enumerate(OBSERVERS):
+    for offset, (name, _index, _direction) in enumerate(watched):
         times = solution.t_events[n_terminal + offset]
         states = solution.y_events[n_terminal + offset]
         roots.extend(

@@ -36,6 +36,14 @@ OBSERVERS = (
     (SPEED_TROUGH, 2, 1.0),
     (COS_DOWN, 3, -1.0),
 )
+OBSERVER_NAMES = tuple(name for name, _index, _direction in OBSERVERS)
+
+# Observers whose first root is all the summary reads: the retrograde onset, the end of
+# the push-off (the first peak of sdot) and the first time cos theta < 0. A tumbling bus
+# crosses these again every revolution (hundreds of times in 600 s); the driver keeps
+# the first root of each and stops watching it, and an integrator may stop watching it
+# inside a segment once it has reported one. Observers never change the trajectory.
+FIRST_ONLY = frozenset({SDOT_DOWN, SPEED_PEAK, COS_DOWN})
 
 
 @dataclass

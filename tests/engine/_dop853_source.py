@@ -43,7 +43,7 @@ def source() -> str:
     emit(f'    """Stages 1 .. {N_STAGES - 1} of rk_step into K (K[0] = f(y) already there)."""')
     for s in range(1, N_STAGES):
         emit(f"    _stage_state_{s}(K, h, y, ytmp)")
-        emit(f"    k.rhs_into(ytmp, p, u, mode, K[{s}])")
+        emit(f"    k.rhs_into_and_wall(ytmp, p, u, mode, K[{s}])")
     emit("")
     emit("")
     emit(JIT)
@@ -51,7 +51,7 @@ def source() -> str:
     emit(f'    """The dense output\'s extra stages {N_STAGES + 1} .. {N_STAGES_EXTENDED - 1} into K."""')
     for s in range(N_STAGES + 1, N_STAGES_EXTENDED):
         emit(f"    _stage_state_{s}(K, h, y_old, ytmp)")
-        emit(f"    k.rhs_into(ytmp, p, u, mode, K[{s}])")
+        emit(f"    k.rhs_into_and_wall(ytmp, p, u, mode, K[{s}])")
     emit("")
     emit("")
     emit(JIT)

@@ -14,6 +14,10 @@ relative precision to compare:
 - energy_dissipated_projection: the energy the projection onto the wall removes after a
   plastic impact, ~1e-16 of the energies involved (1e-22 .. 1e-15 in these runs).
   Floor 1e-9 in the scenario's energy unit (dissipated energies here are 1 .. 1e4).
+
+rhs_evaluations is the one count that differs by design: the fast engine stops watching
+a FIRST_ONLY observer once it has found its root, so it skips the dense outputs (three
+evaluations each) that solve_ivp still builds to locate that observer's later roots.
 """
 
 from __future__ import annotations
@@ -31,7 +35,8 @@ from . import cases
 REL = 1e-6
 TIME_TOLERANCE = 1e-9  # s
 ABSOLUTE_FLOORS = {"max_constraint_violation": 1e-12, "energy_dissipated_projection": 1e-9}
-NOT_COMPARED = {"wall_time", "engine"}
+NOT_COMPARED = {"wall_time", "engine", "rhs_evaluations"}
+DENSE_OUTPUT_EVALUATIONS = 3
 
 PRESET = get_preset("apollo-sm-jettison")
 FACTORS = {factor["name"]: factor for factor in PRESET["grid"]["factors"]}
@@ -154,6 +159,8 @@ def test_fast_and_reference_agree(name, rtol):
         if field in NOT_COMPARED:
             continue
         assert _close(field, fast.summary[field], value), (field, fast.summary[field], value)
+    skipped = ref.summary["rhs_evaluations"] - fast.summary["rhs_evaluations"]
+    assert skipped >= 0 and skipped % DENSE_OUTPUT_EVALUATIONS == 0, skipped
 
     fast_events, ref_events = fast.history.events, ref.history.events
     assert [e["kind"] for e in fast_events] == [e["kind"] for e in ref_events]
