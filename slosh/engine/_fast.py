@@ -53,7 +53,7 @@ from ._segment import CONTACT, FIRST_ONLY, OBSERVER_NAMES, OBSERVERS, RELEASE, S
 # compile in the kernels of _kernels.py. So the kernels' digest is recorded here (a test
 # keeps it current): updating it changes this file, which invalidates the cache; an edit
 # of _kernels.py without it turns the cache off rather than loading stale physics.
-KERNELS_SHA256 = "0c3924b5f567bf66737317321ac18a8a0308843feefdb94b3d13d29ca5837755"
+KERNELS_SHA256 = "46049bd7cafa6d4ba1fc7a1e87d7694d5391ced2b65701afa80a753cdd5921b3"
 _CACHE = hashlib.sha256(Path(k.__file__).read_bytes()).hexdigest() == KERNELS_SHA256
 
 # --- DOP853 tables (numba freezes global arrays as constants) -------------------------
@@ -115,7 +115,7 @@ def _raw(a):
     return numba.carray(_void_pointer(a.ctypes.data), a.shape, np.float64)
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _norm(x):
     """scipy's RMS norm over the N state components: np.linalg.norm(x) / sqrt(n)."""
     s = 0.0
@@ -124,7 +124,7 @@ def _norm(x):
     return math.sqrt(s) / math.sqrt(N)
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _event_value(kind, y, p, u, mode, stop_radius):
     if kind == EV_CONTACT:
         return k.surface_value(y, p)
@@ -136,7 +136,7 @@ def _event_value(kind, y, p, u, mode, stop_radius):
     return obs[kind - OBS_BASE]
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _events_into(kinds, y, p, u, mode, stop_radius, g):
     """All event functions at one state, the observables computed once."""
     have_obs = False
@@ -152,7 +152,7 @@ def _events_into(kinds, y, p, u, mode, stop_radius, g):
             g[j] = _event_value(kind, y, p, u, mode, stop_radius)
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _dense_eval(t, t_old, h, y_old, F, out):
     """Dop853DenseOutput._call_impl at one time, into `out`.
 
@@ -173,13 +173,13 @@ def _dense_eval(t, t_old, h, y_old, F, out):
         out[i] = v + y_old[i]
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _brent_fun(t, kind, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius):
     _dense_eval(t, t_old, h, y_old, F, ybuf)
     return _event_value(kind, ybuf, p, u, mode, stop_radius)
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _brentq(kind, xa, xb, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius):
     """scipy.optimize.brentq (its C implementation), xtol = rtol = 4 eps, 100 iterations."""
     xtol = BRENT_TOL
@@ -245,7 +245,7 @@ def _brentq(kind, xa, xb, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius):
     return xcur
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _combine(K, table, row, n_terms, out):
     """out[i] = sum_j K[j, i] table[row, j], j ascending, as np.dot(K[:n].T, coef[:n]) forms it.
 
@@ -264,7 +264,7 @@ def _combine(K, table, row, n_terms, out):
 # --- BEGIN GENERATED (tests/engine/_dop853_source.py) ---
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_1(K, h, y, ytmp):
     """ytmp = y + (K[:1]^T A[1, :1]) h."""
     for i in range(NP):
@@ -273,7 +273,7 @@ def _stage_state_1(K, h, y, ytmp):
         ytmp[i] = y[i] + a * h
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_2(K, h, y, ytmp):
     """ytmp = y + (K[:2]^T A[2, :2]) h."""
     for i in range(NP):
@@ -283,7 +283,7 @@ def _stage_state_2(K, h, y, ytmp):
         ytmp[i] = y[i] + a * h
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_3(K, h, y, ytmp):
     """ytmp = y + (K[:3]^T A[3, :3]) h."""
     for i in range(NP):
@@ -293,7 +293,7 @@ def _stage_state_3(K, h, y, ytmp):
         ytmp[i] = y[i] + a * h
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_4(K, h, y, ytmp):
     """ytmp = y + (K[:4]^T A[4, :4]) h."""
     for i in range(NP):
@@ -304,7 +304,7 @@ def _stage_state_4(K, h, y, ytmp):
         ytmp[i] = y[i] + a * h
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_5(K, h, y, ytmp):
     """ytmp = y + (K[:5]^T A[5, :5]) h."""
     for i in range(NP):
@@ -315,7 +315,7 @@ def _stage_state_5(K, h, y, ytmp):
         ytmp[i] = y[i] + a * h
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_6(K, h, y, ytmp):
     """ytmp = y + (K[:6]^T A[6, :6]) h."""
     for i in range(NP):
@@ -327,7 +327,7 @@ def _stage_state_6(K, h, y, ytmp):
         ytmp[i] = y[i] + a * h
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_7(K, h, y, ytmp):
     """ytmp = y + (K[:7]^T A[7, :7]) h."""
     for i in range(NP):
@@ -340,7 +340,7 @@ def _stage_state_7(K, h, y, ytmp):
         ytmp[i] = y[i] + a * h
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_8(K, h, y, ytmp):
     """ytmp = y + (K[:8]^T A[8, :8]) h."""
     for i in range(NP):
@@ -354,7 +354,7 @@ def _stage_state_8(K, h, y, ytmp):
         ytmp[i] = y[i] + a * h
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_9(K, h, y, ytmp):
     """ytmp = y + (K[:9]^T A[9, :9]) h."""
     for i in range(NP):
@@ -369,7 +369,7 @@ def _stage_state_9(K, h, y, ytmp):
         ytmp[i] = y[i] + a * h
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_10(K, h, y, ytmp):
     """ytmp = y + (K[:10]^T A[10, :10]) h."""
     for i in range(NP):
@@ -385,7 +385,7 @@ def _stage_state_10(K, h, y, ytmp):
         ytmp[i] = y[i] + a * h
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_11(K, h, y, ytmp):
     """ytmp = y + (K[:11]^T A[11, :11]) h."""
     for i in range(NP):
@@ -402,7 +402,7 @@ def _stage_state_11(K, h, y, ytmp):
         ytmp[i] = y[i] + a * h
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_12(K, h, y, ytmp):
     """ytmp = y + (K[:12]^T A[12, :12]) h."""
     for i in range(NP):
@@ -418,7 +418,7 @@ def _stage_state_12(K, h, y, ytmp):
         ytmp[i] = y[i] + a * h
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_13(K, h, y, ytmp):
     """ytmp = y + (K[:13]^T A[13, :13]) h."""
     for i in range(NP):
@@ -434,7 +434,7 @@ def _stage_state_13(K, h, y, ytmp):
         ytmp[i] = y[i] + a * h
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_14(K, h, y, ytmp):
     """ytmp = y + (K[:14]^T A[14, :14]) h."""
     for i in range(NP):
@@ -450,7 +450,7 @@ def _stage_state_14(K, h, y, ytmp):
         ytmp[i] = y[i] + a * h
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_15(K, h, y, ytmp):
     """ytmp = y + (K[:15]^T A[15, :15]) h."""
     for i in range(NP):
@@ -466,7 +466,7 @@ def _stage_state_15(K, h, y, ytmp):
         ytmp[i] = y[i] + a * h
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _rk_stages(K, h, y, ytmp, p, u, mode):
     """Stages 1 .. 11 of rk_step into K (K[0] = f(y) already there)."""
     _stage_state_1(K, h, y, ytmp)
@@ -493,7 +493,7 @@ def _rk_stages(K, h, y, ytmp, p, u, mode):
     k.rhs_into_and_wall(ytmp, p, u, mode, K[11])
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _dense_stages(K, h, y_old, ytmp, p, u, mode):
     """The dense output's extra stages 13 .. 15 into K."""
     _stage_state_13(K, h, y_old, ytmp)
@@ -504,7 +504,7 @@ def _dense_stages(K, h, y_old, ytmp, p, u, mode):
     k.rhs_into_and_wall(ytmp, p, u, mode, K[15])
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _rk_solution(K, h, y, y_new):
     """y_new = y + h K[:12]^T B."""
     for i in range(NP):
@@ -520,7 +520,7 @@ def _rk_solution(K, h, y, y_new):
         y_new[i] = y[i] + h * b
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _rk_error_sums(K, y, y_new, atol, rtol, e5, e3):
     """sum (err5 / scale)^2 and sum (err3 / scale)^2 of _estimate_error_norm, i ascending.
 
@@ -556,7 +556,7 @@ def _rk_error_sums(K, y, y_new, atol, rtol, e5, e3):
     return s5, s3
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _dense_rows(K, h, F):
     """F[3 + r] = h K^T D[r], r = 0 .. 3."""
     for i in range(NP):
@@ -621,7 +621,7 @@ def _dense_rows(K, h, F):
 # --- END GENERATED ---
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _dense_table(K, h, y, y_old, f, ytmp, F, p, u, mode):
     """Dop853._dense_output_impl: three extra stages, then the interpolant's F table."""
     _dense_stages(K, h, y_old, ytmp, p, u, mode)
@@ -633,7 +633,7 @@ def _dense_table(K, h, y, y_old, f, ytmp, F, p, u, mode):
     _dense_rows(K, h, F)
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _events_at_step_end(kinds, y, p, mode, stop_radius, g, a_bm, lam, c_ddot_free, g_norm):
     """`_events_into` at an accepted step's end, from the derivative's own evaluation there.
 

@@ -30,23 +30,33 @@ import math
 import numpy as np
 
 try:  # numba is the fast path's compiler; without it these stay plain Python functions.
-    from numba.extending import register_jitable as jitable
+    from numba.extending import register_jitable
+
+    def jitable(function):
+        """Compiled where a compiled function calls it, without reference counting.
+
+        Nothing here allocates but `rhs` (and the caller keeps every array alive), so the
+        compiled kernels skip numba's runtime: no reference-count calls per array use.
+        """
+        return register_jitable(_nrt=False)(function)
 
     def inlined(function):
         """`jitable`, and inlined into its callers by numba, not called.
 
-        Each compiled call passes its arrays by value and counts their references; the
-        few large kernels the right-hand side is made of are inlined so that none of
-        that happens inside an evaluation, and LLVM optimizes across them.
+        Each compiled call passes its arrays by value; the few large kernels the
+        right-hand side is made of are inlined, so that none of that happens inside an
+        evaluation and LLVM optimizes across them.
         """
-        return jitable(inline="always")(function)
+        return register_jitable(_nrt=False, inline="always")(function)
+
+    allocating = register_jitable
 
 except ImportError:  # pragma: no cover - exercised only where numba is absent
 
     def jitable(function):
         return function
 
-    inlined = jitable
+    inlined = allocating = jitable
 
 
 # --- state layout -----------------------------------------------------------------
@@ -344,7 +354,7 @@ def rhs_into_and_wall(y, p, u, mode, dy):
     return a_bm, lam, c_ddot_free, c_val, g_norm
 
 
-@jitable
+@allocating
 def rhs(y, p, u, mode):
     """dy/dt of the 31-element state in the given contact mode."""
     dy = np.empty(N_STATE)

@@ -95,7 +95,7 @@ def source() -> str:
     return "\n".join(out) + "\n"
 
 
-JIT = '@numba.njit(cache=_CACHE, error_model="numpy")'
+JIT = '@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)'
 
 if __name__ == "__main__":
     print(source(), end="")
