@@ -134,6 +134,9 @@ def study(engine: str, workers: int, grid: dict) -> tuple[list[dict], dict]:
     return runs, figures
 
 
+BASE_CASE_REPEATS = 15
+
+
 def timed(scenario: Scenario, engine: str) -> float:
     started = time.perf_counter()
     simulate(scenario, history=True, engine=engine)
@@ -169,7 +172,7 @@ def main() -> None:
     print("  tally:", json.dumps({k: f["tally"][k] for k in ("runs", "retrograde", "by")}))
 
     # The reference engine on runs spread over the grid, side by side with the study's times.
-    step = max(1, len(runs) // args.reference_runs)
+    step = max(1, len(runs) // max(1, args.reference_runs))
     sample = sorted(runs, key=lambda r: r["index"])[::step][: args.reference_runs]
     ratios = []
     print(
@@ -184,16 +187,18 @@ def main() -> None:
         fast = run["summary"]["wall_time"]
         ratios.append(reference / fast)
         print(f"  {run['index']:5d} {reference:8.2f} {1e3 * fast:8.1f} {reference / fast:8.0f}x", flush=True)
-    print(f"  median ratio {statistics.median(ratios):.0f}x, min {min(ratios):.0f}x")
+    if ratios:
+        print(f"  median ratio {statistics.median(ratios):.0f}x, min {min(ratios):.0f}x")
 
     base = Scenario.model_validate(preset["scenario"])
     timed(base, args.engine)  # compile / warm caches outside the timing
-    fast_times = [timed(base, args.engine) for _ in range(5)]
+    fast_times = [timed(base, args.engine) for _ in range(BASE_CASE_REPEATS)]
     reference_time = timed(base, "reference")
     median = statistics.median(fast_times)
     print(
-        f"base case: {args.engine} median of 5 {1e3 * median:.1f} ms, reference {reference_time:.2f} s, "
-        f"ratio {reference_time / median:.0f}x"
+        f"base case: {args.engine} median of {BASE_CASE_REPEATS} {1e3 * median:.1f} ms "
+        f"(min {1e3 * min(fast_times):.1f}, max {1e3 * max(fast_times):.1f}), "
+        f"reference {reference_time:.2f} s, ratio {reference_time / median:.0f}x"
     )
 
 
