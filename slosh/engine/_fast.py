@@ -53,7 +53,7 @@ from ._segment import CONTACT, FIRST_ONLY, OBSERVER_NAMES, OBSERVERS, RELEASE, S
 # compile in the kernels of _kernels.py. So the kernels' digest is recorded here (a test
 # keeps it current): updating it changes this file, which invalidates the cache; an edit
 # of _kernels.py without it turns the cache off rather than loading stale physics.
-KERNELS_SHA256 = "46049bd7cafa6d4ba1fc7a1e87d7694d5391ced2b65701afa80a753cdd5921b3"
+KERNELS_SHA256 = "34e6cf257d7898ede1f4429cb8f29a0239cb20e633c7ddfbbe16597101f1792f"
 _CACHE = hashlib.sha256(Path(k.__file__).read_bytes()).hexdigest() == KERNELS_SHA256
 
 # --- DOP853 tables (numba freezes global arrays as constants) -------------------------

@@ -67,14 +67,15 @@ R_M, V_M, R_BM, V_BM, OMEGA, DCM, RHO, W_REL, E_FRICTION = 0, 3, 6, 9, 12, 15, 2
 P_MB, P_MP = 0, 1
 P_J, P_JINV = 2, 11  # 9 each, row-major
 P_RCB = 20  # 3
-P_CTB = 23  # 9, row-major
-P_W = 32  # 3: 1/a1^2, 1/a2^2, 1/a2^2
+P_CTB = 23  # 9, row-major (the histories' tank-axes position; the kernels use P_Q)
+P_W = 32  # 3: 1/a1^2, 1/a2^2, 1/a2^2 (W's diagonal; the kernels use P_Q)
 P_CF, P_E, P_FADH, P_MU = 35, 36, 37, 38
 P_BAUMGARTE = 39  # constraint-stabilization rate, 1/s
 P_HAS_PARTICLE = 40
 P_XB0 = 41  # 3: body x axis at t = 0, inertial components
 P_INV_MB, P_INV_MASS = 44, 45  # 1/m_B and 1/m_P + 1/m_B, so that the inner loop multiplies
-N_PARAM = 46
+P_Q = 46  # 9, row-major: Q = C_tb^T W C_tb, the ellipsoid's matrix in body axes
+N_PARAM = 55
 
 # --- controls: piecewise-constant thruster force and torque, body axes ------------
 U_FORCE, U_TORQUE = 0, 3
@@ -202,48 +203,49 @@ def gravity_field(mu, r_m, r_bm, rho):
 # --- geometry of the particle in the tank -------------------------------------------
 @inlined
 def tank_geometry(y, p):
-    """Particle position rho_b and its body-frame rate rhod_b (body axes), s, ds/dt (tank).
+    """Particle position rho_b, its rate rhod_b, and c = rho_b - r_cb (all body axes).
 
     rhod_b = C_bi w_i - omega x rho_b is the particle's velocity relative to the wall
-    material, in body components.
+    material; c is the particle relative to the tank centre. The tank-axes position of
+    model.md is s = C_tb c; the kernels work with c and Q = C_tb^T W C_tb instead, so
+    that s^T W s = c^T Q c and the tank rotation never enters the inner loop.
     """
     rho_b = mat_vec(y, DCM, vec(y, RHO))
     rhod_b = sub(mat_vec(y, DCM, vec(y, W_REL)), cross(vec(y, OMEGA), rho_b))
-    s = mat_vec(p, P_CTB, sub(rho_b, vec(p, P_RCB)))
-    sd = mat_vec(p, P_CTB, rhod_b)
-    return rho_b, rhod_b, s, sd
+    return rho_b, rhod_b, sub(rho_b, vec(p, P_RCB))
 
 
 @jitable
-def constraint_value(s, p):
-    """C = s^T W s - 1: negative inside the ellipsoid, zero on the wall."""
-    return s[0] * s[0] * p[P_W] + s[1] * s[1] * p[P_W + 1] + s[2] * s[2] * p[P_W + 2] - 1.0
+def constraint_value(c, p):
+    """C = c^T Q c - 1 (= s^T W s - 1): negative inside the ellipsoid, zero on the wall."""
+    return dot(c, mat_vec(p, P_Q, c)) - 1.0
 
 
 @jitable
-def constraint_gradient(s, p):
-    """g = 2 W s (tank axes, outward, not unit)."""
-    return (2.0 * p[P_W] * s[0], 2.0 * p[P_W + 1] * s[1], 2.0 * p[P_W + 2] * s[2])
+def constraint_gradient(c, p):
+    """G = 2 Q c (= C_tb^T 2 W s): the outward normal in body axes, not unit."""
+    return scale(mat_vec(p, P_Q, c), 2.0)
 
 
 @jitable
-def lambda_dot_nu(y, p, rho_b, rhod_b, s, sd, g):
-    """(dLambda/dt) nu = 2 sd^T W sd + g^T C_tb (-2 omega x rhod_b - omega x (omega x rho_b))."""
+def lambda_dot_nu(y, p, rho_b, rhod_b, G):
+    """(dLambda/dt) nu = 2 rhod_b^T Q rhod_b + G^T (-2 omega x rhod_b - omega x (omega x rho_b)).
+
+    (model.md's 2 sd^T W sd + g^T C_tb (...), with sd = C_tb rhod_b and G = C_tb^T g.)
+    """
     om = vec(y, OMEGA)
     acc = axpy(-2.0, cross(om, rhod_b), scale(cross(om, cross(om, rho_b)), -1.0))
-    quad = 2.0 * (sd[0] * sd[0] * p[P_W] + sd[1] * sd[1] * p[P_W + 1] + sd[2] * sd[2] * p[P_W + 2])
-    return quad + dot(g, mat_vec(p, P_CTB, acc))
+    return 2.0 * dot(rhod_b, mat_vec(p, P_Q, rhod_b)) + dot(G, acc)
 
 
 @jitable
-def constraint_jacobian(y, p, rho_b, g):
-    """The blocks of Lambda: (-n_i, Lambda_omega, n_i) with n_i = C_bi^T C_tb^T g.
+def constraint_jacobian(y, p, rho_b, G):
+    """The blocks of Lambda: (-n_i, Lambda_omega, n_i) with n_i = C_bi^T G, G the body normal.
 
-    Returns n_i (inertial), the body normal G = C_tb^T g and Lambda_omega = G x rho_b,
-    the angular block written as a column (so Lambda nu = -n_i.v_b + Lambda_omega.omega + n_i.v_p).
+    Returns n_i (inertial) and Lambda_omega = G x rho_b, the angular block written as a
+    column (so Lambda nu = -n_i.v_b + Lambda_omega.omega + n_i.v_p).
     """
-    G = mat_t_vec(p, P_CTB, g)
-    return mat_t_vec(y, DCM, G), G, cross(G, rho_b)
+    return mat_t_vec(y, DCM, G), cross(G, rho_b)
 
 
 # --- dynamics -----------------------------------------------------------------------
@@ -267,8 +269,8 @@ def accelerations(y, p, u, mode, friction_on):
 def accelerations_and_wall(y, p, u, mode, friction_on):
     """`accelerations`, plus (C, |G|) of the wall geometry it formed on the way, and g(r_m).
 
-    C = constraint_value(s) and |G| = |C_tb^T g| at y, the very values that
-    `tank_geometry` and `constraint_gradient` give there; (0, 0) where no wall
+    C = constraint_value(c) and |G| = |constraint_gradient(c)| at y, the very values
+    that `tank_geometry` and the constraint functions give there; (0, 0) where no wall
     geometry is formed (no particle, or free flight). g(r_m) is the CM's own gravity,
     from the radii the differences share. One evaluation then serves the derivative,
     the monitor and the release indicator at a step's end.
@@ -287,10 +289,10 @@ def accelerations_and_wall(y, p, u, mode, friction_on):
     if mode == MODE_FREE:
         return a_bm, omega_dot, a_rel, 0.0, 0.0, 0.0, 0.0, 0.0, g_m
 
-    rho_b, rhod_b, s, sd = tank_geometry(y, p)
-    g = constraint_gradient(s, p)
-    n_i, G, lam_w = constraint_jacobian(y, p, rho_b, g)
-    ldn = lambda_dot_nu(y, p, rho_b, rhod_b, s, sd, g)
+    rho_b, rhod_b, c = tank_geometry(y, p)
+    G = constraint_gradient(c, p)
+    n_i, lam_w = constraint_jacobian(y, p, rho_b, G)
+    ldn = lambda_dot_nu(y, p, rho_b, rhod_b, G)
     c_ddot_free = dot(n_i, a_rel) + dot(lam_w, omega_dot) + ldn
     inv_mass = p[P_INV_MASS]
 
@@ -309,8 +311,8 @@ def accelerations_and_wall(y, p, u, mode, friction_on):
         omega_dot = add(omega_dot, mat_vec(p, P_JINV, cross(rho_b, f_b)))
 
     k_rate = p[P_BAUMGARTE]
-    c_val = constraint_value(s, p)
-    c_dot = dot(g, sd)
+    c_val = constraint_value(c, p)
+    c_dot = dot(G, rhod_b)
     jinv_lw = mat_vec(p, P_JINV, lam_w)
     denom = dot(n_i, n_i) * inv_mass + dot(lam_w, jinv_lw)
     stabilization = 2.0 * k_rate * c_dot + k_rate * k_rate * c_val
@@ -366,8 +368,8 @@ def rhs(y, p, u, mode):
 @jitable
 def surface_value(y, p):
     """C(q) for the contact event while free (crosses 0 upward at contact)."""
-    rho_b, rhod_b, s, sd = tank_geometry(y, p)
-    return constraint_value(s, p)
+    rho_b, rhod_b, c = tank_geometry(y, p)
+    return constraint_value(c, p)
 
 
 @jitable
@@ -399,8 +401,8 @@ def release_indicator(y, p, u):
 def normal_velocity_and_mass(y, p):
     """(w_n, k, n_i unit, rho_b, n_b unit): the particle's outward velocity relative to the
     wall point it touches, and the effective inverse mass k of the impact."""
-    rho_b, rhod_b, s, sd = tank_geometry(y, p)
-    G = mat_t_vec(p, P_CTB, constraint_gradient(s, p))
+    rho_b, rhod_b, c = tank_geometry(y, p)
+    G = constraint_gradient(c, p)
     nb = scale(G, 1.0 / math.sqrt(dot(G, G)))
     rxn = cross(rho_b, nb)
     k = p[P_INV_MASS] + dot(rxn, mat_vec(p, P_JINV, rxn))
@@ -438,12 +440,12 @@ def impact(y, p, restitution):
 def place_at_level(y, p, level):
     """Move the particle to the surface C = level (in place), keeping the system centre of mass.
 
-    s is scaled radially from the tank centre; the bus moves the opposite way, in
-    proportion to the masses, so that the system centre of mass stays where it was.
+    The position relative to the tank centre is scaled radially; the bus moves the
+    opposite way, in proportion to the masses, so that the system centre of mass stays
+    where it was.
     """
-    rho_b, rhod_b, s, sd = tank_geometry(y, p)
-    ds_t = scale(s, math.sqrt((1.0 + level) / (constraint_value(s, p) + 1.0)) - 1.0)
-    d_rho_i = mat_t_vec(y, DCM, mat_t_vec(p, P_CTB, ds_t))
+    rho_b, rhod_b, c = tank_geometry(y, p)
+    d_rho_i = mat_t_vec(y, DCM, scale(c, math.sqrt((1.0 + level) / (constraint_value(c, p) + 1.0)) - 1.0))
     share = p[P_MP] / (p[P_MP] + p[P_MB])
     for i in range(3):
         y[RHO + i] += d_rho_i[i]

@@ -119,6 +119,7 @@ def build_model(scenario: Scenario, default_rtol: float = DEFAULT_RTOL["referenc
         p[k.P_RCB : k.P_RCB + 3] = tank.center
         p[k.P_CTB : k.P_CTB + 9] = C_tb.reshape(9)
         p[k.P_W : k.P_W + 3] = (1.0 / a1**2, 1.0 / a2**2, 1.0 / a2**2)
+        p[k.P_Q : k.P_Q + 9] = (C_tb.T @ np.diag(p[k.P_W : k.P_W + 3]) @ C_tb).reshape(9)
         p[k.P_CF] = tank.friction_coefficient
         p[k.P_E] = tank.restitution
         p[k.P_FADH] = tank.adhesion_force

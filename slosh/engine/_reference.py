@@ -67,8 +67,8 @@ def integrate_segment(
             stats["last_t"] = t
             stats["steps"] += 1
             if mode == k.MODE_WALL:
-                rho_b, rhod_b, s, sd = k.tank_geometry(y, p)
-                stats["max_c"] = max(stats["max_c"], abs(k.constraint_value(s, p)))
+                rho_b, rhod_b, c = k.tank_geometry(y, p)
+                stats["max_c"] = max(stats["max_c"], abs(k.constraint_value(c, p)))
                 excess, c_ddot_free = k.wall_release(y, p, u)
                 if excess > 0.0 and c_ddot_free >= 0.0:
                     stats["max_tension"] = max(stats["max_tension"], excess + p[k.P_FADH])

@@ -99,8 +99,8 @@ def _fused_and_separate(kinds, y, p, u, mode, stop_radius, dy, g_fused, g_separa
     a_bm, lam, c_ddot_free, c_val, g_norm = k.rhs_into_and_wall(y, p, u, mode, dy)
     fast._events_at_step_end(kinds, y, p, mode, stop_radius, g_fused, a_bm, lam, c_ddot_free, g_norm)
     fast._events_into(kinds, y, p, u, mode, stop_radius, g_separate)
-    rho_b, rhod_b, s, sd = k.tank_geometry(y, p)
-    c_separate = k.constraint_value(s, p)
+    rho_b, rhod_b, c = k.tank_geometry(y, p)
+    c_separate = k.constraint_value(c, p)
     excess, c_ddot_separate = k.wall_release(y, p, u)
     return c_val, c_separate, g_norm * lam - p[k.P_FADH], excess, c_ddot_free, c_ddot_separate
 

@@ -26,9 +26,41 @@ def _random_state(model, rng, on_wall: bool):
     return y
 
 
+def _tank_axes(y, p):
+    """s and ds/dt in tank axes, and W, as model.md writes them (numpy, not the kernels)."""
+    C_bi = y[k.DCM : k.DCM + 9].reshape(3, 3)
+    C_tb = p[k.P_CTB : k.P_CTB + 9].reshape(3, 3)
+    rho_b = C_bi @ y[k.RHO : k.RHO + 3]
+    rhod_b = C_bi @ y[k.W_REL : k.W_REL + 3] - np.cross(y[k.OMEGA : k.OMEGA + 3], rho_b)
+    return C_tb @ (rho_b - p[k.P_RCB : k.P_RCB + 3]), C_tb @ rhod_b, np.diag(p[k.P_W : k.P_W + 3])
+
+
 def _c_dot(y, p):
-    rho_b, rhod_b, s, sd = k.tank_geometry(y, p)
-    return k.dot(k.constraint_gradient(s, p), sd)
+    """dC/dt = 2 (W s) . ds/dt, in tank axes."""
+    s, sd, W = _tank_axes(y, p)
+    return 2.0 * (W @ s) @ sd
+
+
+def _lambda_dot_nu(y, p):
+    rho_b, rhod_b, c = k.tank_geometry(y, p)
+    return k.lambda_dot_nu(y, p, rho_b, rhod_b, k.constraint_gradient(c, p))
+
+
+def test_the_body_axes_quadric_is_the_tank_axes_ellipsoid():
+    """c^T Q c - 1 and 2 Q c (body axes) against s^T W s - 1 and C_tb^T 2 W s (tank axes)."""
+    rng = np.random.default_rng(2)
+    data = cases.isolated()
+    model = _model(data)
+    p = model.params
+    for _ in range(50):
+        y = _random_state(model, rng, on_wall=False)
+        y[k.RHO : k.RHO + 3] += rng.normal(0.0, 0.3, 3)
+        s, sd, W = _tank_axes(y, p)
+        rho_b, rhod_b, c = k.tank_geometry(y, p)
+        C_tb = p[k.P_CTB : k.P_CTB + 9].reshape(3, 3)
+        assert k.constraint_value(c, p) == pytest.approx(s @ W @ s - 1.0, rel=1e-14, abs=1e-15)
+        gradient = C_tb.T @ (2.0 * W @ s)
+        np.testing.assert_allclose(k.constraint_gradient(c, p), gradient, rtol=1e-14, atol=1e-15)
 
 
 @pytest.mark.parametrize("mode", [k.MODE_FREE, k.MODE_WALL])
@@ -47,11 +79,10 @@ def test_lambda_dot_nu_matches_a_finite_difference_of_lambda_nu(mode):
         dy = k.rhs(y, p, u, mode)
         h = 1e-5
         fd = (_c_dot(y + h * dy, p) - _c_dot(y - h * dy, p)) / (2 * h)
-        rho_b, rhod_b, s, sd = k.tank_geometry(y, p)
-        g = k.constraint_gradient(s, p)
-        n_i, G, lam_w = k.constraint_jacobian(y, p, rho_b, g)
+        rho_b, rhod_b, c = k.tank_geometry(y, p)
+        n_i, lam_w = k.constraint_jacobian(y, p, rho_b, k.constraint_gradient(c, p))
         lambda_nu_dot = k.dot(n_i, dy[k.W_REL : k.W_REL + 3]) + k.dot(lam_w, dy[k.OMEGA : k.OMEGA + 3])
-        analytic = k.lambda_dot_nu(y, p, rho_b, rhod_b, s, sd, g)
+        analytic = _lambda_dot_nu(y, p)
         assert abs(analytic) > 1e-2
         assert fd - lambda_nu_dot == pytest.approx(analytic, rel=1e-7)
 
@@ -67,9 +98,7 @@ def test_constraint_force_holds_the_particle_on_the_wall():
         dy = k.rhs(y, p, u, k.MODE_WALL)
         h = 1e-5
         c_ddot = (_c_dot(y + h * dy, p) - _c_dot(y - h * dy, p)) / (2 * h)
-        scale = abs(
-            k.lambda_dot_nu(y, p, *k.tank_geometry(y, p), k.constraint_gradient(k.tank_geometry(y, p)[2], p))
-        )
+        scale = abs(_lambda_dot_nu(y, p))
         assert abs(c_ddot) < 1e-7 * scale
 
 
