@@ -84,7 +84,12 @@ EV_CONTACT, EV_RELEASE, EV_STOP, OBS_BASE = 0, 1, 2, 3
 TERMINAL_NAMES = {EV_CONTACT: CONTACT, EV_RELEASE: RELEASE, EV_STOP: STOP}
 
 # Segment status codes returned by the compiled loop.
-OK, FAILED = 0, -1
+OK, FAILED, NEED_ROOM = 0, -1, 1
+
+# The step loop's carried state between `_march` calls: floats in st, integers in ist
+# (IS_Y, IS_Y_OLD, IS_Y_NEW: the rows of the work array that hold y, y_old, y_new).
+ST_T, ST_H_ABS, ST_T_END, ST_MAX_C, ST_MAX_TENSION = range(5)
+IS_STEPS, IS_NFEV, IS_N_OUT, IS_N_ROOT, IS_T_EVAL_I, IS_TERMINAL_EV, IS_Y, IS_Y_OLD, IS_Y_NEW = range(9)
 
 N = k.N_STATE
 # The stepping buffers are NP = 32 wide: the unrolled combinations then run in whole
@@ -659,13 +664,11 @@ def _events_at_step_end(kinds, y, p, mode, stop_radius, g, a_bm, lam, c_ddot_fre
             g[j] = k.stop_value(y, stop_radius)
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
-def _integrate(
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
+def _march(
     p,
     u,
     mode,
-    t0,
-    y0,
     t1,
     rtol,
     atol,
@@ -679,91 +682,61 @@ def _integrate(
     wall,
     K,
     F,
-    work,
+    W,
+    g,
+    g_new,
+    active,
+    act_t,
+    order_buf,
+    watching,
+    out_t,
+    out_y,
+    root_ev,
+    root_t,
+    root_y,
+    y_end,
+    st,
+    ist,
 ):
-    """One segment, as solve_ivp(method="DOP853", t_eval=..., events=...) integrates it.
+    """The step loop of `_integrate`, on arrays it allocated: no reference counting inside.
 
-    An event flagged `first_only` is no longer watched once a root of it at t > 0 is
-    recorded (FIRST_ONLY observers; it never changes the steps).
-
-    K (16 x NP), F (7 x NP) and work (12 x NP), zeroed, are scratch arrays the caller owns (and so
-    keeps alive); the loop works on reference-count-free views of them and of p, u.
+    Runs until the segment ends (OK), a terminal event (OK, ist[TERMINAL_EV] >= 0), a
+    failure (FAILED), or until the root arrays might not hold one more step's roots
+    (NEED_ROOM: the caller grows them and calls again). Everything the loop carries
+    from step to step lives in st, ist, W, K, g and watching, so a call resumes exactly
+    where the last one stopped.
     """
     n_ev = kinds.size
-    p = _raw(p)
-    u = _raw(u)
-    atol = _raw(atol)
-    K = _raw(K)
-    F = _raw(F)
-    W = _raw(work)
+    n_eval = t_eval.size
+    t = st[ST_T]
+    h_abs = st[ST_H_ABS]
+    t_end = st[ST_T_END]
+    max_c = st[ST_MAX_C]
+    max_tension = st[ST_MAX_TENSION]
+    steps = ist[IS_STEPS]
+    nfev = ist[IS_NFEV]
+    n_out = ist[IS_N_OUT]
+    n_root = ist[IS_N_ROOT]
+    t_eval_i = ist[IS_T_EVAL_I]
+    terminal_ev = ist[IS_TERMINAL_EV]
+    iy = ist[IS_Y]
+    iold = ist[IS_Y_OLD]
+    inew = ist[IS_Y_NEW]
     ytmp = W[0]
     ybuf = W[1]
-    y = W[2]
-    y_old = W[3]
-    y_new = W[4]
+    y = W[iy]
+    y_old = W[iold]
+    y_new = W[inew]
     f = W[5]
-    scale = W[7]
     err5 = W[8]
     err3 = W[9]
-    for i in range(N):
-        y[i] = y0[i]
-        y_old[i] = y0[i]
-    g = np.empty(n_ev)
-    g_new = np.empty(n_ev)
-    n_eval = t_eval.size
-    out_t = np.empty(n_eval)
-    out_y = np.empty((n_eval, N))
-    n_out = 0
-    cap = 16
-    root_ev = np.empty(cap, dtype=np.int64)
-    root_t = np.empty(cap)
-    root_y = np.empty((cap, N))
-    n_root = 0
-    active = np.empty(n_ev, dtype=np.int64)
-    watching = np.ones(n_ev, dtype=np.bool_)
-    act_t = np.empty(n_ev)
-    order_buf = np.empty(n_ev, dtype=np.int64)
-
-    steps = 0
-    max_c = 0.0
-    max_tension = 0.0
-    terminal_ev = -1
-    t_end = t1
-    y_end = y0.copy()
-
-    k.rhs_into_and_wall(y, p, u, mode, f)
-    nfev = 1
-    t = t0
-    if t1 == t0:
-        return OK, -1, t0, y_end, out_t[:0], out_y[:0], root_ev[:0], root_t[:0], root_y[:0], 0, nfev, 0.0, 0.0
-
-    # --- select_initial_step ---------------------------------------------------------
-    interval = abs(t1 - t0)
-    for i in range(N):
-        scale[i] = atol[i] + abs(y[i]) * rtol
-    for i in range(N):
-        ytmp[i] = y[i] / scale[i]
-    d0 = _norm(ytmp)
-    for i in range(N):
-        ytmp[i] = f[i] / scale[i]
-    d1 = _norm(ytmp)
-    h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
-    h0 = min(h0, interval)
-    for i in range(N):
-        ytmp[i] = y[i] + h0 * f[i]
-    k.rhs_into_and_wall(ytmp, p, u, mode, ybuf)
-    nfev += 1
-    for i in range(N):
-        ytmp[i] = (ybuf[i] - f[i]) / scale[i]
-    d2 = _norm(ytmp) / h0
-    h1 = max(1e-6, h0 * 1e-3) if d1 <= 1e-15 and d2 <= 1e-15 else (0.01 / max(d1, d2)) ** (1 / (7 + 1))
-    h_abs = min(100 * h0, h1, interval, max_step)
-
-    _events_into(kinds, y, p, u, mode, stop_radius, g)
     a_bm_new, lam_new, c_ddot_new, c_new, g_norm_new = (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0
-    t_eval_i = 0
     finished = False
+    status = OK
     while True:
+        if n_root + n_ev > root_t.size:  # a step records at most n_ev roots
+            status = NEED_ROOM
+            break
         # --- RungeKutta._step_impl ---------------------------------------------------
         min_step = 10 * abs(np.nextafter(t, np.inf) - t)
         if h_abs > max_step:
@@ -775,21 +748,10 @@ def _integrate(
         h = 0.0
         while True:
             if h_abs < min_step:
-                return (
-                    FAILED,
-                    -1,
-                    t,
-                    y[:N].copy(),
-                    out_t[:n_out],
-                    out_y[:n_out],
-                    root_ev[:n_root],
-                    root_t[:n_root],
-                    root_y[:n_root],
-                    steps,
-                    nfev,
-                    max_c,
-                    max_tension,
-                )
+                for i in range(N):
+                    y_end[i] = y[i]
+                status = FAILED
+                break
             h = h_abs
             t_new = t + h
             if t_new - t1 > 0:
@@ -826,9 +788,12 @@ def _integrate(
                 break
             h_abs *= max(MIN_FACTOR, SAFETY * error_norm**ERROR_EXPONENT)
             rejected = True
+        if status == FAILED:
+            break
         t_old = t
         # y_old <- y <- y_new by passing the three buffers round, no copies
         y_old, y, y_new = y, y_new, y_old
+        iy, iold, inew = inew, iy, iold
         for i in range(N):
             f[i] = K[N_STAGES, i]
         t = t_new
@@ -904,15 +869,6 @@ def _integrate(
                         order_buf[a] = a
                 for a in range(n_keep):
                     j = active[order_buf[a]]
-                    if n_root == cap:
-                        cap *= 2
-                        new_ev = np.empty(cap, dtype=np.int64)
-                        new_t = np.empty(cap)
-                        new_y = np.empty((cap, N))
-                        new_ev[:n_root] = root_ev[:n_root]
-                        new_t[:n_root] = root_t[:n_root]
-                        new_y[:n_root] = root_y[:n_root]
-                        root_ev, root_t, root_y = new_ev, new_t, new_y
                     root_ev[n_root] = j
                     root_t[n_root] = act_t[order_buf[a]]
                     if first_only[j] and root_t[n_root] > 0.0:
@@ -954,9 +910,174 @@ def _integrate(
                     y_end[i] = y[i]
             break
 
+    st[ST_T] = t
+    st[ST_H_ABS] = h_abs
+    st[ST_T_END] = t_end
+    st[ST_MAX_C] = max_c
+    st[ST_MAX_TENSION] = max_tension
+    ist[IS_STEPS] = steps
+    ist[IS_NFEV] = nfev
+    ist[IS_N_OUT] = n_out
+    ist[IS_N_ROOT] = n_root
+    ist[IS_T_EVAL_I] = t_eval_i
+    ist[IS_TERMINAL_EV] = terminal_ev
+    ist[IS_Y] = iy
+    ist[IS_Y_OLD] = iold
+    ist[IS_Y_NEW] = inew
+    return status
+
+
+@numba.njit(cache=_CACHE, error_model="numpy")
+def _integrate(
+    p,
+    u,
+    mode,
+    t0,
+    y0,
+    t1,
+    rtol,
+    atol,
+    max_step,
+    t_eval,
+    kinds,
+    directions,
+    terminal,
+    first_only,
+    stop_radius,
+    wall,
+    K,
+    F,
+    work,
+):
+    """One segment, as solve_ivp(method="DOP853", t_eval=..., events=...) integrates it.
+
+    An event flagged `first_only` is no longer watched once a root of it at t > 0 is
+    recorded (FIRST_ONLY observers; it never changes the steps).
+
+    K (16 x NP), F (7 x NP) and work (12 x NP), zeroed, are scratch arrays the caller owns (and so
+    keeps alive); the loop works on reference-count-free views of them and of p, u.
+    """
+    n_ev = kinds.size
+    p = _raw(p)
+    u = _raw(u)
+    atol = _raw(atol)
+    K = _raw(K)
+    F = _raw(F)
+    W = _raw(work)
+    ytmp = W[0]
+    ybuf = W[1]
+    y = W[2]
+    y_old = W[3]
+    f = W[5]
+    scale = W[7]
+    for i in range(N):
+        y[i] = y0[i]
+        y_old[i] = y0[i]
+    g = np.empty(n_ev)
+    g_new = np.empty(n_ev)
+    n_eval = t_eval.size
+    out_t = np.empty(n_eval)
+    out_y = np.empty((n_eval, N))
+    n_out = 0
+    cap = 16
+    root_ev = np.empty(cap, dtype=np.int64)
+    root_t = np.empty(cap)
+    root_y = np.empty((cap, N))
+    n_root = 0
+    active = np.empty(n_ev, dtype=np.int64)
+    watching = np.ones(n_ev, dtype=np.bool_)
+    act_t = np.empty(n_ev)
+    order_buf = np.empty(n_ev, dtype=np.int64)
+
+    steps = 0
+    max_c = 0.0
+    max_tension = 0.0
+    terminal_ev = -1
+    t_end = t1
+    y_end = y0.copy()
+
+    k.rhs_into_and_wall(y, p, u, mode, f)
+    nfev = 1
+    t = t0
+    if t1 == t0:
+        return OK, -1, t0, y_end, out_t[:0], out_y[:0], root_ev[:0], root_t[:0], root_y[:0], 0, nfev, 0.0, 0.0
+
+    # --- select_initial_step ---------------------------------------------------------
+    interval = abs(t1 - t0)
+    for i in range(N):
+        scale[i] = atol[i] + abs(y[i]) * rtol
+    for i in range(N):
+        ytmp[i] = y[i] / scale[i]
+    d0 = _norm(ytmp)
+    for i in range(N):
+        ytmp[i] = f[i] / scale[i]
+    d1 = _norm(ytmp)
+    h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
+    h0 = min(h0, interval)
+    for i in range(N):
+        ytmp[i] = y[i] + h0 * f[i]
+    k.rhs_into_and_wall(ytmp, p, u, mode, ybuf)
+    nfev += 1
+    for i in range(N):
+        ytmp[i] = (ybuf[i] - f[i]) / scale[i]
+    d2 = _norm(ytmp) / h0
+    h1 = max(1e-6, h0 * 1e-3) if d1 <= 1e-15 and d2 <= 1e-15 else (0.01 / max(d1, d2)) ** (1 / (7 + 1))
+    h_abs = min(100 * h0, h1, interval, max_step)
+
+    _events_into(kinds, y, p, u, mode, stop_radius, g)
+    st = np.array([t, h_abs, t_end, max_c, max_tension])
+    ist = np.array([steps, nfev, n_out, n_root, 0, terminal_ev, 2, 3, 4], dtype=np.int64)
+    while True:
+        status = _march(
+            p,
+            u,
+            mode,
+            t1,
+            rtol,
+            atol,
+            max_step,
+            t_eval,
+            kinds,
+            directions,
+            terminal,
+            first_only,
+            stop_radius,
+            wall,
+            K,
+            F,
+            W,
+            g,
+            g_new,
+            active,
+            act_t,
+            order_buf,
+            watching,
+            out_t,
+            out_y,
+            root_ev,
+            root_t,
+            root_y,
+            y_end,
+            st,
+            ist,
+        )
+        if status != NEED_ROOM:
+            break
+        n_root = ist[IS_N_ROOT]
+        cap = 2 * root_t.size
+        new_ev = np.empty(cap, dtype=np.int64)
+        new_t = np.empty(cap)
+        new_y = np.empty((cap, N))
+        new_ev[:n_root] = root_ev[:n_root]
+        new_t[:n_root] = root_t[:n_root]
+        new_y[:n_root] = root_y[:n_root]
+        root_ev, root_t, root_y = new_ev, new_t, new_y
+    n_out = ist[IS_N_OUT]
+    n_root = ist[IS_N_ROOT]
+    t_end = st[ST_T] if status == FAILED else st[ST_T_END]
     return (
-        OK,
-        terminal_ev,
+        status,
+        ist[IS_TERMINAL_EV],
         t_end,
         y_end,
         out_t[:n_out],
@@ -964,10 +1085,10 @@ def _integrate(
         root_ev[:n_root],
         root_t[:n_root],
         root_y[:n_root],
-        steps,
-        nfev,
-        max_c,
-        max_tension,
+        ist[IS_STEPS],
+        ist[IS_NFEV],
+        st[ST_MAX_C],
+        st[ST_MAX_TENSION],
     )
 
 
