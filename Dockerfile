@@ -18,7 +18,7 @@ RUN pip install . \
 
 USER slosh
 # numba's compiled fast engine is cached in the image, built once here as the user that
-# runs it, so workers load it in a fraction of a second instead of compiling (~12 s).
+# runs it, so workers load it in a fraction of a second instead of compiling (20-30 s).
 ENV NUMBA_CACHE_DIR=/home/slosh/numba-cache
 RUN python -c "from slosh.engine import warm_up; warm_up()"
 WORKDIR /data
