@@ -14,7 +14,7 @@ import copy
 import time
 from concurrent.futures import ProcessPoolExecutor
 
-from slosh.engine import ENGINES, simulate
+from slosh.engine import ENGINES, simulate, warm_up
 from slosh.presets import apollo, get_preset
 from slosh.scenario import Scenario
 
@@ -51,20 +51,21 @@ def main() -> None:
     args = parser.parse_args()
     work = [(name, data, args.engine) for name, data in cases(args.duration)]
     header = (
-        f"{'case':36s} {'wall s':>8s} {'steps':>7s} {'rhs':>8s} {'cont':>5s} {'sep':>4s} "
+        f"{'case':36s} {'wall ms':>8s} {'steps':>7s} {'rhs':>8s} {'cont':>5s} {'sep':>4s} "
         f"{'max|C|':>9s} {'retro':>5s} {'t_retro s':>9s} {'closest ft':>10s}"
     )
     print(f"engine={args.engine} duration={args.duration:g} s jobs={args.jobs}")
     print(header)
     started = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+    # Each process compiles (or loads) the fast engine before its first timed case.
+    with ProcessPoolExecutor(max_workers=args.jobs, initializer=warm_up) as pool:
         for name, s, wall in pool.map(run_case, work):
             closest = f"{s['closest_approach']:10.2f}" if s["closest_approach"] is not None else f"{'-':>10s}"
             t_retro = f"{s['retrograde_time']:9.2f}" if s["retrograde_time"] is not None else f"{'-':>9s}"
             counts = f"{s['steps']:7d} {s['rhs_evaluations']:8d} {s['contacts']:5d} {s['separations']:4d}"
             flag = f"{s['max_constraint_violation']:9.2e} {s['retrograde']!s:>5s}"
             print(
-                f"{name:36s} {wall:8.2f} {counts} {flag} {t_retro} {closest}",
+                f"{name:36s} {1e3 * wall:8.1f} {counts} {flag} {t_retro} {closest}",
                 flush=True,
             )
     print(f"total wall time {time.perf_counter() - started:.1f} s")
