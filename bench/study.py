@@ -152,6 +152,8 @@ def main() -> None:
         "--rtol", type=float, help="solver.rtol for the study's runs (default: the scenario's)"
     )
     args = parser.parse_args()
+    if args.reference_runs < 0:
+        parser.error("--reference-runs: must be 0 or more")
 
     preset = get_preset("apollo-sm-jettison")
     grid = preset["grid"]

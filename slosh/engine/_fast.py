@@ -53,7 +53,7 @@ from ._segment import CONTACT, FIRST_ONLY, OBSERVER_NAMES, OBSERVERS, RELEASE, S
 # compile in the kernels of _kernels.py. So the kernels' digest is recorded here (a test
 # keeps it current): updating it changes this file, which invalidates the cache; an edit
 # of _kernels.py without it turns the cache off rather than loading stale physics.
-KERNELS_SHA256 = "34e6cf257d7898ede1f4429cb8f29a0239cb20e633c7ddfbbe16597101f1792f"
+KERNELS_SHA256 = "49475cf08ac59eabbce66300f0d97e5e48da6f98cb4ae4bd775e547a2fe53bed"
 _CACHE = hashlib.sha256(Path(k.__file__).read_bytes()).hexdigest() == KERNELS_SHA256
 
 # --- DOP853 tables (numba freezes global arrays as constants) -------------------------
@@ -955,7 +955,8 @@ def _integrate(
     recorded (FIRST_ONLY observers; it never changes the steps).
 
     K (16 x NP), F (7 x NP) and work (12 x NP), zeroed, are scratch arrays the caller owns (and so
-    keeps alive); the loop works on reference-count-free views of them and of p, u.
+    keeps alive). This shell allocates and takes the first evaluations; the step loop
+    (`_march`) works on reference-count-free views of them and of p, u.
     """
     n_ev = kinds.size
     p = _raw(p)

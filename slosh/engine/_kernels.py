@@ -196,7 +196,7 @@ def gravity_field(mu, r_m, r_bm, rho):
         return zero, zero, zero
     m_terms = radius_terms(r_m)
     dg_b, b_terms = gravity_step(mu, r_m, m_terms, r_bm)
-    dg_p, p_terms = gravity_step(mu, add(r_m, r_bm), b_terms, rho)
+    dg_p, _ = gravity_step(mu, add(r_m, r_bm), b_terms, rho)
     return scale(r_m, -mu * m_terms[2]), dg_b, dg_p
 
 
