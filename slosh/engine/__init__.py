@@ -6,6 +6,7 @@ Public surface:
 - `nominal_scenario(scenario)`: the no-slosh baseline of a scenario (from slosh.scenario)
 - `warm_up()`: compile (or load from numba's cache) the fast engine, once per process
 - `ENGINES`, `ENGINE_VERSION`, `HISTORY_CHANNELS`, `SUMMARY_FIELDS`
+- `COMPLETE_ENDINGS`: the `terminated_by` values of a run that reached its end (others: `incomplete`)
 
 The machinery lives in private modules: `_kernels` (the physics on flat arrays),
 `_model` (scenario -> arrays), `_driver` (the hybrid loop), `_segment` (what a segment
@@ -21,7 +22,7 @@ from dataclasses import dataclass
 from slosh.scenario import DEFAULT_ENGINE, DEFAULT_RTOL, ENGINE_NAMES, Scenario, nominal_scenario
 
 from . import _fast, _kernels, _reference
-from ._driver import Integrator, run_hybrid
+from ._driver import COMPLETE_ENDINGS, Integrator, run_hybrid
 from ._model import build_model
 from ._results import HISTORY_CHANNELS, SUMMARY_FIELDS, History, build_history, convert_summary, summarize
 
@@ -33,6 +34,7 @@ ENGINES = {
 assert tuple(sorted(ENGINES)) == tuple(sorted(ENGINE_NAMES)), "slosh.scenario.ENGINE_NAMES is out of date"
 
 __all__ = [
+    "COMPLETE_ENDINGS",
     "ENGINES",
     "ENGINE_VERSION",
     "HISTORY_CHANNELS",

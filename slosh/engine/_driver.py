@@ -36,6 +36,12 @@ FREE_START_MARGIN = 1e-12
 # A run that reaches this many contact/separation events ends there, and says so.
 MAX_EVENTS = 200_000
 
+# How a run ended (the summary's `terminated_by`). A run that ended any other way than
+# the first two did not reach its duration or its stop condition: it is incomplete, and
+# its retrograde flag says nothing about the time it did not simulate.
+DURATION, STOP_RADIUS, EVENT_LIMIT = "duration", "stop_radius", "event_limit"
+COMPLETE_ENDINGS = frozenset({DURATION, STOP_RADIUS})
+
 
 @dataclass(frozen=True)
 class Integrator:
@@ -175,7 +181,7 @@ class _Hybrid:
     def run(self) -> RawRun:
         m, p = self.model, self.p
         y = m.y0.copy()
-        raw = RawRun(model=m, t_end=0.0, y_end=y, terminated_by="duration")
+        raw = RawRun(model=m, t_end=0.0, y_end=y, terminated_by=DURATION)
         grid = m.output_times
         segments = m.segments
         u = segments[0].controls
@@ -227,7 +233,7 @@ class _Hybrid:
                         self.record(raw, np.array([t]), y[None, :], mode)
                 continue
             if result.terminal == STOP:
-                raw.terminated_by = "stop_radius"
+                raw.terminated_by = STOP_RADIUS
                 raw.events.append({"t": t, "kind": "stop"})
                 break
             if result.terminal == CONTACT:
@@ -237,7 +243,7 @@ class _Hybrid:
                 mode = k.MODE_FREE
             self.record(raw, np.array([t]), y[None, :], mode)
             if len(raw.events) >= MAX_EVENTS:
-                raw.terminated_by = "event_limit"
+                raw.terminated_by = EVENT_LIMIT
                 break
         raw.t_end, raw.y_end = t, y
         raw.marks.append(self.mark(t, "end", y, p, segments[min(index, len(segments) - 1)].controls, mode))

@@ -15,7 +15,7 @@ import numpy as np
 from slosh.scenario import UnitSystem, from_si_factor, unit_name
 
 from . import _kernels as k
-from ._driver import Mark, RawRun
+from ._driver import COMPLETE_ENDINGS, Mark, RawRun
 from ._segment import COS_DOWN, SDOT_DOWN, SDOT_UP, SPEED_PEAK, SPEED_TROUGH
 
 # summary field -> quantity kind (None: not a physical quantity, no unit)
@@ -39,6 +39,7 @@ SUMMARY_FIELDS: dict[str, str | None] = {
     "max_held_tension": "force",
     "chatter_guard_trips": None,
     "terminated_by": None,
+    "incomplete": None,
     "t_end": "time",
     "rtol": None,
     "steps": None,
@@ -134,6 +135,7 @@ def summarize(raw: RawRun, engine: str, engine_version: str, wall_time: float) -
         max_held_tension=raw.max_held_tension,
         chatter_guard_trips=raw.chatter_guard_trips,
         terminated_by=raw.terminated_by,
+        incomplete=raw.terminated_by not in COMPLETE_ENDINGS,
         rtol=raw.model.rtol,
         steps=raw.steps,
         rhs_evaluations=raw.rhs_evaluations,
