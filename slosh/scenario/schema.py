@@ -12,7 +12,7 @@ import math
 from typing import Annotated
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator, model_validator
 from pydantic_core import InitErrorDetails, PydanticCustomError, ValidationError
 
 from .units import UnitSystem, to_si_factor
@@ -192,14 +192,44 @@ class Output(_Strict):
 ENGINE_NAMES = ("fast", "reference")
 DEFAULT_ENGINE = "fast"
 DEFAULT_RTOL = {"fast": 1e-8, "reference": 1e-10}
+# The accepted range of solver.rtol. Above MAX_RTOL the integrator cannot keep the
+# particle within 1e-6 of its wall (|C| < 1e-6, model.md): on the Apollo base case rtol
+# 1e-7 already gives |C| 3.5e-7 at step ends and several times that between steps,
+# rtol 1e-6 gives 6.8e-6. Below MIN_RTOL (under about 100 machine epsilons, 2.2e-14)
+# SciPy's solve_ivp silently raises the tolerance, so the reference engine would not
+# run at the rtol its summary reports.
+MIN_RTOL = 1e-13
+MAX_RTOL = 1e-8
+
+
+def _rtol_in_range(value: float) -> float:
+    if value > MAX_RTOL:
+        raise ValueError(
+            f"rtol must be <= {MAX_RTOL:g} (got {value:g}): looser tolerances cannot keep the "
+            "particle within 1e-6 of its wall"
+        )
+    if value < MIN_RTOL:
+        raise ValueError(
+            f"rtol must be >= {MIN_RTOL:g} (got {value:g}): tighter tolerances are at the limit of "
+            "double precision (SciPy's solve_ivp silently raises any below 2.2e-14)"
+        )
+    return value
+
+
+# The bounds appear in the JSON schema (OpenAPI) as minimum/maximum; the validator gives
+# the error that says why.
+Rtol = Annotated[
+    float,
+    AfterValidator(_rtol_in_range),
+    Field(json_schema_extra={"minimum": MIN_RTOL, "maximum": MAX_RTOL}),
+]
 
 
 class Solver(_Strict):
-    rtol: float | None = Field(
+    rtol: Rtol | None = Field(
         default=None,
-        ge=1e-14,
-        le=1e-4,
-        description=f"Relative tolerance of the integrator; default: the engine's own {DEFAULT_RTOL}.",
+        description=f"Relative tolerance of the integrator, {MIN_RTOL:g} to {MAX_RTOL:g}; "
+        f"default: the engine's own {DEFAULT_RTOL}.",
     )
     max_step: float = Field(
         default=0.1,
@@ -233,6 +263,32 @@ class Scenario(_Strict):
         if isinstance(value, list) and len(value) > 1:
             raise ValueError("the engine supports one tank; a second tank would be dropped, so it is refused")
         return value
+
+    @model_validator(mode="after")
+    def _gravity_finite_at_start(self) -> Scenario:
+        """Point-mass gravity -mu r/|r|^3 must be finite where the bus and CM start.
+
+        Checked on the SI values the engine integrates, formed as its kernels form them
+        (1 / (r.r sqrt(r.r))): a position of 0, or one so small that r.r underflows or
+        mu/|r|^3 overflows, would give the engine a division by zero or an infinite force.
+        """
+        if self.gravity.mu == 0.0:
+            return self
+        position = self.spacecraft.position
+        mu_si = self.gravity.mu * to_si_factor("gravitational_parameter", self.units)
+        r_si = [x * to_si_factor("length", self.units) for x in position]
+        r2 = sum(x * x for x in r_si)
+        r2_rn = r2 * math.sqrt(r2)
+        inv_r3 = 1.0 / r2_rn if r2_rn > 0.0 else math.inf
+        if not (math.isfinite(inv_r3) and math.isfinite(mu_si * inv_r3)):
+            raise _error(
+                ("spacecraft", "position"),
+                "point-mass gravity is singular at the centre of attraction: with gravity.mu = "
+                f"{self.gravity.mu:g} > 0, |spacecraft.position| = {math.hypot(*position):.3g} makes "
+                "mu/|r|^3 infinite; start the bus away from the origin or set gravity.mu to 0",
+                position,
+            )
+        return self
 
     @model_validator(mode="after")
     def _known_thrusters(self) -> Scenario:

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 
 import pytest
 from pydantic import ValidationError
 
 from slosh.presets import get_preset
-from slosh.scenario import Scenario
+from slosh.scenario import DEFAULT_RTOL, MAX_RTOL, MIN_RTOL, Scenario
 
 
 def base() -> dict:
@@ -84,6 +85,22 @@ INVALID = {
     "unknown field": (edit("spacecraft.colour", "white"), ("spacecraft", "colour")),
     "unknown unit system": (edit("units", "imperial"), ("units",)),
     "vector of 2": (edit("spacecraft.position", [1.0, 2.0]), ("spacecraft", "position")),
+    "bus at the centre of attraction": (
+        edit("spacecraft.position", [0.0, 0.0, 0.0]),
+        ("spacecraft", "position"),
+    ),
+    "bus so near the centre that mu/|r|^3 overflows": (
+        edit("spacecraft.position", [1e-100, 0.0, 0.0]),
+        ("spacecraft", "position"),
+    ),
+    "bus at a denormal radius (r.r underflows to 0)": (
+        edit("spacecraft.position", [5e-324, -5e-324, 0.0]),
+        ("spacecraft", "position"),
+    ),
+    "rtol looser than MAX_RTOL": (edit("solver", {"rtol": 1e-6}), ("solver", "rtol")),
+    "rtol just above MAX_RTOL": (edit("solver", {"rtol": math.nextafter(MAX_RTOL, 1.0)}), ("solver", "rtol")),
+    "rtol the old upper bound": (edit("solver", {"rtol": 1e-4}), ("solver", "rtol")),
+    "rtol below MIN_RTOL": (edit("solver", {"rtol": 1e-14}), ("solver", "rtol")),
 }
 
 
@@ -116,3 +133,64 @@ def test_the_preset_is_valid_and_its_dcm_is_reorthonormalized():
 def test_a_particle_on_the_surface_is_accepted():
     data = edit("tanks.0.particle.position_normalized", [0.0, 0.6, 0.8])(base())
     assert abs(Scenario.model_validate(data).tanks[0].surface_value()) < 1e-12
+
+
+def _errors(data: dict) -> list[dict]:
+    with pytest.raises(ValidationError) as error:
+        Scenario.model_validate(data)
+    return error.value.errors()
+
+
+def test_gravity_at_the_origin_says_why():
+    (error,) = _errors(edit("spacecraft.position", [0.0, 0.0, 0.0])(base()))
+    assert error["loc"] == ("spacecraft", "position")
+    assert "point-mass gravity is singular at the centre of attraction" in error["msg"]
+
+
+def test_the_origin_is_fine_without_gravity():
+    data = edit("spacecraft.position", [0.0, 0.0, 0.0])(base())
+    data["gravity"]["mu"] = 0.0
+    assert Scenario.model_validate(data).spacecraft.position == [0.0, 0.0, 0.0]
+
+
+@pytest.mark.parametrize("units", ["english", "si"])
+def test_gravity_is_checked_on_the_values_the_engine_integrates(units):
+    """Near the overflow edge, a scenario is refused, or it and its SI copy are both valid
+    (to_si re-validates; the engine must never be the first to meet an infinite force)."""
+    refused = accepted = 0
+    for exponent in range(-110, -80):
+        data = edit("spacecraft.position", [10.0**exponent, 0.0, 0.0])(base())
+        data["units"] = units
+        try:
+            scenario = Scenario.model_validate(data)
+        except ValidationError as error:
+            assert ("spacecraft", "position") in [tuple(e["loc"]) for e in error.errors()]
+            refused += 1
+            continue
+        scenario.to_si()
+        accepted += 1
+    assert refused and accepted  # the range straddles the edge
+
+
+def test_rtol_above_the_bound_says_why():
+    (error,) = _errors(edit("solver", {"rtol": 1e-7})(base()))
+    assert error["loc"] == ("solver", "rtol")
+    assert "rtol must be <= 1e-08" in error["msg"]
+    assert "looser tolerances cannot keep the particle within 1e-6 of its wall" in error["msg"]
+
+
+@pytest.mark.parametrize("rtol", [MIN_RTOL, 1e-10, MAX_RTOL, None])
+def test_rtol_within_the_bounds_is_accepted(rtol):
+    assert Scenario.model_validate(edit("solver", {"rtol": rtol})(base())).solver.rtol == rtol
+
+
+def test_the_bounds_are_what_the_brief_and_the_docs_say():
+    assert (MIN_RTOL, MAX_RTOL) == (1e-13, 1e-8)
+    assert all(MIN_RTOL <= rtol <= MAX_RTOL for rtol in DEFAULT_RTOL.values())
+
+
+def test_the_json_schema_carries_the_rtol_bounds():
+    """OpenAPI (and schemathesis) see the same range the validator enforces."""
+    rtol = Scenario.model_json_schema()["$defs"]["Solver"]["properties"]["rtol"]
+    (number,) = [branch for branch in rtol["anyOf"] if branch.get("type") == "number"]
+    assert (number["minimum"], number["maximum"]) == (MIN_RTOL, MAX_RTOL)
