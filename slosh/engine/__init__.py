@@ -119,6 +119,7 @@ def warm_up() -> float:
     kern.release_indicator(y, model.params, model.segments[0].controls)
     kern.normal_velocity_and_mass(y, model.params)
     kern.separation_observables(y, model.params, model.segments[0].controls, _kernels.MODE_WALL)
+    kern.resting_rebound_speed(y, model.params, model.segments[0].controls, 1e-6)
     kern.impact(y, model.params, 0.5)
     kern.project_to_wall(y, model.params)
     _WARM = True

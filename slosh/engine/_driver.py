@@ -33,6 +33,12 @@ CHATTER_HOLD = 1e-3
 # could put C(t0) a hair above zero, and a return to the wall within the first step would
 # then show no upward crossing (the particle would escape the tank).
 FREE_START_MARGIN = 1e-12
+# Bounces that settle (Zeno): a rebound off a wall that accelerates into the particle
+# comes back after 2 v / a, and with e < 1 the bounces would be infinitely many in finite
+# time. A rebound too slow to take the particle more than REST_BAND off its wall (in C,
+# the bound on |C| the engine keeps on the wall) is resting contact: the impact is made
+# plastic and the particle slides (`_kernels.resting_rebound_speed`).
+REST_BAND = 1e-6
 # A run that reaches this many contact/separation events ends there, and says so.
 MAX_EVENTS = 200_000
 
@@ -47,9 +53,10 @@ COMPLETE_ENDINGS = frozenset({DURATION, STOP_RADIUS})
 class Integrator:
     """An engine: how it integrates a segment, and the kernels the jump rules call.
 
-    `kernels` offers surface_value, release_indicator, normal_velocity_and_mass, impact,
-    project_to_wall, place_at_level and separation_observables: the `_kernels` module itself for the
-    reference engine, compiled versions of the same functions for a compiled one.
+    `kernels` offers surface_value, release_indicator, resting_rebound_speed,
+    normal_velocity_and_mass, impact, project_to_wall, place_at_level and
+    separation_observables: the `_kernels` module itself for the reference engine,
+    compiled versions of the same functions for a compiled one.
     """
 
     name: str
@@ -111,12 +118,13 @@ class _Hybrid:
         """Collision impulse; returns the mode after it (wall unless it bounces)."""
         m = self.model
         w_n, *_ = self.kern.normal_velocity_and_mass(y, self.p)
-        if w_n <= 0.0:  # touching without approaching: nothing to absorb, it stays free
+        if w_n <= 0.0:  # touching without approaching (a graze): nothing to absorb, it stays free
+            raw.events.append({"t": t, "kind": "graze"})
             self.kern.place_at_level(y, self.p, -FREE_START_MARGIN)
             return k.MODE_FREE
         e = m.restitution
-        if e > 0.0 and e * w_n < m.rest_speed:
-            e = 0.0  # the rebound would be slower than the resting threshold
+        if e > 0.0 and e * w_n < max(m.rest_speed, self.kern.resting_rebound_speed(y, self.p, u, REST_BAND)):
+            e = 0.0  # the rebound could not take the particle off its wall by more than REST_BAND
         impulse, w_n, loss = self.kern.impact(y, self.p, e)
         raw.energy_impacts += loss
         raw.events.append(

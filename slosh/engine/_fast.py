@@ -9,14 +9,16 @@ take the same steps and agree to round-off:
   order error norm, the step-size controller (SAFETY 0.9, factors 0.2 .. 10, exponent
   -1/8, no growth right after a rejection), `common.select_initial_step`, and the 7th
   order dense output built from three extra stages (`_dense_output_impl`).
-- `scipy.integrate._ivp.ivp.solve_ivp`: events evaluated at every accepted step's end,
-  sign changes with direction (`find_active_events`), roots located by Brent's method
-  on the dense output with xtol = rtol = 4 eps (`solve_event_equation`, scipy's C
-  `brentq`), the earliest terminal root ends the segment and later roots of that step
-  are dropped (`handle_events`); output points from the dense output (`t_eval`); the
-  segment end is the dense-output value at t1, as `solution.y[:, -1]` is.
+- `scipy.integrate._ivp.ivp.solve_ivp`'s event handling: sign changes with direction
+  (`find_active_events`), roots located by Brent's method on the dense output with
+  xtol = rtol = 4 eps (`solve_event_equation`, scipy's C `brentq`), the earliest
+  terminal root ends the segment and later roots of that step are dropped
+  (`handle_events`); output points from the dense output (`t_eval`). On top of it,
+  the events are evaluated at the step's interior nodes too (`_events.py`: the
+  excursion and graze checks), exactly as the reference evaluates them.
 - the reference's monitor: accepted steps, the largest |C| and the largest held tension
-  at each accepted step's end while on the wall.
+  at each accepted step's end while on the wall, and the attitude re-orthonormalized
+  after each accepted step (`_kernels.orthonormalize_attitude`).
 
 Function evaluations are counted as solve_ivp counts them (one at the start, one for
 the initial step selection, twelve per attempted step, three per dense output built),
@@ -28,7 +30,7 @@ calls BLAS (another summation order, fused multiply-adds), so the two engines di
 by round-off in each step: the same steps, summaries equal to ~1e-10 in well-posed
 runs (tests/engine/test_cross_validation.py).
 
-numba compiles with `cache=True` (see KERNELS_SHA256): `warm_up()` in the package compiles (or loads) every
+numba compiles with `cache=True` (see PHYSICS_SHA256): `warm_up()` in the package compiles (or loads) every
 function once, when a worker starts, never inside a run's timing.
 """
 
@@ -45,16 +47,20 @@ from numba.core import cgutils, types
 from numba.extending import intrinsic
 from scipy.integrate._ivp import dop853_coefficients as _coef
 
+from . import _events as ev
 from . import _kernels as k
+from ._events import LAST_NODE, N_NODES, NODE_C
 from ._model import Model
-from ._segment import CONTACT, FIRST_ONLY, OBSERVER_NAMES, OBSERVERS, RELEASE, STOP, SegmentResult
+from ._segment import OBSERVER_NAMES, SegmentResult
 
 # numba keys this module's on-disk cache on this file alone, while the functions here
-# compile in the kernels of _kernels.py. So the kernels' digest is recorded here (a test
-# keeps it current): updating it changes this file, which invalidates the cache; an edit
-# of _kernels.py without it turns the cache off rather than loading stale physics.
-KERNELS_SHA256 = "49475cf08ac59eabbce66300f0d97e5e48da6f98cb4ae4bd775e547a2fe53bed"
-_CACHE = hashlib.sha256(Path(k.__file__).read_bytes()).hexdigest() == KERNELS_SHA256
+# compile in the kernels of _kernels.py and the event functions of _events.py. So their
+# digest is recorded here (a test keeps it current): updating it changes this file,
+# which invalidates the cache; an edit of either without it turns the cache off rather
+# than loading stale physics.
+PHYSICS_SOURCES = (Path(k.__file__), Path(ev.__file__))
+PHYSICS_SHA256 = "d6190bb5451e4ed83336f0c207cd485c00f243e91ebedee7f5a79218fe09f15d"
+_CACHE = hashlib.sha256(b"".join(path.read_bytes() for path in PHYSICS_SOURCES)).hexdigest() == PHYSICS_SHA256
 
 # --- DOP853 tables (numba freezes global arrays as constants) -------------------------
 N_STAGES = _coef.N_STAGES  # 12
@@ -79,10 +85,6 @@ EPS = float(np.finfo(float).eps)
 BRENT_TOL = 4.0 * EPS
 BRENT_MAXITER = 100
 
-# Event kinds inside the compiled loop; observer kinds are OBS_BASE + observable index.
-EV_CONTACT, EV_RELEASE, EV_STOP, OBS_BASE = 0, 1, 2, 3
-TERMINAL_NAMES = {EV_CONTACT: CONTACT, EV_RELEASE: RELEASE, EV_STOP: STOP}
-
 # Segment status codes returned by the compiled loop.
 OK, FAILED, NEED_ROOM = 0, -1, 1
 
@@ -90,6 +92,7 @@ OK, FAILED, NEED_ROOM = 0, -1, 1
 # (IS_Y, IS_Y_OLD, IS_Y_NEW: the rows of the work array that hold y, y_old, y_new).
 ST_T, ST_H_ABS, ST_T_END, ST_MAX_C, ST_MAX_TENSION = range(5)
 IS_STEPS, IS_NFEV, IS_N_OUT, IS_N_ROOT, IS_T_EVAL_I, IS_TERMINAL_EV, IS_Y, IS_Y_OLD, IS_Y_NEW = range(9)
+N_WORK = 12  # rows of the work array: ytmp, ybuf, three state rows, f, two spare, err5, err3
 
 N = k.N_STATE
 # The stepping buffers are NP = 32 wide: the unrolled combinations then run in whole
@@ -130,34 +133,6 @@ def _norm(x):
 
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
-def _event_value(kind, y, p, u, mode, stop_radius):
-    if kind == EV_CONTACT:
-        return k.surface_value(y, p)
-    if kind == EV_RELEASE:
-        return k.release_indicator(y, p, u)
-    if kind == EV_STOP:
-        return k.stop_value(y, stop_radius)
-    obs = k.separation_observables(y, p, u, mode)
-    return obs[kind - OBS_BASE]
-
-
-@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
-def _events_into(kinds, y, p, u, mode, stop_radius, g):
-    """All event functions at one state, the observables computed once."""
-    have_obs = False
-    obs = (0.0, 0.0, 0.0, 0.0)
-    for j in range(kinds.size):
-        kind = kinds[j]
-        if kind >= OBS_BASE:
-            if not have_obs:
-                obs = k.separation_observables(y, p, u, mode)
-                have_obs = True
-            g[j] = obs[kind - OBS_BASE]
-        else:
-            g[j] = _event_value(kind, y, p, u, mode, stop_radius)
-
-
-@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _dense_eval(t, t_old, h, y_old, F, out):
     """Dop853DenseOutput._call_impl at one time, into `out`.
 
@@ -181,7 +156,7 @@ def _dense_eval(t, t_old, h, y_old, F, out):
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _brent_fun(t, kind, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius):
     _dense_eval(t, t_old, h, y_old, F, ybuf)
-    return _event_value(kind, ybuf, p, u, mode, stop_radius)
+    return ev.event_value(kind, ybuf, p, u, mode, stop_radius)
 
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
@@ -408,22 +383,6 @@ def _stage_state_11(K, h, y, ytmp):
 
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
-def _stage_state_12(K, h, y, ytmp):
-    """ytmp = y + (K[:12]^T A[12, :12]) h."""
-    for i in range(NP):
-        a = 0.0
-        a += K[0, i] * 0.054293734116568765
-        a += K[5, i] * 4.450312892752409
-        a += K[6, i] * 1.8915178993145003
-        a += K[7, i] * -5.801203960010585
-        a += K[8, i] * 0.3111643669578199
-        a += K[9, i] * -0.1521609496625161
-        a += K[10, i] * 0.20136540080403034
-        a += K[11, i] * 0.04471061572777259
-        ytmp[i] = y[i] + a * h
-
-
-@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_13(K, h, y, ytmp):
     """ytmp = y + (K[:13]^T A[13, :13]) h."""
     for i in range(NP):
@@ -472,28 +431,41 @@ def _stage_state_15(K, h, y, ytmp):
 
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
-def _rk_stages(K, h, y, ytmp, p, u, mode):
-    """Stages 1 .. 11 of rk_step into K (K[0] = f(y) already there)."""
+def _rk_stages(K, h, y, ytmp, p, u, mode, kinds, stop_radius, node_g, node_rate, contact_col):
+    """Stages 1 .. 11 of rk_step into K (K[0] = f(y) already there).
+
+    At each interior stage (a node of the step, _events.NODE_ROW) the event functions are
+    evaluated from the stage's own right-hand side into its row of node_g."""
     _stage_state_1(K, h, y, ytmp)
-    k.rhs_into_and_wall(ytmp, p, u, mode, K[1])
+    a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[1])
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 1)
     _stage_state_2(K, h, y, ytmp)
-    k.rhs_into_and_wall(ytmp, p, u, mode, K[2])
+    a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[2])
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 2)
     _stage_state_3(K, h, y, ytmp)
-    k.rhs_into_and_wall(ytmp, p, u, mode, K[3])
+    a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[3])
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 3)
     _stage_state_4(K, h, y, ytmp)
-    k.rhs_into_and_wall(ytmp, p, u, mode, K[4])
+    a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[4])
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 5)
     _stage_state_5(K, h, y, ytmp)
-    k.rhs_into_and_wall(ytmp, p, u, mode, K[5])
+    a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[5])
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 7)
     _stage_state_6(K, h, y, ytmp)
-    k.rhs_into_and_wall(ytmp, p, u, mode, K[6])
+    a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[6])
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 4)
     _stage_state_7(K, h, y, ytmp)
-    k.rhs_into_and_wall(ytmp, p, u, mode, K[7])
+    a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[7])
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 6)
     _stage_state_8(K, h, y, ytmp)
-    k.rhs_into_and_wall(ytmp, p, u, mode, K[8])
+    a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[8])
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 9)
     _stage_state_9(K, h, y, ytmp)
-    k.rhs_into_and_wall(ytmp, p, u, mode, K[9])
+    a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[9])
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 8)
     _stage_state_10(K, h, y, ytmp)
-    k.rhs_into_and_wall(ytmp, p, u, mode, K[10])
+    a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[10])
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 10)
     _stage_state_11(K, h, y, ytmp)
     k.rhs_into_and_wall(ytmp, p, u, mode, K[11])
 
@@ -626,6 +598,81 @@ def _dense_rows(K, h, F):
 # --- END GENERATED ---
 
 
+# --- one step: RungeKutta._step_impl, rk_step, _estimate_error_norm --------------------
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False, inline="always")
+def _node_values(kinds, y, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, row):
+    """The event functions at node `row` of the step (and dC/dt while free), from f(y)'s own values."""
+    ev.event_values_from(kinds, y, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, row)
+    if contact_col >= 0:
+        node_rate[row] = ev.contact_rate(y, p)
+
+
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False, inline="always")
+def _rk_step(K, h, y, y_new, ytmp, f, p, u, mode, kinds, stop_radius, node_g, node_rate, contact_col):
+    """rk_step: the twelve stages, y_new, and f(y_new) into K[12]; returns what f(y_new) found there."""
+    for i in range(N):
+        K[0, i] = f[i]
+    _rk_stages(K, h, y, ytmp, p, u, mode, kinds, stop_radius, node_g, node_rate, contact_col)
+    _rk_solution(K, h, y, y_new)
+    return k.rhs_into_and_wall(y_new, p, u, mode, K[N_STAGES])
+
+
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False, inline="always")
+def _estimate_error_norm(K, h, y, y_new, atol, rtol, err5, err3):
+    """DOP853._estimate_error_norm: the 5th-order error, corrected by the 3rd-order one."""
+    s5, s3 = _rk_error_sums(K, y, y_new, atol, rtol, err5, err3)
+    err5_norm_2 = math.sqrt(s5) ** 2
+    err3_norm_2 = math.sqrt(s3) ** 2
+    if err5_norm_2 == 0 and err3_norm_2 == 0:
+        return 0.0
+    denom = err5_norm_2 + 0.01 * err3_norm_2
+    return abs(h) * err5_norm_2 / math.sqrt(denom * N)
+
+
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False, inline="always")
+def _step_factor(error_norm, rejected):
+    """The step-size controller: what h_abs is multiplied by after an attempt."""
+    if error_norm >= 1:
+        return max(MIN_FACTOR, SAFETY * error_norm**ERROR_EXPONENT)
+    factor = MAX_FACTOR if error_norm == 0 else min(MAX_FACTOR, SAFETY * error_norm**ERROR_EXPONENT)
+    return min(1.0, factor) if rejected else factor
+
+
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False, inline="always")
+def _step_impl(
+    t, h_abs, t1, max_step, rtol, atol, K, y, y_new, ytmp, f, err5, err3,
+    p, u, mode, kinds, stop_radius, node_g, node_rate, contact_col,
+):  # fmt: skip
+    """RungeKutta._step_impl: attempts until one is accepted.
+
+    Returns (accepted, t_new, h, next h_abs, attempts, what f(y_new) found at y_new).
+    """
+    min_step = 10 * abs(np.nextafter(t, np.inf) - t)
+    if h_abs > max_step:
+        h_abs = max_step
+    elif h_abs < min_step:
+        h_abs = min_step
+    rejected = False
+    attempts = 0
+    while True:
+        if h_abs < min_step:
+            return False, t, 0.0, h_abs, attempts, (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0
+        t_new = t + h_abs
+        if t_new - t1 > 0:
+            t_new = t1
+        h = t_new - t
+        h_abs = abs(h)
+        a_bm, lam, c_ddot, c_val, g_norm = _rk_step(
+            K, h, y, y_new, ytmp, f, p, u, mode, kinds, stop_radius, node_g, node_rate, contact_col
+        )
+        attempts += 1
+        error_norm = _estimate_error_norm(K, h, y, y_new, atol, rtol, err5, err3)
+        h_abs *= _step_factor(error_norm, rejected)
+        if error_norm < 1:
+            return True, t_new, h, h_abs, attempts, a_bm, lam, c_ddot, c_val, g_norm
+        rejected = True
+
+
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _dense_table(K, h, y, y_old, f, ytmp, F, p, u, mode):
     """Dop853._dense_output_impl: three extra stages, then the interpolant's F table."""
@@ -638,73 +685,144 @@ def _dense_table(K, h, y, y_old, f, ytmp, F, p, u, mode):
     _dense_rows(K, h, F)
 
 
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False, inline="always")
+def _monitor_wall(max_c, max_tension, c_val, lam, c_ddot, g_norm, f_adh):
+    """The reference's monitor at an accepted step's end on the wall: largest |C| and held tension."""
+    max_c = max(max_c, abs(c_val))
+    excess = g_norm * lam - f_adh
+    if excess > 0.0 and c_ddot >= 0.0:
+        max_tension = max(max_tension, excess + f_adh)
+    return max_c, max_tension
+
+
+# --- events of an accepted step: find_active_events, with the interior nodes ----------------
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
-def _events_at_step_end(kinds, y, p, mode, stop_radius, g, a_bm, lam, c_ddot_free, g_norm):
-    """`_events_into` at an accepted step's end, from the derivative's own evaluation there.
+def _close_look(
+    j, kind, direction, only_first, is_contact, node_g, node_rate, dense_g, dense_rate, node_y,
+    t_old, t, h, y_old, F, ybuf, p, u, mode, stop_radius, step_j, step_t, n_step,
+):  # fmt: skip
+    """The event on the dense output at the step's nodes: a root in every bracket with a sign change.
 
-    (a_bm, lam, c_ddot_free, |G|) are what `rhs_into_and_wall` returned for the step's
-    last stage, at this very y, in this mode: the release indicator and the observables
-    are the same expressions of them as `release_indicator` and `separation_observables`
-    form from their own `accelerations` call (test_fast_kernels checks it bit for bit).
+    For the contact, also a maximum of C between two nodes (dC/dt from + to -, located by
+    Brent) at which C >= 0: the graze, located between the bracket's start and the maximum.
+    node_y holds the dense-output states at the interior nodes.
     """
-    have_obs = False
-    obs = (0.0, 0.0, 0.0, 0.0)
+    dense_g[0, j] = node_g[0, j]
+    dense_g[LAST_NODE, j] = node_g[LAST_NODE, j]
+    for r in range(1, LAST_NODE):
+        dense_g[r, j] = ev.event_value(kind, node_y[r], p, u, mode, stop_radius)
+    if is_contact:
+        dense_rate[0] = node_rate[0]
+        dense_rate[LAST_NODE] = node_rate[LAST_NODE]
+        for r in range(1, LAST_NODE):
+            dense_rate[r] = ev.contact_rate(node_y[r], p)
+    for r in range(LAST_NODE):
+        t_a = t_old + NODE_C[r] * h
+        t_b = t if r + 1 == LAST_NODE else t_old + NODE_C[r + 1] * h
+        root = math.nan
+        if ev.crosses(dense_g[r, j], dense_g[r + 1, j], direction):
+            root = _brentq(kind, t_a, t_b, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius)
+        elif (
+            is_contact
+            and dense_rate[r] > 0.0
+            and dense_rate[r + 1] <= 0.0
+            and dense_g[r, j] < 0.0
+            and dense_g[r + 1, j] < 0.0
+        ):
+            t_peak = _brentq(ev.EV_CONTACT_RATE, t_a, t_b, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius)
+            if _brent_fun(t_peak, kind, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius) >= 0.0:
+                root = _brentq(kind, t_a, t_peak, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius)
+        if root == root:
+            step_j[n_step] = j
+            step_t[n_step] = root
+            n_step += 1
+            if only_first:
+                break
+    return n_step
+
+
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
+def _find_active_events(
+    kinds, directions, terminal, first_only, watching, contact_col, node_g, node_rate, dense_g,
+    dense_rate, node_y, t_old, t, h, y, y_old, f, K, ytmp, F, ybuf, p, u, mode, stop_radius,
+    dense, step_j, step_t,
+):  # fmt: skip
+    """The roots of the watched events in the accepted step [t_old, t], into step_j/step_t.
+
+    An event whose node values show nothing its end values do not is located as
+    solve_ivp locates it (a sign change of its end values, one Brent search over the
+    step); the others get `_close_look`. The dense output is built on first need.
+    Returns (roots found, dense built).
+    """
+    n_step = 0
+    nodes_ready = False
     for j in range(kinds.size):
-        kind = kinds[j]
-        if kind >= OBS_BASE:
-            if not have_obs:
-                obs = k.observables_from(y, p, a_bm)
-                have_obs = True
-            g[j] = obs[kind - OBS_BASE]
-        elif kind == EV_CONTACT:
-            g[j] = k.surface_value(y, p)
-        elif kind == EV_RELEASE:
-            g[j] = min(g_norm * lam - p[k.P_FADH], -c_ddot_free)
-        else:
-            g[j] = k.stop_value(y, stop_radius)
+        if not watching[j]:
+            continue
+        is_contact = j == contact_col
+        if ev.needs_close_look(node_g, j, is_contact, node_rate):
+            if not dense:
+                _dense_table(K, h, y, y_old, f, ytmp, F, p, u, mode)
+                dense = True
+            if not nodes_ready:
+                for r in range(1, LAST_NODE):
+                    _dense_eval(t_old + NODE_C[r] * h, t_old, h, y_old, F, node_y[r])
+                nodes_ready = True
+            n_step = _close_look(
+                j, kinds[j], directions[j], terminal[j] or first_only[j], is_contact, node_g, node_rate,
+                dense_g, dense_rate, node_y, t_old, t, h, y_old, F, ybuf, p, u, mode, stop_radius,
+                step_j, step_t, n_step,
+            )  # fmt: skip
+        elif ev.crosses(node_g[0, j], node_g[LAST_NODE, j], directions[j]):
+            if not dense:
+                _dense_table(K, h, y, y_old, f, ytmp, F, p, u, mode)
+                dense = True
+            step_j[n_step] = j
+            step_t[n_step] = _brentq(kinds[j], t_old, t, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius)
+            n_step += 1
+    return n_step, dense
 
 
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False, inline="always")
+def _any_event(kinds, directions, watching, contact_col, node_g, node_rate):
+    """Whether any watched event may have a root in the step: the cheap test, every step."""
+    for j in range(kinds.size):
+        if watching[j] and (
+            ev.crosses(node_g[0, j], node_g[LAST_NODE, j], directions[j])
+            or ev.needs_close_look(node_g, j, j == contact_col, node_rate)
+        ):
+            return True
+    return False
+
+
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False, inline="always")
+def _sort_by_time(step_t, n_step, order):
+    """np.argsort(kind="stable") of a handful of root times, into order[:n_step] (insertion sort)."""
+    for a in range(n_step):
+        order[a] = a
+    for a in range(1, n_step):
+        key = order[a]
+        b = a - 1
+        while b >= 0 and step_t[order[b]] > step_t[key]:
+            order[b + 1] = order[b]
+            b -= 1
+        order[b + 1] = key
+
+
+# --- the step loop ------------------------------------------------------------------------
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _march(
-    p,
-    u,
-    mode,
-    t1,
-    rtol,
-    atol,
-    max_step,
-    t_eval,
-    kinds,
-    directions,
-    terminal,
-    first_only,
-    stop_radius,
-    wall,
-    K,
-    F,
-    W,
-    g,
-    g_new,
-    active,
-    act_t,
-    order_buf,
-    watching,
-    out_t,
-    out_y,
-    root_ev,
-    root_t,
-    root_y,
-    y_end,
-    st,
-    ist,
-):
+    p, u, mode, t1, rtol, atol, max_step, t_eval, kinds, directions, terminal, first_only,
+    contact_col, stop_radius, wall, K, F, W, node_g, node_rate, dense_g, dense_rate, node_y,
+    step_j, step_t, order_buf, watching, out_t, out_y, root_ev, root_t, root_y, y_end, st, ist,
+):  # fmt: skip
     """The step loop of `_integrate`, on arrays it allocated: no reference counting inside.
 
     Runs until the segment ends (OK), a terminal event (OK, ist[TERMINAL_EV] >= 0), a
     failure (FAILED), or until the root arrays might not hold one more step's roots
     (NEED_ROOM: the caller grows them and calls again). Everything the loop carries
-    from step to step lives in st, ist, W, K, g and watching, so a call resumes exactly
-    where the last one stopped.
+    from step to step lives in st, ist, W, K, node_g and watching, so a call resumes
+    exactly where the last one stopped.
     """
     n_ev = kinds.size
     n_eval = t_eval.size
@@ -730,65 +848,20 @@ def _march(
     f = W[5]
     err5 = W[8]
     err3 = W[9]
-    a_bm_new, lam_new, c_ddot_new, c_new, g_norm_new = (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0
-    finished = False
     status = OK
     while True:
-        if n_root + n_ev > root_t.size:  # a step records at most n_ev roots
+        if n_root + n_ev * LAST_NODE > root_t.size:  # a step records at most that many roots
             status = NEED_ROOM
             break
-        # --- RungeKutta._step_impl ---------------------------------------------------
-        min_step = 10 * abs(np.nextafter(t, np.inf) - t)
-        if h_abs > max_step:
-            h_abs = max_step
-        elif h_abs < min_step:
-            h_abs = min_step
-        rejected = False
-        t_new = t
-        h = 0.0
-        while True:
-            if h_abs < min_step:
-                for i in range(N):
-                    y_end[i] = y[i]
-                status = FAILED
-                break
-            h = h_abs
-            t_new = t + h
-            if t_new - t1 > 0:
-                t_new = t1
-            h = t_new - t
-            h_abs = abs(h)
-            # rk_step
+        accepted, t_new, h, h_abs, attempts, a_bm_new, lam_new, c_ddot_new, c_new, g_norm_new = _step_impl(
+            t, h_abs, t1, max_step, rtol, atol, K, y, y_new, ytmp, f, err5, err3,
+            p, u, mode, kinds, stop_radius, node_g, node_rate, contact_col,
+        )  # fmt: skip
+        nfev += N_STAGES * attempts
+        if not accepted:
             for i in range(N):
-                K[0, i] = f[i]
-            _rk_stages(K, h, y, ytmp, p, u, mode)
-            _rk_solution(K, h, y, y_new)
-            # f(y_new) into K[12]; what it found at y_new serves the step-end checks
-            a_bm_new, lam_new, c_ddot_new, c_new, g_norm_new = k.rhs_into_and_wall(
-                y_new, p, u, mode, K[N_STAGES]
-            )
-            nfev += N_STAGES
-            # DOP853._estimate_error_norm
-            s5, s3 = _rk_error_sums(K, y, y_new, atol, rtol, err5, err3)
-            err5_norm_2 = math.sqrt(s5) ** 2
-            err3_norm_2 = math.sqrt(s3) ** 2
-            if err5_norm_2 == 0 and err3_norm_2 == 0:
-                error_norm = 0.0
-            else:
-                denom = err5_norm_2 + 0.01 * err3_norm_2
-                error_norm = abs(h) * err5_norm_2 / math.sqrt(denom * N)
-            if error_norm < 1:
-                if error_norm == 0:
-                    factor = MAX_FACTOR
-                else:
-                    factor = min(MAX_FACTOR, SAFETY * error_norm**ERROR_EXPONENT)
-                if rejected:
-                    factor = min(1.0, factor)
-                h_abs *= factor
-                break
-            h_abs *= max(MIN_FACTOR, SAFETY * error_norm**ERROR_EXPONENT)
-            rejected = True
-        if status == FAILED:
+                y_end[i] = y[i]
+            status = FAILED
             break
         t_old = t
         # y_old <- y <- y_new by passing the three buffers round, no copies
@@ -797,92 +870,53 @@ def _march(
         for i in range(N):
             f[i] = K[N_STAGES, i]
         t = t_new
-        if t - t1 >= 0:
-            finished = True
+        finished = t - t1 >= 0
 
-        # --- the reference's monitor, at the accepted step's end ---------------------
+        # --- the monitor and the step end's event values, from f(y)'s own evaluation -----
         steps += 1
         if wall:
-            # |C| and wall_release(y), as accelerations_and_wall formed them at this y
-            c_abs = abs(c_new)
-            if c_abs > max_c:
-                max_c = c_abs
-            excess = g_norm_new * lam_new - p[k.P_FADH]
-            c_ddot_free = c_ddot_new
-            if excess > 0.0 and c_ddot_free >= 0.0:
-                held = excess + p[k.P_FADH]
-                if held > max_tension:
-                    max_tension = held
+            max_c, max_tension = _monitor_wall(
+                max_c, max_tension, c_new, lam_new, c_ddot_new, g_norm_new, p[k.P_FADH]
+            )
+        _node_values(
+            kinds, y, p, stop_radius, a_bm_new, lam_new, c_ddot_new, g_norm_new,
+            node_g, node_rate, contact_col, LAST_NODE,
+        )  # fmt: skip
+        k.orthonormalize_attitude(y)
 
-        dense = False
         # --- events (find_active_events, handle_events) -------------------------------
         t_stop = t
         terminate = False
-        if n_ev > 0:
-            _events_at_step_end(
-                kinds, y, p, mode, stop_radius, g_new, a_bm_new, lam_new, c_ddot_new, g_norm_new
-            )
-            n_act = 0
-            for j in range(n_ev):
-                if not watching[j]:
-                    continue
-                up = g[j] <= 0 and g_new[j] >= 0
-                down = g[j] >= 0 and g_new[j] <= 0
-                if (
-                    (up and directions[j] > 0)
-                    or (down and directions[j] < 0)
-                    or ((up or down) and directions[j] == 0)
-                ):
-                    active[n_act] = j
-                    n_act += 1
-            if n_act > 0:
-                _dense_table(K, h, y, y_old, f, ytmp, F, p, u, mode)
+        dense = False
+        if _any_event(kinds, directions, watching, contact_col, node_g, node_rate):
+            n_step, dense = _find_active_events(
+                kinds, directions, terminal, first_only, watching, contact_col, node_g, node_rate,
+                dense_g, dense_rate, node_y, t_old, t, h, y, y_old, f, K, ytmp, F, ybuf, p, u, mode,
+                stop_radius, dense, step_j, step_t,
+            )  # fmt: skip
+            if dense:
                 nfev += N_STAGES_EXTENDED - N_STAGES - 1
-                dense = True
-                for a in range(n_act):
-                    act_t[a] = _brentq(
-                        kinds[active[a]], t_old, t, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius
-                    )
-                n_keep = n_act
-                any_terminal = False
-                for a in range(n_act):
-                    if terminal[active[a]]:
-                        any_terminal = True
-                if any_terminal:
-                    # np.argsort of a handful of roots: insertion sort, stable
-                    for a in range(n_act):
-                        order_buf[a] = a
-                    for a in range(1, n_act):
-                        key = order_buf[a]
-                        b = a - 1
-                        while b >= 0 and act_t[order_buf[b]] > act_t[key]:
-                            order_buf[b + 1] = order_buf[b]
-                            b -= 1
-                        order_buf[b + 1] = key
-                    for a in range(n_act):
-                        if terminal[active[order_buf[a]]]:
-                            n_keep = a + 1
-                            break
+            _sort_by_time(step_t, n_step, order_buf)
+            for a in range(n_step):
+                j = step_j[order_buf[a]]
+                t_root = step_t[order_buf[a]]
+                root_ev[n_root] = j
+                root_t[n_root] = t_root
+                _dense_eval(t_root, t_old, h, y_old, F, root_y[n_root])
+                n_root += 1
+                if first_only[j] and t_root > 0.0:
+                    watching[j] = False
+                if terminal[j]:  # the earliest terminal root ends the segment there
                     terminate = True
-                else:
-                    for a in range(n_act):
-                        order_buf[a] = a
-                for a in range(n_keep):
-                    j = active[order_buf[a]]
-                    root_ev[n_root] = j
-                    root_t[n_root] = act_t[order_buf[a]]
-                    if first_only[j] and root_t[n_root] > 0.0:
-                        watching[j] = False
-                    _dense_eval(root_t[n_root], t_old, h, y_old, F, root_y[n_root])
-                    n_root += 1
-                if terminate:
-                    j_last = active[order_buf[n_keep - 1]]
-                    terminal_ev = j_last
-                    t_stop = act_t[order_buf[n_keep - 1]]
-                    t_end = t_stop
-                    _dense_eval(t_stop, t_old, h, y_old, F, y_end)
-            for j in range(n_ev):
-                g[j] = g_new[j]
+                    terminal_ev = j
+                    t_stop = t_root
+                    t_end = t_root
+                    for i in range(N):
+                        y_end[i] = root_y[n_root - 1, i]
+                    break
+        for j in range(n_ev):
+            node_g[0, j] = node_g[LAST_NODE, j]
+        node_rate[0] = node_rate[LAST_NODE]
 
         # --- t_eval points up to t_stop (searchsorted side="right") -------------------
         i_new = t_eval_i
@@ -902,12 +936,8 @@ def _march(
         if terminate:
             break
         if finished:
-            if n_out > 0:
-                for i in range(N):
-                    y_end[i] = out_y[n_out - 1, i]
-            else:
-                for i in range(N):
-                    y_end[i] = y[i]
+            for i in range(N):
+                y_end[i] = y[i]
             break
 
     st[ST_T] = t
@@ -929,34 +959,18 @@ def _march(
 
 @numba.njit(cache=_CACHE, error_model="numpy")
 def _integrate(
-    p,
-    u,
-    mode,
-    t0,
-    y0,
-    t1,
-    rtol,
-    atol,
-    max_step,
-    t_eval,
-    kinds,
-    directions,
-    terminal,
-    first_only,
-    stop_radius,
-    wall,
-    K,
-    F,
-    work,
-):
+    p, u, mode, t0, y0, t1, rtol, atol, max_step, t_eval, kinds, directions, terminal, first_only,
+    contact_col, stop_radius, wall, K, F, work,
+):  # fmt: skip
     """One segment, as solve_ivp(method="DOP853", t_eval=..., events=...) integrates it.
 
     An event flagged `first_only` is no longer watched once a root of it at t > 0 is
-    recorded (FIRST_ONLY observers; it never changes the steps).
+    recorded (FIRST_ONLY observers; it never changes the steps). `contact_col` is the
+    contact event's column in the table, -1 if none.
 
-    K (16 x NP), F (7 x NP) and work (12 x NP), zeroed, are scratch arrays the caller owns (and so
-    keeps alive). This shell allocates and takes the first evaluations; the step loop
-    (`_march`) works on reference-count-free views of them and of p, u.
+    K (16 x NP), F (7 x NP) and work (N_WORK x NP), zeroed, are scratch arrays the caller
+    owns (and so keeps alive). This shell allocates and takes the first evaluations; the
+    step loop (`_march`) works on reference-count-free views of them and of p, u.
     """
     n_ev = kinds.size
     p = _raw(p)
@@ -974,27 +988,22 @@ def _integrate(
     for i in range(N):
         y[i] = y0[i]
         y_old[i] = y0[i]
-    g = np.empty(n_ev)
-    g_new = np.empty(n_ev)
+    node_g = np.empty((N_NODES, n_ev))
+    dense_g = np.empty((N_NODES, n_ev))
+    node_rate = np.zeros(N_NODES)
+    dense_rate = np.zeros(N_NODES)
+    node_y = np.zeros((N_NODES, N))
+    step_j = np.empty(n_ev * LAST_NODE, dtype=np.int64)
+    step_t = np.empty(n_ev * LAST_NODE)
+    order_buf = np.empty(n_ev * LAST_NODE, dtype=np.int64)
     n_eval = t_eval.size
     out_t = np.empty(n_eval)
     out_y = np.empty((n_eval, N))
-    n_out = 0
-    cap = 16
+    cap = 16 + n_ev * LAST_NODE
     root_ev = np.empty(cap, dtype=np.int64)
     root_t = np.empty(cap)
     root_y = np.empty((cap, N))
-    n_root = 0
-    active = np.empty(n_ev, dtype=np.int64)
     watching = np.ones(n_ev, dtype=np.bool_)
-    act_t = np.empty(n_ev)
-    order_buf = np.empty(n_ev, dtype=np.int64)
-
-    steps = 0
-    max_c = 0.0
-    max_tension = 0.0
-    terminal_ev = -1
-    t_end = t1
     y_end = y0.copy()
 
     k.rhs_into_and_wall(y, p, u, mode, f)
@@ -1025,43 +1034,18 @@ def _integrate(
     h1 = max(1e-6, h0 * 1e-3) if d1 <= 1e-15 and d2 <= 1e-15 else (0.01 / max(d1, d2)) ** (1 / (7 + 1))
     h_abs = min(100 * h0, h1, interval, max_step)
 
-    _events_into(kinds, y, p, u, mode, stop_radius, g)
-    st = np.array([t, h_abs, t_end, max_c, max_tension])
-    ist = np.array([steps, nfev, n_out, n_root, 0, terminal_ev, 2, 3, 4], dtype=np.int64)
+    for j in range(n_ev):
+        node_g[0, j] = ev.event_value(kinds[j], y, p, u, mode, stop_radius)
+    if contact_col >= 0:
+        node_rate[0] = ev.contact_rate(y, p)
+    st = np.array([t, h_abs, t1, 0.0, 0.0])
+    ist = np.array([0, nfev, 0, 0, 0, -1, 2, 3, 4], dtype=np.int64)
     while True:
         status = _march(
-            p,
-            u,
-            mode,
-            t1,
-            rtol,
-            atol,
-            max_step,
-            t_eval,
-            kinds,
-            directions,
-            terminal,
-            first_only,
-            stop_radius,
-            wall,
-            K,
-            F,
-            W,
-            g,
-            g_new,
-            active,
-            act_t,
-            order_buf,
-            watching,
-            out_t,
-            out_y,
-            root_ev,
-            root_t,
-            root_y,
-            y_end,
-            st,
-            ist,
-        )
+            p, u, mode, t1, rtol, atol, max_step, t_eval, kinds, directions, terminal, first_only,
+            contact_col, stop_radius, wall, K, F, W, node_g, node_rate, dense_g, dense_rate, node_y,
+            step_j, step_t, order_buf, watching, out_t, out_y, root_ev, root_t, root_y, y_end, st, ist,
+        )  # fmt: skip
         if status != NEED_ROOM:
             break
         n_root = ist[IS_N_ROOT]
@@ -1093,47 +1077,6 @@ def _integrate(
     )
 
 
-_EVENT_TABLES: dict = {}
-
-
-def _event_table(model: Model, mode: int, release_enabled: bool, observers: tuple[str, ...]):
-    """(kinds, directions, terminal, first_only, names) of the segment's events, in the reference's order."""
-    key = (model.has_particle, model.stop_radius is not None, mode, release_enabled, observers)
-    table = _EVENT_TABLES.get(key)
-    if table is None:
-        kinds, directions, terminal, names = [], [], [], []
-        if model.has_particle and mode == k.MODE_FREE:
-            kinds.append(EV_CONTACT)
-            directions.append(1.0)
-            terminal.append(True)
-            names.append(CONTACT)
-        if model.has_particle and mode == k.MODE_WALL and release_enabled:
-            kinds.append(EV_RELEASE)
-            directions.append(1.0)
-            terminal.append(True)
-            names.append(RELEASE)
-        if model.stop_radius is not None:
-            kinds.append(EV_STOP)
-            directions.append(-1.0)
-            terminal.append(True)
-            names.append(STOP)
-        for name, index, direction in OBSERVERS:
-            if name in observers:
-                kinds.append(OBS_BASE + index)
-                directions.append(direction)
-                terminal.append(False)
-                names.append(name)
-        table = (
-            np.array(kinds, dtype=np.int64),
-            np.array(directions, dtype=np.float64),
-            np.array(terminal, dtype=np.bool_),
-            np.array([name in FIRST_ONLY for name in names], dtype=np.bool_),
-            tuple(names),
-        )
-        _EVENT_TABLES[key] = table
-    return table
-
-
 def _padded_atol(atol: np.ndarray) -> np.ndarray:
     """atol, NP wide: the padding column gets 1 (its scaled errors are then 0 / 1)."""
     out = np.ones(NP)
@@ -1154,14 +1097,15 @@ def integrate_segment(
 ) -> SegmentResult:
     """Integrate from t0 to t1 (or the first terminal event) in one contact mode.
 
-    Same signature and meaning as `_reference.integrate_segment`, except that a
-    FIRST_ONLY observer reports only its first root.
+    Same signature, meaning and results as `_reference.integrate_segment`.
     """
-    kinds, directions, terminal, first_only, names = _event_table(model, mode, release_enabled, observers)
+    table = ev.event_table(model, mode, release_enabled, observers)
+    kinds = table.kinds
     output_times = np.asarray(output_times, dtype=np.float64)
     appended = not (output_times.size and output_times[-1] == t1)
     t_eval = np.append(output_times, t1) if appended else output_times
     stop_radius = model.stop_radius if model.stop_radius is not None else 0.0
+    u = np.asarray(u, dtype=np.float64)
     (
         status,
         terminal_ev,
@@ -1178,55 +1122,50 @@ def integrate_segment(
         max_tension,
     ) = _integrate(
         model.params,
-        np.asarray(u, dtype=np.float64),
+        u,
         int(mode),
         float(t0),
         np.asarray(y0, dtype=np.float64),
         float(t1),
         float(model.rtol),
         _padded_atol(model.atol),
-        float(getattr(model, "max_step", None) or np.inf),
+        float(model.max_step),
         t_eval,
         kinds,
-        directions,
-        terminal,
-        first_only,
+        table.directions,
+        table.terminal,
+        table.first_only,
+        table.contact_column,
         float(stop_radius),
         bool(mode == k.MODE_WALL),
         np.zeros((N_STAGES_EXTENDED, NP)),
         np.zeros((INTERPOLATOR_POWER, NP)),
-        np.zeros((12, NP)),
+        np.zeros((N_WORK, NP)),
     )
     if status != OK:
         raise RuntimeError(
             f"fast DOP853 failed in [{t0}, {t1}]: required step size is less than spacing between numbers."
         )
+    terminal_name = ev.TERMINAL_NAMES[int(kinds[terminal_ev])] if terminal_ev >= 0 else None
 
-    name_of_terminal = None
-    if terminal_ev >= 0:
-        name_of_terminal = TERMINAL_NAMES[int(kinds[terminal_ev])]
-
-    # Observer roots, grouped by observer as the reference collects them, then in time order:
-    # sorted by time, ties by observer, then by the order found (one copy of all their states).
+    # Observer roots in time order, ties in table order (one copy of all their states).
     roots, observed = [], None
     if root_t.size:
-        offset = root_ev - int(np.count_nonzero(terminal))
-        found = np.nonzero((offset >= 0) & (offset < len(OBSERVERS)) & (root_t > 0.0) & (root_t <= t_end))[0]
+        found = np.nonzero(~table.terminal[root_ev] & (root_t > 0.0) & (root_t <= t_end))[0]
         if found.size:
-            order = found[np.lexsort((found, offset[found], root_t[found]))]
+            order = found[np.lexsort((found, root_ev[found], root_t[found]))]
             states = root_y[order]
-            roots = list(
-                zip([names[j] for j in root_ev[order].tolist()], root_t[order].tolist(), states, strict=True)
-            )
-            observed = _observe_all(states, model.params, np.asarray(u, dtype=np.float64), int(mode))
+            names = [table.names[j] for j in root_ev[order].tolist()]
+            roots = list(zip(names, root_t[order].tolist(), states, strict=True))
+            observed = _observe_all(states, model.params, u, int(mode))
 
     keep = out_t <= t_end
-    if appended and name_of_terminal is None and keep.size:
+    if appended and terminal_name is None and keep.size:
         keep[-1] = False
     return SegmentResult(
         t_end=float(t_end),
         y_end=y_end,
-        terminal=name_of_terminal,
+        terminal=terminal_name,
         roots=roots,
         output_t=out_t[keep],
         output_y=out_y[keep],
@@ -1254,6 +1193,7 @@ def _observe_all(states, p, u, mode):
 KERNELS = SimpleNamespace(
     surface_value=numba.njit(cache=_CACHE)(k.surface_value),
     release_indicator=numba.njit(cache=_CACHE)(k.release_indicator),
+    resting_rebound_speed=numba.njit(cache=_CACHE)(k.resting_rebound_speed),
     normal_velocity_and_mass=numba.njit(cache=_CACHE)(k.normal_velocity_and_mass),
     impact=numba.njit(cache=_CACHE)(k.impact),
     project_to_wall=numba.njit(cache=_CACHE)(k.project_to_wall),

@@ -398,6 +398,24 @@ def release_indicator(y, p, u):
 
 
 @jitable
+def resting_rebound_speed(y, p, u, band):
+    """The rebound normal speed below which a bounce at y stays within `band` of the wall.
+
+    After a rebound at outward normal speed v (relative to the wall), C starts at 0 with
+    dC/dt = -|G| v and d2C/dt2 = c_ddot_free, the free normal acceleration; if that is
+    positive (the wall accelerates into the particle) the particle comes back having gone
+    |G|^2 v^2 / (2 c_ddot_free) deep in C. Below v = sqrt(2 c_ddot_free band) / |G| that
+    depth is under `band`. Zero when the wall does not accelerate into the particle.
+    """
+    a_bm, omega_dot, a_rel, lam, power, c_ddot_free, c_val, g_norm, g_m = accelerations_and_wall(
+        y, p, u, MODE_WALL, True
+    )
+    if c_ddot_free <= 0.0:
+        return 0.0
+    return math.sqrt(2.0 * c_ddot_free * band) / g_norm
+
+
+@jitable
 def normal_velocity_and_mass(y, p):
     """(w_n, k, n_i unit, rho_b, n_b unit): the particle's outward velocity relative to the
     wall point it touches, and the effective inverse mass k of the impact."""
@@ -465,18 +483,32 @@ def project_to_wall(y, p):
     return loss
 
 
-# --- observables ----------------------------------------------------------------------
 @jitable
-def internal_kinetic_energy(y, p):
-    """Kinetic energy relative to the bus + particle centre of mass: rotation + relative motion."""
-    om = vec(y, OMEGA)
-    e = 0.5 * dot(om, mat_vec(p, P_J, om))
-    if p[P_HAS_PARTICLE] != 0.0:
-        w = vec(y, W_REL)
-        e += 0.5 * p[P_MB] * p[P_MP] / (p[P_MB] + p[P_MP]) * dot(w, w)
-    return e
+def orthonormalize_attitude(y):
+    """Bring C_bi back onto the rotations, in place: C <- (3C - C C^T C) / 2.
+
+    One Newton step of the polar decomposition: a matrix within e of orthogonal comes
+    out within about e^2 (round-off, for the 1e-12 an integration step drifts), so the
+    attitude stays a rotation however long the run. Called after every accepted step.
+    """
+    c = (y[DCM], y[DCM + 1], y[DCM + 2], y[DCM + 3], y[DCM + 4], y[DCM + 5])
+    c = (*c, y[DCM + 6], y[DCM + 7], y[DCM + 8])
+    # M = C C^T (symmetric)
+    m00 = c[0] * c[0] + c[1] * c[1] + c[2] * c[2]
+    m11 = c[3] * c[3] + c[4] * c[4] + c[5] * c[5]
+    m22 = c[6] * c[6] + c[7] * c[7] + c[8] * c[8]
+    m01 = c[0] * c[3] + c[1] * c[4] + c[2] * c[5]
+    m02 = c[0] * c[6] + c[1] * c[7] + c[2] * c[8]
+    m12 = c[3] * c[6] + c[4] * c[7] + c[5] * c[8]
+    # C <- (3 I - M) C / 2, row by row
+    for j in range(3):
+        c0, c1, c2 = c[j], c[3 + j], c[6 + j]
+        y[DCM + j] = 0.5 * ((3.0 - m00) * c0 - m01 * c1 - m02 * c2)
+        y[DCM + 3 + j] = 0.5 * (-m01 * c0 + (3.0 - m11) * c1 - m12 * c2)
+        y[DCM + 6 + j] = 0.5 * (-m02 * c0 - m12 * c1 + (3.0 - m22) * c2)
 
 
+# --- observables ----------------------------------------------------------------------
 @jitable
 def stop_value(y, stop_radius):
     """|r_b| - radius_below: crosses 0 downward when the stop condition is met."""

@@ -53,10 +53,6 @@ class Model:
     stop_radius: float | None
 
 
-def _flat(matrix) -> np.ndarray:
-    return np.asarray(matrix, dtype=float).reshape(9)
-
-
 def _control_segments(scenario: Scenario) -> list[ControlSegment]:
     thrusters = {t.name: t for t in scenario.thrusters}
     end = scenario.duration

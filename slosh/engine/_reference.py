@@ -1,42 +1,155 @@
-"""The reference integrator: scipy.integrate.solve_ivp (DOP853), one segment per call.
+"""The reference integrator: SciPy's DOP853 stepper, one step at a time, one segment per call.
 
-Events are located by solve_ivp on the dense output (Brent's method to 4 machine
-epsilons in time, far inside the 1e-9 s the model asks for); the segment never steps
-across its end, which is always a thruster breakpoint or the end time.
+The steps are `scipy.integrate.DOP853`'s own (its error control, step-size controller,
+dense output); this module only drives them as `solve_ivp` does (t_eval points from
+the dense output, events located by Brent's method on it to 4 machine epsilons, the
+earliest terminal root ending the segment) and adds what solve_ivp cannot: the events
+evaluated at each step's interior nodes too (`_events.py`), the attitude kept a
+rotation after every step, and the wall monitor. The fast engine (`_fast.py`) does
+exactly this in compiled code; the two take the same steps.
 """
 
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
-from scipy.integrate import solve_ivp
+from scipy.integrate import DOP853
+from scipy.optimize import brentq
 
+from . import _events as ev
 from . import _kernels as k
+from ._events import LAST_NODE, NODE_C, NODE_STAGES
 from ._model import Model
-from ._segment import CONTACT, OBSERVER_NAMES, OBSERVERS, RELEASE, STOP, SegmentResult
+from ._segment import OBSERVER_NAMES, SegmentResult
 
-METHOD = "DOP853"
+BRENT_TOL = 4.0 * float(np.finfo(float).eps)  # solve_ivp's solve_event_equation
+STAGE_CALLS = 12  # right-hand-side calls of one DOP853 attempt: stages 1 .. 11 and f(y_new)
 
 
-class _Observer:
-    """Evaluates the observables once per (t, y) although several events ask for them."""
+class _RecordedRhs:
+    """The right-hand side, remembering the state of each call and what the kernels found there.
+
+    DOP853's accepted attempt is its last twelve calls: stages 1 .. 11, then f(y_new), so
+    the node values come from the very evaluations the step was made of.
+    """
 
     def __init__(self, p: np.ndarray, u: np.ndarray, mode: int) -> None:
         self.p, self.u, self.mode = p, u, mode
-        self._key: tuple[float, int] | None = None
-        self._value: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self.calls: deque = deque(maxlen=STAGE_CALLS)
 
-    def __call__(self, t: float, y: np.ndarray) -> tuple[float, float, float, float]:
-        key = (t, id(y))
-        if key != self._key:
-            self._value = k.separation_observables(y, self.p, self.u, self.mode)
-            self._key = key
-        return self._value
+    def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
+        dy = np.empty(k.N_STATE)
+        found = k.rhs_into_and_wall(y, self.p, self.u, self.mode, dy)
+        self.calls.append((np.array(y, dtype=float), found))
+        return dy
 
 
-def _event(function, direction: float, terminal: bool):
-    function.direction = direction
-    function.terminal = terminal
-    return function
+def _node_values(table: ev.EventTable, call: tuple, p, stop_radius: float, node_g, node_rate, row: int):
+    """`_fast._node_values`: the events at node `row`, from a recorded right-hand-side call."""
+    y, (a_bm, lam, c_ddot, _c, g_norm) = call
+    ev.event_values_from(table.kinds, y, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, row)
+    if table.contact_column >= 0:
+        node_rate[row] = ev.contact_rate(y, p)
+
+
+class _Step:
+    """One accepted step's dense output, built on first need, and event functions on it."""
+
+    def __init__(self, solver: DOP853, p, u, mode: int, stop_radius: float) -> None:
+        self.solver, self.p, self.u, self.mode, self.stop_radius = solver, p, u, mode, stop_radius
+        self.t_old, self.t = solver.t_old, solver.t
+        self.h = self.t - self.t_old
+        self._sol = None
+
+    def sol(self):
+        if self._sol is None:
+            self._sol = self.solver.dense_output()
+        return self._sol
+
+    @property
+    def dense_built(self) -> bool:
+        return self._sol is not None
+
+    def value(self, kind: int, t: float) -> float:
+        return ev.event_value(kind, self.sol()(t), self.p, self.u, self.mode, self.stop_radius)
+
+    def root(self, kind: int, t_a: float, t_b: float) -> float:
+        """Brent's root of event `kind` in [t_a, t_b]; t_b if the dense output shows no sign change.
+
+        (The bracket comes from node values, which agree with the dense output's to round-off;
+        where they disagree in sign there is no root to locate, as `_fast._brentq` says too.)
+        """
+        g_a, g_b = self.value(kind, t_a), self.value(kind, t_b)
+        if g_a == 0.0:
+            return t_a
+        if g_b == 0.0 or (g_a < 0.0) == (g_b < 0.0):
+            return t_b
+        return brentq(lambda t: self.value(kind, t), t_a, t_b, xtol=BRENT_TOL, rtol=BRENT_TOL)
+
+    def node_time(self, r: int) -> float:
+        return self.t if r == LAST_NODE else self.t_old + NODE_C[r] * self.h
+
+
+def _close_look(
+    step: _Step, j: int, kind: int, direction: float, only_first: bool, is_contact: bool,
+    node_g: np.ndarray, node_rate: np.ndarray, node_y: list,
+) -> list[tuple[float, int]]:  # fmt: skip
+    """`_fast._close_look`: the event on the dense output at the nodes, a root in each bracket."""
+    p = step.p
+    dense_g = np.array(
+        [node_g[0, j]]
+        + [ev.event_value(kind, y, p, step.u, step.mode, step.stop_radius) for y in node_y]
+        + [node_g[LAST_NODE, j]]
+    )
+    dense_rate = None
+    if is_contact:
+        inside = [ev.contact_rate(y, p) for y in node_y]
+        dense_rate = np.array([node_rate[0], *inside, node_rate[LAST_NODE]])
+    roots = []
+    for r in range(LAST_NODE):
+        t_a, t_b = step.node_time(r), step.node_time(r + 1)
+        root = None
+        if ev.crosses(dense_g[r], dense_g[r + 1], direction):
+            root = step.root(kind, t_a, t_b)
+        elif (
+            is_contact
+            and dense_rate[r] > 0.0
+            and dense_rate[r + 1] <= 0.0
+            and dense_g[r] < 0.0
+            and dense_g[r + 1] < 0.0
+        ):
+            t_peak = step.root(ev.EV_CONTACT_RATE, t_a, t_b)
+            if step.value(kind, t_peak) >= 0.0:
+                root = step.root(kind, t_a, t_peak)
+        if root is not None:
+            roots.append((root, j))
+            if only_first:
+                break
+    return roots
+
+
+def _find_active_events(
+    step: _Step, table: ev.EventTable, watching: np.ndarray, node_g: np.ndarray, node_rate: np.ndarray
+) -> list[tuple[float, int]]:
+    """`_fast._find_active_events`: the step's roots (time, column), in time order."""
+    roots: list[tuple[float, int]] = []
+    node_y = None
+    contact_col = table.contact_column
+    for j, kind in enumerate(table.kinds.tolist()):
+        if not watching[j]:
+            continue
+        direction = float(table.directions[j])
+        is_contact = j == contact_col
+        if ev.needs_close_look(node_g, j, is_contact, node_rate):
+            if node_y is None:
+                node_y = [step.sol()(step.node_time(r)) for r in range(1, LAST_NODE)]
+            only_first = bool(table.terminal[j] or table.first_only[j])
+            roots += _close_look(step, j, kind, direction, only_first, is_contact, node_g, node_rate, node_y)
+        elif ev.crosses(node_g[0, j], node_g[LAST_NODE, j], direction):
+            roots.append((step.root(kind, step.t_old, step.t), j))
+    roots.sort(key=lambda root: root[0])
+    return roots
 
 
 def integrate_segment(
@@ -52,96 +165,96 @@ def integrate_segment(
 ) -> SegmentResult:
     """Integrate from t0 to t1 (or the first terminal event) in one contact mode.
 
-    `observers` names the observer functions to watch (every root of each is reported).
+    `observers` names the observer functions to watch; a FIRST_ONLY one reports only its
+    first root and is then no longer watched.
     """
     p = model.params
-    stats = {"steps": 0, "last_t": t0, "max_c": 0.0, "max_tension": 0.0}
-
-    def fun(t: float, y: np.ndarray) -> np.ndarray:
-        return k.rhs(y, p, u, mode)
-
-    def monitor(t: float, y: np.ndarray) -> float:
-        # solve_ivp evaluates every event once at each accepted step's end, in time
-        # order, and then at earlier times while locating roots: count the former.
-        if t > stats["last_t"]:
-            stats["last_t"] = t
-            stats["steps"] += 1
-            if mode == k.MODE_WALL:
-                rho_b, rhod_b, c = k.tank_geometry(y, p)
-                stats["max_c"] = max(stats["max_c"], abs(k.constraint_value(c, p)))
-                excess, c_ddot_free = k.wall_release(y, p, u)
-                if excess > 0.0 and c_ddot_free >= 0.0:
-                    stats["max_tension"] = max(stats["max_tension"], excess + p[k.P_FADH])
-        return 1.0
-
-    events = [_event(monitor, 0.0, False)]
-    terminal_names = [None]
-    if model.has_particle and mode == k.MODE_FREE:
-        events.append(_event(lambda t, y: k.surface_value(y, p), 1.0, True))
-        terminal_names.append(CONTACT)
-    if model.has_particle and mode == k.MODE_WALL and release_enabled:
-        events.append(_event(lambda t, y: k.release_indicator(y, p, u), 1.0, True))
-        terminal_names.append(RELEASE)
-    if model.stop_radius is not None:
-        radius = model.stop_radius
-        events.append(_event(lambda t, y: k.stop_value(y, radius), -1.0, True))
-        terminal_names.append(STOP)
-    observe = _Observer(p, u, mode)
-    n_terminal = len(events)
-    watched = [(name, index, direction) for name, index, direction in OBSERVERS if name in observers]
-    for _name, index, direction in watched:
-        events.append(_event(lambda t, y, i=index: observe(t, y)[i], direction, False))
-
-    # The segment end is always an output point, so the final state comes from the
-    # solver's own step, not from interpolation; it is dropped again unless on the grid.
+    table = ev.event_table(model, mode, release_enabled, observers)
+    n_ev = table.kinds.size
+    contact_col = table.contact_column
+    stop_radius = model.stop_radius if model.stop_radius is not None else 0.0
+    output_times = np.asarray(output_times, dtype=float)
     appended = not (output_times.size and output_times[-1] == t1)
     t_eval = np.append(output_times, t1) if appended else output_times
-    solution = solve_ivp(
-        fun,
-        (t0, t1),
-        y0,
-        method=METHOD,
-        t_eval=t_eval,
-        events=events,
-        rtol=model.rtol,
-        atol=model.atol,
-        max_step=model.max_step,
-    )
-    if solution.status < 0:
-        raise RuntimeError(f"solve_ivp failed in [{t0}, {t1}]: {solution.message}")
 
-    terminal, t_end = None, t1
-    y_end = solution.y[:, -1] if solution.status == 0 else None
-    for index in range(1, n_terminal):
-        if solution.t_events[index].size:
-            terminal = terminal_names[index]
-            t_end = float(solution.t_events[index][0])
-            y_end = solution.y_events[index][0]
-            break
+    y = np.array(y0, dtype=float)
+    node_g = np.empty((LAST_NODE + 1, n_ev))
+    node_rate = np.zeros(LAST_NODE + 1)
+    for j, kind in enumerate(table.kinds.tolist()):
+        node_g[0, j] = ev.event_value(kind, y, p, u, mode, stop_radius)
+    if contact_col >= 0:
+        node_rate[0] = ev.contact_rate(y, p)
+    watching = np.ones(n_ev, dtype=bool)
 
-    roots = []
-    for offset, (name, _index, _direction) in enumerate(watched):
-        times = solution.t_events[n_terminal + offset]
-        states = solution.y_events[n_terminal + offset]
-        roots.extend(
-            (name, float(t), y.copy()) for t, y in zip(times, states, strict=True) if 0.0 < t <= t_end
-        )
-    roots.sort(key=lambda root: root[1])
+    rhs = _RecordedRhs(p, u, mode)
+    out_t: list[float] = []
+    out_y: list[np.ndarray] = []
+    roots: list[tuple[str, float, np.ndarray]] = []
+    steps, max_c, max_tension = 0, 0.0, 0.0
+    terminal, t_end, y_end = None, t1, y
+    nfev = 1
+    if t1 > t0:
+        solver = DOP853(rhs, t0, y, t1, rtol=model.rtol, atol=model.atol, max_step=model.max_step)
+        t_eval_i = 0
+        while True:
+            message = solver.step()
+            if solver.status == "failed":
+                raise RuntimeError(f"DOP853 failed in [{t0}, {t1}]: {message}")
+            steps += 1
+            calls = list(rhs.calls)
+            y_step, found = calls[-1]
+            a_bm, lam, c_ddot, c_val, g_norm = found
+            if mode == k.MODE_WALL:
+                max_c = max(max_c, abs(c_val))
+                excess = g_norm * lam - p[k.P_FADH]
+                if excess > 0.0 and c_ddot >= 0.0:
+                    max_tension = max(max_tension, excess + p[k.P_FADH])
+            for s in NODE_STAGES:
+                _node_values(table, calls[s - 1], p, stop_radius, node_g, node_rate, int(ev.NODE_ROW[s]))
+            _node_values(table, calls[-1], p, stop_radius, node_g, node_rate, LAST_NODE)
+            k.orthonormalize_attitude(solver.y)
 
-    out_t = np.asarray(solution.t, dtype=float)
-    out_y = np.asarray(solution.y, dtype=float).reshape(k.N_STATE, out_t.size)
-    keep = out_t <= t_end
-    if appended and terminal is None:
+            step = _Step(solver, p, u, mode, stop_radius)
+            t_stop = step.t
+            for t_root, j in _find_active_events(step, table, watching, node_g, node_rate):
+                y_root = step.sol()(t_root)
+                if table.first_only[j] and t_root > 0.0:
+                    watching[j] = False
+                if table.terminal[j]:
+                    terminal = ev.TERMINAL_NAMES[int(table.kinds[j])]
+                    t_end, y_end, t_stop = t_root, y_root, t_root
+                    break
+                roots.append((table.names[j], float(t_root), y_root))
+            node_g[0] = node_g[LAST_NODE]
+            node_rate[0] = node_rate[LAST_NODE]
+
+            t_eval_new = int(np.searchsorted(t_eval, t_stop, side="right"))
+            for t_out in t_eval[t_eval_i:t_eval_new]:
+                out_t.append(float(t_out))
+                out_y.append(step.sol()(t_out))
+            t_eval_i = t_eval_new
+            if terminal is not None:
+                break
+            if solver.status == "finished":
+                y_end = solver.y.copy()
+                break
+        nfev = solver.nfev
+
+    roots = [root for root in roots if 0.0 < root[1] <= t_end]
+    out_t_arr = np.asarray(out_t, dtype=float)
+    out_y_arr = np.asarray(out_y, dtype=float).reshape(out_t_arr.size, k.N_STATE)
+    keep = out_t_arr <= t_end
+    if appended and terminal is None and keep.size:
         keep[-1] = False
     return SegmentResult(
-        t_end=t_end,
+        t_end=float(t_end),
         y_end=np.array(y_end, dtype=float),
         terminal=terminal,
-        roots=roots,
-        output_t=out_t[keep],
-        output_y=out_y[:, keep].T.copy(),
-        steps=stats["steps"],
-        rhs_evaluations=int(solution.nfev),
-        max_constraint_violation=stats["max_c"],
-        max_held_tension=stats["max_tension"],
+        roots=sorted(roots, key=lambda root: root[1]),
+        output_t=out_t_arr[keep],
+        output_y=out_y_arr[keep],
+        steps=steps,
+        rhs_evaluations=int(nfev),
+        max_constraint_violation=max_c,
+        max_held_tension=max_tension,
     )

@@ -31,6 +31,7 @@ SUMMARY_FIELDS: dict[str, str | None] = {
     "cos_theta_negative_time": "time",
     "contacts": None,
     "separations": None,
+    "grazes": None,
     "last_contact_time": "time",
     "energy_dissipated_friction": "energy",
     "energy_dissipated_impacts": "energy",
@@ -127,6 +128,7 @@ def summarize(raw: RawRun, engine: str, engine_version: str, wall_time: float) -
     summary.update(
         contacts=len(contacts),
         separations=sum(e["kind"] == "separation" for e in raw.events),
+        grazes=sum(e["kind"] == "graze" for e in raw.events),
         last_contact_time=contacts[-1]["t"] if contacts else None,
         energy_dissipated_friction=float(raw.y_end[k.E_FRICTION]),
         energy_dissipated_impacts=raw.energy_impacts,

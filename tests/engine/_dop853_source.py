@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from scipy.integrate._ivp import dop853_coefficients as coef
 
+from slosh.engine._events import NODE_ROW
+
 N_STAGES = coef.N_STAGES
 N_STAGES_EXTENDED = coef.N_STAGES_EXTENDED
 
@@ -28,6 +30,8 @@ def source() -> str:
     emit = out.append
     emit("# --- BEGIN GENERATED (tests/engine/_dop853_source.py) ---")
     for s in range(1, N_STAGES_EXTENDED):
+        if s == N_STAGES:
+            continue  # stage 12's state is the step's solution (_rk_solution)
         emit("")
         emit("")
         emit(JIT)
@@ -39,11 +43,21 @@ def source() -> str:
     emit("")
     emit("")
     emit(JIT)
-    emit("def _rk_stages(K, h, y, ytmp, p, u, mode):")
-    emit(f'    """Stages 1 .. {N_STAGES - 1} of rk_step into K (K[0] = f(y) already there)."""')
+    emit("def _rk_stages(K, h, y, ytmp, p, u, mode, kinds, stop_radius, node_g, node_rate, contact_col):")
+    emit(f'    """Stages 1 .. {N_STAGES - 1} of rk_step into K (K[0] = f(y) already there).')
+    emit("")
+    emit("    At each interior stage (a node of the step, _events.NODE_ROW) the event functions are")
+    emit('    evaluated from the stage\'s own right-hand side into its row of node_g."""')
     for s in range(1, N_STAGES):
         emit(f"    _stage_state_{s}(K, h, y, ytmp)")
-        emit(f"    k.rhs_into_and_wall(ytmp, p, u, mode, K[{s}])")
+        if NODE_ROW[s]:
+            emit(f"    a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[{s}])")
+            emit(
+                "    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm,"
+                f" node_g, node_rate, contact_col, {NODE_ROW[s]})"
+            )
+        else:
+            emit(f"    k.rhs_into_and_wall(ytmp, p, u, mode, K[{s}])")
     emit("")
     emit("")
     emit(JIT)

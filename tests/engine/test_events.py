@@ -98,6 +98,8 @@ def test_a_bouncing_particle_never_leaves_its_tank(engine):
         order = np.argsort(np.concatenate(raw.rows_t), kind="stable")
         free = np.concatenate(raw.rows_mode)[order] == k.MODE_FREE
         C = np.array([k.surface_value(y, model.params) for y in Y])
-        assert sum(e.get("bounce", False) for e in raw.events) >= 15
+        bounces = [e.get("bounce", False) for e in raw.events if e["kind"] == "contact"]
+        assert sum(bounces) >= 8
+        assert not bounces[-1]  # the cascade ends in resting contact (REST_BAND), not in Zeno
         assert np.max(C[free]) <= 0.0
         assert np.max(np.abs(C[~free])) < 1e-6

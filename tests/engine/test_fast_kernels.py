@@ -15,6 +15,7 @@ import numba
 import numpy as np
 import pytest
 
+from slosh.engine import _events as ev
 from slosh.engine import _fast as fast
 from slosh.engine import _kernels as k
 from slosh.engine._model import build_model
@@ -30,11 +31,12 @@ def test_the_generated_source_in_fast_is_current():
     assert _dop853_source.source() in text
 
 
-def test_the_recorded_kernels_digest_is_current():
-    """_fast.py records the digest of _kernels.py so that numba's cache (keyed on _fast.py
-    alone) is invalidated when the kernels change: update KERNELS_SHA256 with them."""
-    digest = hashlib.sha256(Path(k.__file__).read_bytes()).hexdigest()
-    assert digest == fast.KERNELS_SHA256, f"set KERNELS_SHA256 = {digest!r} in slosh/engine/_fast.py"
+def test_the_recorded_physics_digest_is_current():
+    """_fast.py records the digest of _kernels.py and _events.py so that numba's cache (keyed
+    on _fast.py alone) is invalidated when they change: update PHYSICS_SHA256 with them."""
+    digest = hashlib.sha256(b"".join(path.read_bytes() for path in fast.PHYSICS_SOURCES)).hexdigest()
+    assert {Path(k.__file__), Path(ev.__file__)} == set(fast.PHYSICS_SOURCES)
+    assert digest == fast.PHYSICS_SHA256, f"set PHYSICS_SHA256 = {digest!r} in slosh/engine/_fast.py"
     assert fast._CACHE
 
 
@@ -56,6 +58,9 @@ def test_unrolled_combinations_equal_the_generic_sums():
         h = 10.0 ** rng.uniform(-6, 1)
         ytmp = np.empty(fast.NP)
         for s in range(1, fast.N_STAGES_EXTENDED):
+            if s == fast.N_STAGES:
+                assert not hasattr(fast, f"_stage_state_{s}")  # stage 12's state is _rk_solution's
+                continue
             getattr(fast, f"_stage_state_{s}")(K, h, y, ytmp)
             expected = np.empty(N)
             fast._combine(K, fast.A, s, s, expected)
@@ -97,8 +102,11 @@ def test_unrolled_combinations_equal_the_generic_sums():
 @numba.njit(cache=False)
 def _fused_and_separate(kinds, y, p, u, mode, stop_radius, dy, g_fused, g_separate):
     a_bm, lam, c_ddot_free, c_val, g_norm = k.rhs_into_and_wall(y, p, u, mode, dy)
-    fast._events_at_step_end(kinds, y, p, mode, stop_radius, g_fused, a_bm, lam, c_ddot_free, g_norm)
-    fast._events_into(kinds, y, p, u, mode, stop_radius, g_separate)
+    node = np.empty((1, kinds.size))
+    ev.event_values_from(kinds, y, p, stop_radius, a_bm, lam, c_ddot_free, g_norm, node, 0)
+    for j in range(kinds.size):
+        g_fused[j] = node[0, j]
+        g_separate[j] = ev.event_value(kinds[j], y, p, u, mode, stop_radius)
     rho_b, rhod_b, c = k.tank_geometry(y, p)
     c_separate = k.constraint_value(c, p)
     excess, c_ddot_separate = k.wall_release(y, p, u)
@@ -121,7 +129,7 @@ def _random_states(model, rng, n, on_wall):
 
 @pytest.mark.parametrize("mode", [k.MODE_FREE, k.MODE_WALL])
 @pytest.mark.parametrize("with_gravity", [False, True])
-def test_step_end_events_from_the_last_stage_equal_the_separate_kernels(mode, with_gravity):
+def test_node_event_values_from_the_stage_evaluation_equal_the_separate_kernels(mode, with_gravity):
     data = cases.isolated(friction=150.0)
     data["tanks"][0]["adhesion_force"] = 20.0
     if with_gravity:
@@ -130,10 +138,8 @@ def test_step_end_events_from_the_last_stage_equal_the_separate_kernels(mode, wi
         data["spacecraft"]["velocity"] = [10.0, 7.7e3, 5.0]
     model = build_model(Scenario.model_validate(data), default_rtol=1e-8)
     p = model.params
-    release = [fast.EV_RELEASE] if mode == k.MODE_WALL else [fast.EV_CONTACT]
-    kinds = np.array(
-        [*release, fast.EV_STOP, fast.OBS_BASE, fast.OBS_BASE + 1, fast.OBS_BASE + 2, fast.OBS_BASE + 3]
-    )
+    release = [ev.EV_RELEASE] if mode == k.MODE_WALL else [ev.EV_CONTACT]
+    kinds = np.array([*release, ev.EV_STOP, ev.OBS_BASE + 1, ev.OBS_BASE + 2, ev.OBS_BASE + 3])
     rng = np.random.default_rng(5 + mode + 2 * with_gravity)
     dy = np.empty(N)
     g_fused = np.empty(kinds.size)
@@ -145,7 +151,11 @@ def test_step_end_events_from_the_last_stage_equal_the_separate_kernels(mode, wi
         c_val, c_sep, excess, excess_sep, cdd, cdd_sep = _fused_and_separate(
             kinds, y, p, u, mode, stop_radius, dy, g_fused, g_separate
         )
-        assert np.array_equal(g_fused, g_separate), (g_fused, g_separate)
+        # contact, release, stop and cos theta exactly; sdot and its rate (given without
+        # their divisions by d) with the very signs
+        exact = [0, 1, 4]
+        assert np.array_equal(g_fused[exact], g_separate[exact]), (g_fused, g_separate)
+        assert np.array_equal(np.sign(g_fused[2:4]), np.sign(g_separate[2:4])), (g_fused, g_separate)
         assert np.array_equal(dy, k.rhs(y, p, u, mode))
         if mode == k.MODE_WALL:
             assert (c_val, excess, cdd) == (c_sep, excess_sep, cdd_sep)

@@ -1,0 +1,191 @@
+"""The events a segment watches, in one table both integrators read, and how a step finds them.
+
+A segment watches terminal events (contact while free, release while on the wall, the
+stop radius) and observers (roots of the separation speed, its derivative and cos
+theta, which never change the trajectory). `event_table` lists them for a segment,
+in the order both engines evaluate them; `event_value` and `event_values_from` are the
+functions themselves.
+
+**Finding events inside a step (docs/model.md, "Event completeness").** Checking an
+event function only at the ends of each accepted step misses an excursion that starts
+and ends within one step. Every accepted DOP853 step evaluates the right-hand side at
+ten interior stage states (the abscissae in `NODE_C`, at most 0.267 h apart), and
+the event functions are evaluated there too, from that very evaluation; the contact
+function also gets its rate Ċ there. A step whose node values show more sign changes
+than its end values (an excursion), or, for the contact, a maximum of C between two
+nodes (a graze), is looked at closely: the same functions are evaluated on the dense
+output (the solution between steps) at the node times, and every sign change found
+there is located by Brent's method in its own bracket. Steps with no such sign are
+handled as solve_ivp handles them (ends only), so they cost nothing more.
+
+All the functions here are `jitable` (the small ones inlined by numba): the reference
+engine calls them as Python, the fast engine compiles them into its step loop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.integrate._ivp import dop853_coefficients as _coef
+
+from . import _kernels as k
+from ._kernels import inlined, jitable
+from ._model import Model
+from ._segment import CONTACT, FIRST_ONLY, OBSERVERS, RELEASE, STOP
+
+# Event kinds. Observer kinds are OBS_BASE + their index in separation_observables'
+# (d, sdot, d(sdot)/dt, cos theta); CONTACT_RATE (dC/dt while free) is no event of a
+# table, only what the graze check locates the maximum of C with.
+EV_CONTACT, EV_RELEASE, EV_STOP, EV_CONTACT_RATE, OBS_BASE = 0, 1, 2, 3, 4
+TERMINAL_NAMES = {EV_CONTACT: CONTACT, EV_RELEASE: RELEASE, EV_STOP: STOP}
+
+# --- the nodes of a step: its start, DOP853's interior stage abscissae, its end ----------
+# Stages 1 .. 10 lie inside the step (stage 11 is at c = 1, a second estimate of the end,
+# and the end itself is the step's solution). NODE_STAGES lists them in time order;
+# NODE_ROW[s] is the row (in time order) of stage s, 0 for stages that are not nodes.
+_C = np.asarray(_coef.C[: _coef.N_STAGES], dtype=float)
+NODE_STAGES = tuple(int(s) for s in sorted(range(1, 11), key=lambda s: _C[s]))
+NODE_C = np.array([0.0, *(_C[s] for s in NODE_STAGES), 1.0])
+N_NODES = NODE_C.size  # 12
+NODE_ROW = np.zeros(_coef.N_STAGES, dtype=np.int64)
+for _row, _stage in enumerate(NODE_STAGES, start=1):
+    NODE_ROW[_stage] = _row
+LAST_NODE = N_NODES - 1
+MAX_NODE_GAP = float(np.max(np.diff(NODE_C)))  # 0.2667: the bound of docs/model.md
+
+
+@dataclass(frozen=True)
+class EventTable:
+    """The events of one segment: kinds, directions (+1 upward, -1 downward), terminal flags."""
+
+    kinds: np.ndarray
+    directions: np.ndarray
+    terminal: np.ndarray
+    first_only: np.ndarray
+    names: tuple[str, ...]
+
+    @property
+    def contact_column(self) -> int:
+        """The contact event's column, -1 if the segment does not watch it."""
+        found = np.flatnonzero(self.kinds == EV_CONTACT)
+        return int(found[0]) if found.size else -1
+
+
+_TABLES: dict[tuple, EventTable] = {}
+
+
+def event_table(model: Model, mode: int, release_enabled: bool, observers: tuple[str, ...]) -> EventTable:
+    """The segment's events: its terminal events first, then the observers named, in OBSERVERS order."""
+    has_particle, has_stop = model.has_particle, model.stop_radius is not None
+    key = (has_particle, has_stop, mode, release_enabled, observers)
+    table = _TABLES.get(key)
+    if table is None:
+        rows: list[tuple[int, float, bool, str]] = []
+        if has_particle and mode == k.MODE_FREE:
+            rows.append((EV_CONTACT, 1.0, True, CONTACT))
+        if has_particle and mode == k.MODE_WALL and release_enabled:
+            rows.append((EV_RELEASE, 1.0, True, RELEASE))
+        if has_stop:
+            rows.append((EV_STOP, -1.0, True, STOP))
+        watched = [(name, i, direction) for name, i, direction in OBSERVERS if name in observers]
+        rows += [(OBS_BASE + i, direction, False, name) for name, i, direction in watched]
+        table = EventTable(
+            kinds=np.array([r[0] for r in rows], dtype=np.int64),
+            directions=np.array([r[1] for r in rows], dtype=np.float64),
+            terminal=np.array([r[2] for r in rows], dtype=np.bool_),
+            first_only=np.array([r[3] in FIRST_ONLY for r in rows], dtype=np.bool_),
+            names=tuple(r[3] for r in rows),
+        )
+        _TABLES[key] = table
+    return table
+
+
+# --- the event functions ---------------------------------------------------------------
+@inlined
+def contact_rate(y, p):
+    """dC/dt = G . rhod_b: positive while the particle approaches its wall."""
+    rho_b, rhod_b, c = k.tank_geometry(y, p)
+    return k.dot(k.constraint_gradient(c, p), rhod_b)
+
+
+@jitable
+def event_value(kind, y, p, u, mode, stop_radius):
+    """Event function `kind` at the state y, evaluated from scratch."""
+    if kind == EV_CONTACT:
+        return k.surface_value(y, p)
+    if kind == EV_RELEASE:
+        return k.release_indicator(y, p, u)
+    if kind == EV_STOP:
+        return k.stop_value(y, stop_radius)
+    if kind == EV_CONTACT_RATE:
+        return contact_rate(y, p)
+    return k.separation_observables(y, p, u, mode)[kind - OBS_BASE]
+
+
+@inlined
+def event_values_from(kinds, y, p, stop_radius, a_bm, lam, c_ddot_free, g_norm, out, row):
+    """Every event function at y into out[row], or a value of the same sign and zeros.
+
+    (a_bm, lam, c_ddot_free, |G|) are what `rhs_into_and_wall` returned at this very y in
+    the segment's mode: the release indicator is the same expression of them as
+    `release_indicator` forms from its own `accelerations` call. Only the signs of node
+    values are ever read (roots are located on the dense output with `event_value`), so
+    the observers are given without their divisions by d: r.v for sdot and
+    d^2 (|v|^2 + r.a) - (r.v)^2 for d(sdot)/dt (d > 0 after t = 0, where the nodes are).
+    """
+    r = k.vec(y, k.R_BM)
+    v = k.vec(y, k.V_BM)
+    rv = k.dot(r, v)
+    for j in range(kinds.size):
+        kind = kinds[j]
+        if kind == EV_CONTACT:
+            out[row, j] = k.surface_value(y, p)
+        elif kind == EV_RELEASE:
+            out[row, j] = min(g_norm * lam - p[k.P_FADH], -c_ddot_free)
+        elif kind == EV_STOP:
+            out[row, j] = k.stop_value(y, stop_radius)
+        elif kind == OBS_BASE + 3:
+            out[row, j] = k.dot(k.vec(y, k.DCM), k.vec(p, k.P_XB0))
+        elif kind == OBS_BASE + 1:
+            out[row, j] = rv
+        else:
+            out[row, j] = k.dot(r, r) * (k.dot(v, v) + k.dot(r, a_bm)) - rv * rv
+
+
+# --- which steps need a closer look -------------------------------------------------------
+@inlined
+def crosses(g_a, g_b, direction):
+    """solve_ivp's find_active_events: a sign change from g_a to g_b in the event's direction."""
+    up = g_a <= 0.0 and g_b >= 0.0
+    down = g_a >= 0.0 and g_b <= 0.0
+    return (up and direction > 0.0) or (down and direction < 0.0) or ((up or down) and direction == 0.0)
+
+
+@inlined
+def sign_changes(values, column):
+    """How many times values[:, column] changes sign from one node to the next."""
+    n = 0
+    for r in range(values.shape[0] - 1):
+        if (values[r, column] < 0.0) != (values[r + 1, column] < 0.0):
+            n += 1
+    return n
+
+
+@inlined
+def has_hump(c_values, column, rates):
+    """A maximum of C between two nodes (rate from + to -) with C below zero at both: a possible graze."""
+    for r in range(rates.size - 1):
+        peak = rates[r] > 0.0 and rates[r + 1] <= 0.0
+        if peak and c_values[r, column] < 0.0 and c_values[r + 1, column] < 0.0:
+            return True
+    return False
+
+
+@inlined
+def needs_close_look(node_g, column, is_contact, node_rate):
+    """Whether the node values of an event show what its end values cannot: an excursion or a graze."""
+    ends_change = (node_g[0, column] < 0.0) != (node_g[LAST_NODE, column] < 0.0)
+    if sign_changes(node_g, column) > (1 if ends_change else 0):
+        return True
+    return is_contact and has_hump(node_g, column, node_rate)
