@@ -1,13 +1,17 @@
-"""Unexpected failures are problem documents too (in-process app on a real SQLite file)."""
+"""Problem documents from the in-process app on a real SQLite file: unexpected failures, and
+physics a scenario or a grid cell makes invalid."""
 
 from __future__ import annotations
 
 import asyncio
 
 import httpx
+import pytest
 
 from slosh.app import create_app
+from slosh.scenario import MAX_RTOL
 from slosh.settings import Settings
+from tests.service_helpers import short_scenario
 
 
 def test_unexpected_error_is_a_logged_500_problem(tmp_path, caplog):
@@ -37,3 +41,81 @@ def test_openapi_documents_problems(tmp_path):
     post = doc["paths"]["/v1/sweeps"]["post"]
     assert "application/problem+json" in post["responses"]["422"]["content"]
     assert {"202", "401", "413", "422"} <= set(post["responses"])
+
+
+# ----- physics a grid cell makes invalid: 422 naming the field, nothing stored ---------------
+
+
+class _InProcess:
+    """Requests to the app through httpx's ASGI transport, one event loop per request."""
+
+    def __init__(self, app) -> None:
+        self.app = app
+
+    def request(self, method: str, url: str, **kwargs) -> httpx.Response:
+        async def call() -> httpx.Response:
+            transport = httpx.ASGITransport(app=self.app)
+            async with httpx.AsyncClient(transport=transport, base_url="http://test") as client:
+                return await client.request(method, url, **kwargs)
+
+        return asyncio.run(call())
+
+    def get(self, url: str, **kwargs) -> httpx.Response:
+        return self.request("GET", url, **kwargs)
+
+    def post(self, url: str, **kwargs) -> httpx.Response:
+        return self.request("POST", url, **kwargs)
+
+
+@pytest.fixture
+def local(tmp_path) -> _InProcess:
+    """The app in-process on a fresh SQLite file, no workers and no key."""
+    return _InProcess(create_app(Settings(db=str(tmp_path / "slosh.db"), workers=0)))
+
+
+def _one_valid_sweep(client: _InProcess) -> str:
+    r = client.post("/v1/sweeps", json={"scenario": short_scenario(), "include_nominal": False})
+    assert r.status_code == 202, r.text
+    return r.json()["id"]
+
+
+APOLLO_POSITION = short_scenario()["spacecraft"]["position"]
+
+
+@pytest.mark.parametrize(
+    ("path", "good", "bad", "why"),
+    [
+        ("solver.rtol", MAX_RTOL, 1e-6, "looser tolerances cannot keep the particle within 1e-6"),
+        ("spacecraft.position", APOLLO_POSITION, [0.0, 0.0, 0.0], "singular at the centre of attraction"),
+    ],
+    ids=["rtol-1e-6", "position-origin"],
+)
+def test_a_grid_value_that_breaks_the_physics_is_422_and_stores_nothing(local, path, good, bad, why):
+    existing = _one_valid_sweep(local)
+    grid = {"factors": [{"name": "x", "path": path, "values": [good, bad]}]}
+    r = local.post("/v1/sweeps", json={"scenario": short_scenario(), "grid": grid})
+    assert r.status_code == 422, r.text
+    assert r.headers["content-type"].startswith("application/problem+json")
+    problem = r.json()
+    assert problem["status"] == 422
+    (error,) = problem["errors"]
+    assert error["loc"] == ["body", "grid", "factors", 0, "values", 1]  # the level that broke it
+    assert f"{path}: " in error["msg"] and why in error["msg"]  # the scenario field, and why
+    assert f"{path}: " in problem["detail"]
+    listed = local.get("/v1/sweeps").json()["sweeps"]
+    assert [s["id"] for s in listed] == [existing]  # the refused sweep was not stored
+
+
+@pytest.mark.parametrize(
+    ("section", "key", "bad"),
+    [("solver", "rtol", 1e-6), ("spacecraft", "position", [0.0, 0.0, 0.0])],
+    ids=["rtol-1e-6", "position-origin"],
+)
+def test_a_scenario_that_breaks_the_physics_is_422_naming_the_field(local, section, key, bad):
+    scenario = short_scenario()
+    scenario.setdefault(section, {})[key] = bad
+    loc = ["body", "scenario", section, key]
+    r = local.post("/v1/sweeps", json={"scenario": scenario})
+    assert r.status_code == 422, r.text
+    assert loc in [e["loc"] for e in r.json()["errors"]]
+    assert local.get("/v1/sweeps").json()["sweeps"] == []
