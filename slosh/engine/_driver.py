@@ -123,8 +123,11 @@ class _Hybrid:
             self.kern.place_at_level(y, self.p, -FREE_START_MARGIN)
             return k.MODE_FREE
         e = m.restitution
-        if e > 0.0 and e * w_n < max(m.rest_speed, self.kern.resting_rebound_speed(y, self.p, u, REST_BAND)):
-            e = 0.0  # the rebound could not take the particle off its wall by more than REST_BAND
+        if e > 0.0:
+            rebound = y.copy()
+            self.kern.impact(rebound, self.p, e)
+            if e * w_n < max(m.rest_speed, self.kern.resting_rebound_speed(rebound, self.p, u, REST_BAND)):
+                e = 0.0  # the rebound could not take the particle off its wall by more than REST_BAND
         impulse, w_n, loss = self.kern.impact(y, self.p, e)
         raw.energy_impacts += loss
         raw.events.append(

@@ -18,7 +18,8 @@ take the same steps and agree to round-off:
   excursion and graze checks), exactly as the reference evaluates them.
 - the reference's monitor: accepted steps, the largest |C| and the largest held tension
   at each accepted step's end while on the wall, and the attitude re-orthonormalized
-  after each accepted step (`_kernels.orthonormalize_attitude`).
+  after each accepted step and in every state the segment reports (outputs, roots:
+  `_kernels.orthonormalize_attitude`).
 
 Function evaluations are counted as solve_ivp counts them (one at the start, one for
 the initial step selection, twelve per attempted step, three per dense output built),
@@ -59,7 +60,7 @@ from ._segment import OBSERVER_NAMES, SegmentResult
 # which invalidates the cache; an edit of either without it turns the cache off rather
 # than loading stale physics.
 PHYSICS_SOURCES = (Path(k.__file__), Path(ev.__file__))
-PHYSICS_SHA256 = "d6190bb5451e4ed83336f0c207cd485c00f243e91ebedee7f5a79218fe09f15d"
+PHYSICS_SHA256 = "cdd30cad4cda115044714c1e53de8a68d434e704b96b6187e1535b09522f0bdf"
 _CACHE = hashlib.sha256(b"".join(path.read_bytes() for path in PHYSICS_SOURCES)).hexdigest() == PHYSICS_SHA256
 
 # --- DOP853 tables (numba freezes global arrays as constants) -------------------------
@@ -903,6 +904,9 @@ def _march(
                 root_ev[n_root] = j
                 root_t[n_root] = t_root
                 _dense_eval(t_root, t_old, h, y_old, F, root_y[n_root])
+                k.orthonormalize_attitude(root_y[n_root])
+                if wall:
+                    max_c = max(max_c, abs(k.surface_value(root_y[n_root], p)))
                 n_root += 1
                 if first_only[j] and t_root > 0.0:
                     watching[j] = False
@@ -930,6 +934,9 @@ def _march(
             for q in range(t_eval_i, i_new):
                 out_t[n_out] = t_eval[q]
                 _dense_eval(t_eval[q], t_old, h, y_old, F, out_y[n_out])
+                k.orthonormalize_attitude(out_y[n_out])
+                if wall:  # the largest |C| counts every point of the solution the run reports
+                    max_c = max(max_c, abs(k.surface_value(out_y[n_out], p)))
                 n_out += 1
             t_eval_i = i_new
 

@@ -399,10 +399,11 @@ def release_indicator(y, p, u):
 
 @jitable
 def resting_rebound_speed(y, p, u, band):
-    """The rebound normal speed below which a bounce at y stays within `band` of the wall.
+    """The rebound normal speed below which the bounce that left y stays within `band` of the wall.
 
-    After a rebound at outward normal speed v (relative to the wall), C starts at 0 with
-    dC/dt = -|G| v and d2C/dt2 = c_ddot_free, the free normal acceleration; if that is
+    y is the state just after the rebound. Leaving at normal speed v (relative to the
+    wall), C starts at 0 with dC/dt = -|G| v and d2C/dt2 = c_ddot_free, the free normal
+    acceleration (the wall's acceleration into the particle and the curvature term); if that is
     positive (the wall accelerates into the particle) the particle comes back having gone
     |G|^2 v^2 / (2 c_ddot_free) deep in C. Below v = sqrt(2 c_ddot_free band) / |G| that
     depth is under `band`. Zero when the wall does not accelerate into the particle.

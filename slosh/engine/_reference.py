@@ -45,6 +45,12 @@ class _RecordedRhs:
         return dy
 
 
+def _rotation_kept(y: np.ndarray) -> np.ndarray:
+    """A state the segment reports, its attitude brought back onto the rotations (in place)."""
+    k.orthonormalize_attitude(y)
+    return y
+
+
 def _node_values(table: ev.EventTable, call: tuple, p, stop_radius: float, node_g, node_rate, row: int):
     """`_fast._node_values`: the events at node `row`, from a recorded right-hand-side call."""
     y, (a_bm, lam, c_ddot, _c, g_norm) = call
@@ -217,7 +223,9 @@ def integrate_segment(
             step = _Step(solver, p, u, mode, stop_radius)
             t_stop = step.t
             for t_root, j in _find_active_events(step, table, watching, node_g, node_rate):
-                y_root = step.sol()(t_root)
+                y_root = _rotation_kept(step.sol()(t_root))
+                if mode == k.MODE_WALL:
+                    max_c = max(max_c, abs(k.surface_value(y_root, p)))
                 if table.first_only[j] and t_root > 0.0:
                     watching[j] = False
                 if table.terminal[j]:
@@ -231,7 +239,9 @@ def integrate_segment(
             t_eval_new = int(np.searchsorted(t_eval, t_stop, side="right"))
             for t_out in t_eval[t_eval_i:t_eval_new]:
                 out_t.append(float(t_out))
-                out_y.append(step.sol()(t_out))
+                out_y.append(_rotation_kept(step.sol()(t_out)))
+                if mode == k.MODE_WALL:  # the largest |C| counts every point the run reports
+                    max_c = max(max_c, abs(k.surface_value(out_y[-1], p)))
             t_eval_i = t_eval_new
             if terminal is not None:
                 break
