@@ -183,3 +183,96 @@ def all_runs(client: httpx.Client, sweep_id: str, path: str = "runs", **params: 
 def comparable(summary: dict) -> dict:
     """A summary without the one field that differs run to run."""
     return {k: v for k, v in summary.items() if k != "wall_time"}
+
+
+# ----- a sweep whose runs ended in every way (stored through the store's API) --------------
+
+# (C_f level, fill level) -> how the run ended and whether it came back. The last two lack
+# fields the way summaries stored before `incomplete` existed do: run 4 says event_limit but
+# not incomplete (derived: incomplete), run 5 says neither (derived: duration, complete).
+ENDINGS = {
+    (0, 0): {"terminated_by": "duration", "incomplete": False, "retrograde": False},
+    (0, 1): {"terminated_by": "stop_radius", "incomplete": False, "retrograde": True},
+    (1, 0): {"terminated_by": "event_limit", "incomplete": True, "retrograde": True},
+    (1, 1): {"terminated_by": "event_limit", "incomplete": True, "retrograde": False},
+    (2, 0): {"terminated_by": "event_limit", "retrograde": False},
+    (2, 1): {"retrograde": True},
+}
+ENDED_FACTORS = [
+    {"name": "C_f", "kind": "values", "levels": [100.0, 300.0, 500.0]},
+    {"name": "fill", "kind": "levels", "levels": ["1", "2"]},
+]
+
+
+def _ended_history(duration: float, retrograde: bool, nominal: bool = False):
+    """A plausible little history: separation opening, or closing again when retrograde."""
+    import numpy as np
+
+    from slosh.store.blobs import encode
+
+    t = np.linspace(0.0, duration, int(duration / 0.25) + 1)
+    speed = 1.0 - (0.5 * t if retrograde else 0.05 * t)
+    distance = np.cumsum(speed) * 0.25
+    hill = np.stack([distance, 0.1 * t, 0.02 * t * t], axis=1)
+    channels = {
+        "separation_distance": distance,
+        "separation_speed": speed,
+        "cos_theta": np.cos(0.1 * t),
+        "hill_r": hill,
+    }
+    units = {"t": "s", "separation_distance": "ft", "separation_speed": "ft/s", "hill_r": "ft"}
+    if not nominal:
+        channels["particle_s"] = np.stack([0.1 * np.sin(t), 0 * t, 0 * t], axis=1)
+        units["particle_s"] = "ft"
+    return encode(t, channels, units, [])
+
+
+def store_ended_early_sweep(db: Path, sweep_id: str = "ended") -> None:
+    """A finished 3 x 2 sweep (C_f x fill) plus two nominal runs, written with the store's API.
+
+    Grid runs as in ENDINGS (index = 2 * C_f level + fill level); the incomplete ones stop
+    at t = 2 of 5. The nominal run of fill 2 ended early with an ending this code does not
+    know yet ("budget", incomplete said explicitly). Runs no worker, so it must be the only
+    sweep with queued runs in `db`.
+    """
+    from slosh.store import NewRun, Store
+
+    store = Store(str(db))
+    runs = [
+        NewRun(2 * i + j, False, {"C_f": ENDED_FACTORS[0]["levels"][i], "fill": str(j + 1)}, [i, j], {})
+        for i, j in ENDINGS
+    ]
+    runs += [NewRun(j, True, {"fill": str(j + 1)}, [-1, j], {}) for j in range(2)]
+    store.create_sweep(
+        sweep_id=sweep_id,
+        name="ended early",
+        request={},
+        factors=ENDED_FACTORS,
+        store_history=True,
+        engine="fast",
+        runs=runs,
+    )
+    claims = store.claim("test-writer", batch=len(runs), lease_seconds=60.0, max_attempts=3)
+    assert len(claims) == len(runs), "another sweep in this database has queued runs"
+    results = []
+    for claim in claims:
+        nominal = "-n" in claim.run_id
+        index = int(claim.run_id.rsplit("-", 1)[1].lstrip("n"))
+        if nominal:
+            ending = {"retrograde": False, "terminated_by": "duration", "incomplete": False}
+            if index == 1:
+                ending = {"retrograde": False, "terminated_by": "budget", "incomplete": True}
+        else:
+            ending = ENDINGS[(index // 2, index % 2)]
+        early = ending.get("terminated_by") in ("event_limit", "budget")
+        summary = {
+            **ending,
+            "closest_approach": 10.0 + index if ending["retrograde"] else None,
+            "min_separation_speed": -1.0 - index if ending["retrograde"] else 0.5 + index,
+            "retrograde_time": 1.0 + index if ending["retrograde"] else None,
+            "t_end": 2.0 if early else 5.0,
+            "units": {"closest_approach": "ft", "min_separation_speed": "ft/s", "retrograde_time": "s"},
+        }
+        results.append((claim, summary, _ended_history(summary["t_end"], ending["retrograde"], nominal)))
+    assert all(store.complete_many(results, "test-writer"))
+    store.close()

@@ -79,7 +79,12 @@ def _label(factors: dict) -> str:
 
 def _traces(store: Store, row: dict, levels: dict[int, int], retrograde, limit: int, nominal: bool):
     runs = store.plot_runs(row["seq"], nominal=False, levels=levels, retrograde=retrograde, limit=limit)
-    traces = [plots.Trace(_label(r["factors"]), decode(r["blob"]), retrograde=r["retrograde"]) for r in runs]
+    traces = [
+        plots.Trace(
+            _label(r["factors"]), decode(r["blob"]), retrograde=r["retrograde"], incomplete=r["incomplete"]
+        )
+        for r in runs
+    ]
     if nominal:
         for r in store.plot_runs(row["seq"], nominal=True, levels=levels, limit=limit):
             traces.append(plots.Trace("nominal " + _label(r["factors"]), decode(r["blob"]), nominal=True))
@@ -147,7 +152,10 @@ def sweep_plot(
         )
         values = [r["summary"].get("closest_approach") for r in runs if r["retrograde"]]
         unit = next((r["summary"].get("units", {}).get("closest_approach") for r in runs), None) or "?"
-        return plots.closest_approach_histogram(values, unit, runs=len(runs), bins=bins, fmt=fmt)
+        incomplete = sum(1 for r in runs if r["incomplete"])
+        return plots.closest_approach_histogram(
+            values, unit, runs=len(runs), incomplete=incomplete, bins=bins, fmt=fmt
+        )
     if not row["store_history"]:
         raise ApiError(409, f"sweep {sweep_id} was submitted with history 'none': nothing to plot over time")
     traces = _traces(store, row, levels, retrograde, limit, nominal)
@@ -167,8 +175,11 @@ def run_plot(store: Store, run_id: str, name: str, *, fmt: str, nominal: bool, e
     blob = store.get_history_blob(run_id)
     if blob is None:
         raise ApiError(404, f"run {run_id} has no stored history (status {run['status']}, or history 'none')")
-    retro = bool((run["summary"] or {}).get("retrograde"))
-    traces = [plots.Trace(_label(run["factors"]) or "run", decode(blob), retrograde=retro)]
+    summary = run["summary"] or {}
+    retro, incomplete = bool(summary.get("retrograde")), bool(summary.get("incomplete"))
+    traces = [
+        plots.Trace(_label(run["factors"]) or "run", decode(blob), retrograde=retro, incomplete=incomplete)
+    ]
     if nominal and not run["nominal"]:
         row = find_sweep(store, run["sweep_id"])
         names = [f["name"] for f in row["factors"]]
@@ -182,4 +193,6 @@ def run_plot(store: Store, run_id: str, name: str, *, fmt: str, nominal: bool, e
     title = f"{name.replace('_', ' ')} — run {run['index']}" + (
         f" ({_label(run['factors'])})" if run["factors"] else ""
     )
+    if incomplete:
+        title += f" — ended early: {summary.get('terminated_by')}"
     return plots.render_traces(name, traces, fmt=fmt, title=title, end=end)

@@ -41,6 +41,10 @@ class SweepOut(_Open):
     created_at: str
     started_at: str | None
     finished_at: str | None
+    warnings: list[str] = Field(
+        description="One line per way runs ended early, e.g. '4 runs ended early: event_limit'; "
+        "empty when every finished run reached its duration or stop condition."
+    )
 
 
 class SweepPage(BaseModel):
@@ -72,16 +76,23 @@ class RunPage(BaseModel):
     next_page_token: str | None
 
 
-class LevelTally(BaseModel):
+class Counts(BaseModel):
+    """How the succeeded runs of a tally cell came out; docs/service.md, "Runs that ended early"."""
+
+    runs: int = Field(description="Succeeded runs.")
+    retrograde: int = Field(description="Runs flagged retrograde, incomplete ones included.")
+    incomplete: int = Field(description="Runs that ended early (terminated_by not duration/stop_radius).")
+    not_retrograde: int = Field(
+        description="Complete runs not flagged retrograde; an incomplete unflagged run is unknown, not here."
+    )
+
+
+class LevelTally(Counts):
     level: JsonValue
-    runs: int
-    retrograde: int
 
 
-class CrossCell(BaseModel):
+class CrossCell(Counts):
     levels: list[JsonValue]
-    runs: int
-    retrograde: int
 
 
 class CrossTable(BaseModel):
@@ -91,15 +102,14 @@ class CrossTable(BaseModel):
 
 class Stat(BaseModel):
     runs: int = Field(description="Runs where the quantity occurs.")
+    incomplete: int = Field(description="Of those, runs that ended early (their value is of the part run).")
     min: float | None
     median: float | None
     max: float | None
     unit: str | None
 
 
-class TallyOut(BaseModel):
-    runs: int
-    retrograde: int
+class TallyOut(Counts):
     by: dict[str, list[LevelTally]]
     cross: CrossTable | None
     stats: dict[str, Stat]

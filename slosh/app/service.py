@@ -13,7 +13,7 @@ from pydantic import ValidationError
 
 from slosh.presets import get_preset, preset_names
 from slosh.settings import Settings
-from slosh.store import IdempotencyMismatchError, NewRun, Store
+from slosh.store import IdempotencyMismatchError, NewRun, Store, TallyCounts
 from slosh.store.blobs import StoredHistory, decode
 from slosh.sweeps import Grid, GridError, SweepRequest, expand
 
@@ -38,8 +38,17 @@ def sweep_status(row: dict) -> str:
     return "queued"
 
 
+def ended_early_warnings(ended_early: dict[str, dict[str, int]]) -> list[str]:
+    """One line per way of ending early, with its count: an incomplete run never passes silently."""
+    out = []
+    for kind, what in (("runs", "run"), ("nominal", "nominal run")):
+        for terminated_by, n in ended_early.get(kind, {}).items():
+            out.append(f"{n} {what}{'' if n == 1 else 's'} ended early: {terminated_by}")
+    return out
+
+
 def sweep_resource(row: dict) -> dict:
-    """The sweep resource of api.md."""
+    """The sweep resource of api.md, with `warnings` (empty when every run reached its end)."""
     return {
         "id": row["id"],
         "name": row["name"],
@@ -52,6 +61,7 @@ def sweep_resource(row: dict) -> dict:
         "created_at": row["created_at"],
         "started_at": row["started_at"],
         "finished_at": row["finished_at"],
+        "warnings": ended_early_warnings(row["ended_early"]),
     }
 
 
@@ -151,29 +161,23 @@ def tally(store: Store, row: dict, by: list[str]) -> dict:
     for pos in positions:
         counts = raw["marginals"][pos]
         out_by[names[pos]] = [
-            {"level": level, "runs": counts.get(j, (0, 0))[0], "retrograde": counts.get(j, (0, 0))[1]}
-            for j, level in enumerate(factors[pos]["levels"])
+            {"level": level, **_cell(counts.get(j))} for j, level in enumerate(factors[pos]["levels"])
         ]
     cross = None
     if raw["cross"] is not None:
         a, b = positions[0], positions[1]
         cells = [
-            {
-                "levels": [la, lb],
-                "runs": raw["cross"].get((i, j), (0, 0))[0],
-                "retrograde": raw["cross"].get((i, j), (0, 0))[1],
-            }
+            {"levels": [la, lb], **_cell(raw["cross"].get((i, j)))}
             for i, la in enumerate(factors[a]["levels"])
             for j, lb in enumerate(factors[b]["levels"])
         ]
         cross = {"factors": [names[a], names[b]], "cells": cells}
-    return {
-        "runs": raw["runs"],
-        "retrograde": raw["retrograde"],
-        "by": out_by,
-        "cross": cross,
-        "stats": raw["stats"],
-    }
+    return {**_cell(raw["total"]), "by": out_by, "cross": cross, "stats": raw["stats"]}
+
+
+def _cell(counts: TallyCounts | None) -> dict[str, int]:
+    """runs, retrograde, incomplete, not_retrograde of one tally cell (zeros for an empty one)."""
+    return (counts or TallyCounts(0, 0, 0, 0))._asdict()
 
 
 def load_history(store: Store, run_id: str) -> StoredHistory:

@@ -27,6 +27,8 @@ DPI = 100
 RETRO = "#d62728"
 PROGRADE = "#1f77b4"
 NOMINAL = "black"
+INCOMPLETE = "#555555"  # the legend's colour for "ended early"; the line keeps its retrograde colour
+INCOMPLETE_LS = ":"  # a run that ended early: dotted, with an × where it stopped
 
 matplotlib.rcParams.update(
     {
@@ -49,6 +51,7 @@ class Trace:
     history: StoredHistory
     retrograde: bool | None = None
     nominal: bool = False
+    incomplete: bool = False  # ended early (event limit, ...): its line stops short of the duration
 
 
 def _figure(size: tuple[float, float] = SIZE) -> Figure:
@@ -80,27 +83,54 @@ def _style(tr: Trace, many: bool) -> dict:
     if tr.nominal:
         return {"color": NOMINAL, "lw": 1.6, "ls": "--", "alpha": 0.9, "zorder": 3}
     color = RETRO if tr.retrograde else PROGRADE
-    return {"color": color, "lw": 0.8 if many else 1.4, "alpha": 0.35 if many else 0.9, "zorder": 2}
+    style = {"color": color, "lw": 0.8 if many else 1.4, "alpha": 0.35 if many else 0.9, "zorder": 2}
+    if tr.incomplete:  # drawn on top, dotted and opaque enough to be seen among many
+        style.update(ls=INCOMPLETE_LS, lw=1.6, alpha=0.95, zorder=2.5)
+    return style
+
+
+def _mark_stop(ax, tr: Trace, x, y, many: bool) -> None:
+    """An × where a run that ended early stopped."""
+    if tr.incomplete and len(x):
+        ax.plot(x[-1:], y[-1:], "x", ms=8, mew=2, color=_style(tr, many)["color"], zorder=4)
+
+
+def _sort_key(tr: Trace) -> tuple[bool, bool, bool]:
+    """Nominal last (on top), retrograde over the others, incomplete over complete ones."""
+    return (tr.nominal, bool(tr.retrograde), tr.incomplete)
 
 
 def _legend(ax, traces: Sequence[Trace]) -> None:
+    """Counts by kind; a run that ended early is counted as incomplete (and as retrograde if
+    it was), never among the "other" runs, whose answer it does not have."""
     from matplotlib.lines import Line2D
 
     handles = []
     runs = [t for t in traces if not t.nominal]
-    if any(t.retrograde for t in runs):
-        n = sum(1 for t in runs if t.retrograde)
-        handles.append(Line2D([], [], color=RETRO, lw=1.5, label=f"retrograde slosh runs ({n})"))
-    if any(not t.retrograde for t in runs):
-        n = sum(1 for t in runs if not t.retrograde)
-        handles.append(Line2D([], [], color=PROGRADE, lw=1.5, label=f"other slosh runs ({n})"))
+    incomplete = {"ls": INCOMPLETE_LS, "marker": "x"}
+    if len(runs) == 1 and len(traces) <= 2 and runs[0].label:  # one run (over its baseline)
+        run = runs[0]
+        label = run.label + (" — incomplete (ended early)" if run.incomplete else "")
+        style = incomplete if run.incomplete else {}
+        handles.append(
+            Line2D([], [], color=RETRO if run.retrograde else PROGRADE, lw=1.5, label=label, **style)
+        )
+    else:
+        if any(t.retrograde for t in runs):
+            n = sum(1 for t in runs if t.retrograde)
+            handles.append(Line2D([], [], color=RETRO, lw=1.5, label=f"retrograde slosh runs ({n})"))
+        if any(not t.retrograde and not t.incomplete for t in runs):
+            n = sum(1 for t in runs if not t.retrograde and not t.incomplete)
+            handles.append(Line2D([], [], color=PROGRADE, lw=1.5, label=f"other slosh runs ({n})"))
+        if any(t.incomplete for t in runs):
+            n = sum(1 for t in runs if t.incomplete)
+            label = f"incomplete (ended early) ({n})"
+            handles.append(Line2D([], [], color=INCOMPLETE, lw=1.6, label=label, **incomplete))
     nominal = [t for t in traces if t.nominal]
     if nominal:
         handles.append(
             Line2D([], [], color=NOMINAL, lw=1.6, ls="--", label=f"nominal, no slosh ({len(nominal)})")
         )
-    if len(runs) == 1 and len(traces) <= 2 and runs[0].label:
-        handles[0].set_label(runs[0].label)
     if handles:
         ax.legend(handles=handles, loc="best")
 
@@ -132,13 +162,15 @@ def channel_vs_time(
     traces = [t for t in traces if channel in t.history.channels]  # nominal runs have no particle
     many = sum(1 for t in traces if not t.nominal) > 8
     drawn = 0
-    for tr in sorted(traces, key=lambda t: (t.nominal, bool(t.retrograde))):
+    for tr in sorted(traces, key=_sort_key):
         h = tr.history
         w = _window(h, end)
         y = np.asarray(h.channels[channel], dtype=float)[w]
         if component is not None:
             y = y[:, component]
         ax.plot(h.t[w], y, **_style(tr, many))
+        if end is None or (len(h.t) and h.t[-1] <= end):  # it stopped inside the window
+            _mark_stop(ax, tr, h.t[w], y, many)
         drawn += 1
     if zero_line:
         ax.axhline(0.0, color="grey", lw=1.0, zorder=1)
@@ -212,13 +244,16 @@ def hill_projections(traces: Sequence[Trace], *, title: str = "", fmt: str = "pn
     many = sum(1 for t in traces if not t.nominal) > 8
     drawn = 0
     pairs = ((0, 1), (0, 2), (1, 2))
-    for tr in sorted(traces, key=lambda t: (t.nominal, bool(t.retrograde))):
+    for tr in sorted(traces, key=_sort_key):
         if "hill_r" not in tr.history.channels:
             continue
         r = np.asarray(tr.history.channels["hill_r"], dtype=float)[_window(tr.history, end)]
         for ax, (i, j) in zip(axes, pairs, strict=True):
             ax.plot(r[:, i], r[:, j], **_style(tr, many))
-            ax.plot(r[-1:, i], r[-1:, j], "o", ms=3, color=_style(tr, many)["color"])
+            if tr.incomplete:
+                _mark_stop(ax, tr, r[:, i], r[:, j], many)
+            else:
+                ax.plot(r[-1:, i], r[-1:, j], "o", ms=3, color=_style(tr, many)["color"])
         drawn += 1
     for ax, (i, j) in zip(axes, pairs, strict=True):
         ax.plot([0], [0], marker="*", ms=12, color="goldenrod", ls="none", zorder=4, label="CM")
@@ -229,7 +264,7 @@ def hill_projections(traces: Sequence[Trace], *, title: str = "", fmt: str = "pn
         _empty(axes[1])
     else:
         _legend(axes[0], traces)
-    fig.suptitle(title or "SM trajectory relative to the CM, Hill frame projections (● end)")
+    fig.suptitle(title or "SM trajectory relative to the CM, Hill frame projections (● end, × ended early)")
     return _encode(fig, fmt)
 
 
@@ -238,19 +273,23 @@ def retrograde_heatmap(
     x_levels: Sequence,
     y_name: str,
     y_levels: Sequence,
-    cells: dict[tuple[int, int], tuple[int, int]],
+    cells: dict[tuple[int, int], Sequence[int]],
     *,
     title: str = "",
     fmt: str = "png",
 ) -> bytes:
     """Retrograde runs per cell of two factors; each cell prints `retrograde/runs`.
 
-    `cells[(i, j)] = (runs, retrograde)` for x level i and y level j.
+    `cells[(i, j)] = (runs, retrograde, incomplete, ...)` for x level i and y level j (a
+    store TallyCounts). A cell with runs that ended early says so on a second line
+    (`+2 inc.`) and gets a hatched border; on a crowded map, an asterisk after its count.
     """
+    from matplotlib.patches import Rectangle
+
     nx, ny = len(x_levels), len(y_levels)
     counts = np.zeros((ny, nx))
-    for (i, j), (_, retro) in cells.items():
-        counts[j, i] = retro
+    for (i, j), c in cells.items():
+        counts[j, i] = c[1]
     width = min(18.0, max(7.0, 0.45 * nx + 3.0))
     height = min(14.0, max(4.5, 0.35 * ny + 2.0))
     fig = _figure((width, height))
@@ -258,25 +297,40 @@ def retrograde_heatmap(
     vmax = max(1.0, float(counts.max()))
     image = ax.imshow(counts, origin="lower", cmap="Reds", vmin=0, vmax=vmax, aspect="auto")
     small = nx * ny > 120
-    for (i, j), (runs, retro) in cells.items():
-        text = f"{retro}" if small else f"{retro}/{runs}"
+    for (i, j), c in cells.items():
+        runs, retro, inc = c[0], c[1], c[2]
+        if small:
+            text = f"{retro}*" if inc else f"{retro}"
+        else:
+            text = f"{retro}/{runs}" + (f"\n+{inc} inc." if inc else "")
         color = "white" if retro > 0.6 * vmax else "black"
         ax.text(i, j, text, ha="center", va="center", fontsize=7 if small else 10, color=color)
+        if inc:
+            ax.add_patch(
+                Rectangle(
+                    (i - 0.5, j - 0.5), 1, 1, fill=False, hatch="//", edgecolor=INCOMPLETE, lw=0.0, alpha=0.5
+                )
+            )
     ax.set_xticks(range(nx), [_fmt_level(v) for v in x_levels], rotation=60 if nx > 8 else 0)
     ax.set_yticks(range(ny), [_fmt_level(v) for v in y_levels])
     ax.set_xlabel(x_name)
     ax.set_ylabel(y_name)
     ax.grid(False)
     fig.colorbar(image, ax=ax, label="retrograde runs [count]")
-    total = sum(r for r, _ in cells.values())
-    retro_total = sum(k for _, k in cells.values())
-    per_cell = sorted({r for r, _ in cells.values()})
+    total = sum(c[0] for c in cells.values())
+    retro_total = sum(c[1] for c in cells.values())
+    inc_total = sum(c[2] for c in cells.values())
+    per_cell = sorted({c[0] for c in cells.values()})
     legend = (
         "cell: retrograde/runs"
         if not small
         else "cell: retrograde runs, of " + (str(per_cell[0]) if len(per_cell) == 1 else "varying") + " each"
     )
-    ax.set_title(title or f"Retrograde runs by {y_name} × {x_name} ({retro_total} of {total}; {legend})")
+    text = f"Retrograde runs by {y_name} × {x_name} ({retro_total} of {total}; {legend})"
+    if inc_total:  # on a line of its own: the title would not fit the figure
+        mark = "*" if small else "+n inc."
+        text += f"\n{mark}, hatched: incomplete (ended early), {inc_total} in all"
+    ax.set_title(title or text)
     return _encode(fig, fmt)
 
 
@@ -287,9 +341,20 @@ def _fmt_level(v) -> str:
 
 
 def closest_approach_histogram(
-    values: Sequence[float], unit: str, *, runs: int, bins: int = 30, title: str = "", fmt: str = "png"
+    values: Sequence[float],
+    unit: str,
+    *,
+    runs: int,
+    incomplete: int = 0,
+    bins: int = 30,
+    title: str = "",
+    fmt: str = "png",
 ) -> bytes:
-    """Histogram of closest approach over the retrograde runs (where it occurs)."""
+    """Histogram of closest approach over the retrograde runs (where it occurs).
+
+    `incomplete`: how many of the `runs` ended early; the title says so (a run that ended
+    early and did not come back may yet have come back, so "of N" is then a lower bound).
+    """
     fig = _figure()
     ax = fig.add_subplot()
     data = np.asarray([v for v in values if v is not None and np.isfinite(v)], dtype=float)
@@ -307,7 +372,8 @@ def closest_approach_histogram(
         _empty(ax, f"no run came back (0 of {runs} retrograde): no closest approach")
     ax.set_xlabel(f"closest approach after retrograde [{unit}]")
     ax.set_ylabel("runs [count]")
-    ax.set_title(title or f"Closest approach ({data.size} of {runs} runs retrograde)")
+    note = f"; {incomplete} incomplete (ended early)" if incomplete else ""
+    ax.set_title(title or f"Closest approach ({data.size} of {runs} runs retrograde{note})")
     return _encode(fig, fmt)
 
 

@@ -1,5 +1,27 @@
 """Persistence: SQLite schema, queue operations and history blobs (the only SQL in slosh)."""
 
-from .sqlite import SCHEMA_VERSION, Claim, ConflictError, IdempotencyMismatchError, NewRun, Store
+from .sqlite import (
+    COMPLETE_ENDINGS,
+    SCHEMA_VERSION,
+    TERMINATIONS,
+    Claim,
+    ConflictError,
+    IdempotencyMismatchError,
+    NewRun,
+    Store,
+    TallyCounts,
+    ending,
+)
 
-__all__ = ["SCHEMA_VERSION", "Claim", "ConflictError", "IdempotencyMismatchError", "NewRun", "Store"]
+__all__ = [
+    "COMPLETE_ENDINGS",
+    "SCHEMA_VERSION",
+    "TERMINATIONS",
+    "Claim",
+    "ConflictError",
+    "IdempotencyMismatchError",
+    "NewRun",
+    "Store",
+    "TallyCounts",
+    "ending",
+]

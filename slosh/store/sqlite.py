@@ -12,6 +12,10 @@ Why it looks the way it does:
   primary key, so there is exactly one stored result per run.
 - Summaries keep the fields that are tallied in their own columns, so tallies are SQL
   aggregates; histories are one compressed blob per run in their own table.
+- How a run ended (`terminated_by`) and whether it is therefore incomplete are columns
+  too (v2), so that tallies, filters and sweep warnings never count a run that ended early
+  as if it had reached its end. Summaries stored before v2 (or by an engine before
+  `incomplete` existed) get both derived on migration: no `terminated_by` means "duration".
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from typing import Any
+from typing import Any, NamedTuple
 
 RUN_STATES = ("queued", "running", "succeeded", "failed", "cancelled")
 ACTIVE = ("queued", "running")
@@ -38,6 +42,14 @@ SUMMARY_COLUMNS = (
     "final_separation_speed",
 )
 STAT_FIELDS = ("closest_approach", "retrograde_time", "min_separation_speed", "cos_theta_negative_time")
+# How a run can end (the summary's `terminated_by`), and the endings of a complete run: a
+# run that ended any other way did not simulate all its time (`incomplete`). The one copy
+# outside the engine, which owns them (slosh.engine.COMPLETE_ENDINGS, its driver's values):
+# importing the engine here would load numba into the API process. tests/store checks that
+# the two agree; a new engine ending must be added here to be accepted as a run filter.
+TERMINATIONS = ("duration", "stop_radius", "event_limit")
+COMPLETE_ENDINGS = ("duration", "stop_radius")
+_SQL_COMPLETE = ", ".join(f"'{e}'" for e in COMPLETE_ENDINGS)  # constants, not input
 
 MIGRATIONS: list[list[str]] = [
     # v1
@@ -99,6 +111,15 @@ MIGRATIONS: list[list[str]] = [
             started_at TEXT NOT NULL,
             last_seen REAL NOT NULL)""",
     ],
+    # v2: how each run ended, derived for the results already stored (an explicit
+    # `incomplete` in the summary wins; else it follows from `terminated_by`)
+    [
+        "ALTER TABLE results ADD COLUMN terminated_by TEXT NOT NULL DEFAULT 'duration'",
+        "ALTER TABLE results ADD COLUMN incomplete INTEGER NOT NULL DEFAULT 0",
+        "UPDATE results SET terminated_by = COALESCE(json_extract(summary, '$.terminated_by'), 'duration'),"
+        " incomplete = CASE json_type(summary, '$.incomplete') WHEN 'true' THEN 1 WHEN 'false' THEN 0"
+        f" ELSE COALESCE(json_extract(summary, '$.terminated_by'), 'duration') NOT IN ({_SQL_COMPLETE}) END",
+    ],
 ]
 SCHEMA_VERSION = len(MIGRATIONS)
 
@@ -106,6 +127,26 @@ SCHEMA_VERSION = len(MIGRATIONS)
 def utcnow() -> str:
     """ISO-8601 UTC timestamp with microseconds (sortable as text)."""
     return datetime.now(UTC).isoformat(timespec="microseconds").replace("+00:00", "Z")
+
+
+def ending(summary: dict) -> tuple[str, bool]:
+    """(terminated_by, incomplete) of a summary; older summaries lack one or both fields."""
+    terminated_by = summary.get("terminated_by") or "duration"
+    incomplete = summary.get("incomplete")
+    if not isinstance(incomplete, bool):
+        incomplete = terminated_by not in COMPLETE_ENDINGS
+    return terminated_by, incomplete
+
+
+class TallyCounts(NamedTuple):
+    """One tally cell. `retrograde` counts retrograde flags (a run that came back before it
+    ended early did come back); `incomplete` counts runs that ended early; `not_retrograde`
+    counts only complete runs without the flag: for an incomplete one the answer is unknown."""
+
+    runs: int
+    retrograde: int
+    incomplete: int
+    not_retrograde: int
 
 
 class ConflictError(Exception):
@@ -288,8 +329,25 @@ class Store:
             out[row["sweep_seq"]]["nominal" if row["nominal"] else "runs"][row["status"]] = row["n"]
         return out
 
+    def _ended_early(self, conn: sqlite3.Connection, seqs: list[int]) -> dict[int, dict[str, dict[str, int]]]:
+        """Per sweep, grid ("runs") and nominal runs that ended early, counted by `terminated_by`."""
+        out: dict[int, dict[str, dict[str, int]]] = {s: {"runs": {}, "nominal": {}} for s in seqs}
+        if not seqs:
+            return out
+        marks = ",".join("?" * len(seqs))
+        for row in conn.execute(
+            "SELECT r.sweep_seq, r.nominal, res.terminated_by, COUNT(*) FROM results res"
+            f" JOIN runs r ON r.seq = res.run_seq WHERE res.incomplete = 1 AND r.sweep_seq IN ({marks})"
+            " GROUP BY r.sweep_seq, r.nominal, res.terminated_by ORDER BY res.terminated_by",
+            seqs,
+        ):
+            out[row[0]]["nominal" if row[1] else "runs"][row[2]] = row[3]
+        return out
+
     @staticmethod
-    def _sweep_dict(row: sqlite3.Row, counts: dict[str, dict[str, int]]) -> dict:
+    def _sweep_dict(
+        row: sqlite3.Row, counts: dict[str, dict[str, int]], ended_early: dict[str, dict[str, int]]
+    ) -> dict:
         return {
             "seq": row["seq"],
             "id": row["id"],
@@ -303,15 +361,17 @@ class Store:
             "started_at": row["started_at"],
             "finished_at": row["finished_at"],
             "counts": counts,
+            "ended_early": ended_early,
         }
 
     def get_sweep(self, sweep_id: str) -> dict | None:
-        """The sweep row plus run counts by state, or None."""
+        """The sweep row plus run counts by state and the runs that ended early, or None."""
         with self._read() as conn:
             row = self._sweep_row(conn, sweep_id)
             if row is None:
                 return None
-            return self._sweep_dict(row, self._counts(conn, [row["seq"]])[row["seq"]])
+            seq = row["seq"]
+            return self._sweep_dict(row, self._counts(conn, [seq])[seq], self._ended_early(conn, [seq])[seq])
 
     def list_sweeps(self, *, before_seq: int | None, limit: int) -> list[dict]:
         """Newest first, keyset-paged on the sweep sequence number."""
@@ -320,8 +380,9 @@ class Store:
                 "SELECT * FROM sweeps WHERE seq < ? ORDER BY seq DESC LIMIT ?",
                 (before_seq if before_seq is not None else 2**62, limit),
             ).fetchall()
-            counts = self._counts(conn, [r["seq"] for r in rows])
-            return [self._sweep_dict(r, counts[r["seq"]]) for r in rows]
+            seqs = [r["seq"] for r in rows]
+            counts, early = self._counts(conn, seqs), self._ended_early(conn, seqs)
+            return [self._sweep_dict(r, counts[r["seq"]], early[r["seq"]]) for r in rows]
 
     def cancel_sweep(self, sweep_id: str) -> bool:
         """Cancel the queued runs of a sweep at once; running ones finish. False if unknown."""
@@ -368,6 +429,18 @@ class Store:
     # ----- runs -----------------------------------------------------------------------
 
     @staticmethod
+    def _summary(row: sqlite3.Row) -> dict | None:
+        """The stored summary, with `terminated_by` and `incomplete` filled in where it lacks them."""
+        if row["summary"] is None:
+            return None
+        summary = json.loads(row["summary"])
+        if summary.get("terminated_by") is None:
+            summary["terminated_by"] = row["terminated_by"]
+        if not isinstance(summary.get("incomplete"), bool):
+            summary["incomplete"] = bool(row["incomplete"])
+        return summary
+
+    @staticmethod
     def _run_dict(row: sqlite3.Row, *, scenario: bool = False) -> dict:
         out = {
             "id": row["id"],
@@ -375,7 +448,7 @@ class Store:
             "nominal": bool(row["nominal"]),
             "factors": json.loads(row["factors"]),
             "status": row["status"],
-            "summary": json.loads(row["summary"]) if row["summary"] is not None else None,
+            "summary": Store._summary(row),
             "error": row["error"],
             "attempts": row["attempt"],
             "started_at": row["started_at"],
@@ -394,12 +467,19 @@ class Store:
         nominal: bool = False,
         status: str | None = None,
         retrograde: bool | None = None,
+        terminated_by: str | None = None,
+        incomplete: bool | None = None,
         after_index: int = -1,
         limit: int = 100,
     ) -> list[dict]:
-        """Runs of a sweep in index order, keyset-paged, optionally filtered."""
+        """Runs of a sweep in index order, keyset-paged, optionally filtered.
+
+        The result filters (`retrograde`, `terminated_by`, `incomplete`) only match runs
+        that have a result.
+        """
         sql = [
-            "SELECT r.*, res.summary FROM runs r LEFT JOIN results res ON res.run_seq = r.seq",
+            "SELECT r.*, res.summary, res.terminated_by, res.incomplete"
+            " FROM runs r LEFT JOIN results res ON res.run_seq = r.seq",
             "WHERE r.sweep_seq = ? AND r.nominal = ? AND r.idx > ?",
         ]
         params: list[Any] = [sweep_seq, int(nominal), after_index]
@@ -409,6 +489,12 @@ class Store:
         if retrograde is not None:
             sql.append("AND res.retrograde = ?")
             params.append(int(retrograde))
+        if terminated_by is not None:
+            sql.append("AND res.terminated_by = ?")
+            params.append(terminated_by)
+        if incomplete is not None:
+            sql.append("AND res.incomplete = ?")
+            params.append(int(incomplete))
         sql.append("ORDER BY r.idx LIMIT ?")
         params.append(limit)
         with self._read() as conn:
@@ -419,7 +505,7 @@ class Store:
         row = (
             self._conn()
             .execute(
-                "SELECT r.*, res.summary, s.id AS sweep_id,"
+                "SELECT r.*, res.summary, res.terminated_by, res.incomplete, s.id AS sweep_id,"
                 " EXISTS (SELECT 1 FROM histories h WHERE h.run_seq = r.seq) AS has_history"
                 " FROM runs r JOIN sweeps s ON s.seq = r.sweep_seq"
                 " LEFT JOIN results res ON res.run_seq = r.seq WHERE r.id = ?",
@@ -449,14 +535,15 @@ class Store:
         limit: int = 200,
         history: bool = True,
     ) -> list[dict]:
-        """Succeeded runs of a sweep for plotting, in index order: id, factors, levels, summary, blob.
+        """Succeeded runs of a sweep for plotting, in index order: id, factors, levels, summary,
+        retrograde, incomplete, terminated_by, blob.
 
         `levels` maps factor positions to level indices; a nominal run whose level is -1
         (its baseline serves every level of that factor) matches any level.
         """
         sql = [
-            "SELECT r.id, r.idx, r.factors, r.levels, res.summary, res.retrograde"
-            + (", h.blob" if history else ", NULL AS blob"),
+            "SELECT r.id, r.idx, r.factors, r.levels, res.summary, res.retrograde, res.incomplete,"
+            " res.terminated_by" + (", h.blob" if history else ", NULL AS blob"),
             "FROM runs r JOIN results res ON res.run_seq = r.seq",
             "JOIN histories h ON h.run_seq = r.seq" if history else "",
             "WHERE r.sweep_seq = ? AND r.nominal = ? AND r.status = 'succeeded'",
@@ -481,7 +568,9 @@ class Store:
                     "levels": json.loads(row[3]),
                     "summary": json.loads(row[4]),
                     "retrograde": bool(row[5]),
-                    "blob": None if row[6] is None else bytes(row[6]),
+                    "incomplete": bool(row[6]),
+                    "terminated_by": row[7],
+                    "blob": None if row[8] is None else bytes(row[8]),
                 }
                 for row in conn.execute(" ".join(p for p in sql if p), params)
             ]
@@ -492,22 +581,31 @@ class Store:
         " FROM runs r JOIN results res ON res.run_seq = r.seq"
         " WHERE r.sweep_seq = ? AND r.nominal = 0 AND r.status = 'succeeded'"
     )
+    # The four numbers of a TallyCounts, in its order. A run that ended early without the
+    # retrograde flag is in `runs` and `incomplete` but in neither of the other two.
+    _COUNTS = (
+        "COUNT(*), COALESCE(SUM(res.retrograde), 0), COALESCE(SUM(res.incomplete), 0),"
+        " COALESCE(SUM(res.incomplete = 0 AND COALESCE(res.retrograde, 0) = 0), 0)"
+    )
 
     def tally(self, sweep_seq: int, by: list[int]) -> dict:
-        """Retrograde counts overall, by each factor position in `by`, across the first two, and stats.
+        """TallyCounts overall, by each factor position in `by`, across the first two, and stats.
 
-        Levels come back as level indices (the caller maps them to labels).
+        Levels come back as level indices (the caller maps them to labels). Each statistic
+        is over the runs where its quantity occurs, incomplete ones included (what their
+        simulated part showed), and says how many of those runs were incomplete.
         """
         with self._read() as conn:
-            total, retro = conn.execute(
-                "SELECT COUNT(*), COALESCE(SUM(res.retrograde), 0)" + self._SUCCEEDED, (sweep_seq,)
-            ).fetchone()
+            total = TallyCounts(
+                *conn.execute("SELECT " + self._COUNTS + self._SUCCEEDED, (sweep_seq,)).fetchone()
+            )
             marginals = {}
             for pos in by:
                 marginals[pos] = {
-                    row[0]: (row[1], row[2])
+                    row[0]: TallyCounts(*row[1:])
                     for row in conn.execute(
-                        "SELECT json_extract(r.levels, ?) AS lv, COUNT(*), COALESCE(SUM(res.retrograde), 0)"
+                        "SELECT json_extract(r.levels, ?) AS lv, "
+                        + self._COUNTS
                         + self._SUCCEEDED
                         + " GROUP BY lv",
                         (f"$[{pos}]", sweep_seq),
@@ -516,21 +614,25 @@ class Store:
             cross = None
             if len(by) >= 2:
                 cross = {
-                    (row[0], row[1]): (row[2], row[3])
+                    (row[0], row[1]): TallyCounts(*row[2:])
                     for row in conn.execute(
-                        "SELECT json_extract(r.levels, ?) AS a, json_extract(r.levels, ?) AS b, COUNT(*),"
-                        " COALESCE(SUM(res.retrograde), 0)" + self._SUCCEEDED + " GROUP BY a, b",
+                        "SELECT json_extract(r.levels, ?) AS a, json_extract(r.levels, ?) AS b, "
+                        + self._COUNTS
+                        + self._SUCCEEDED
+                        + " GROUP BY a, b",
                         (f"$[{by[0]}]", f"$[{by[1]}]", sweep_seq),
                     )
                 }
             stats = {}
             for name in STAT_FIELDS:
                 row = conn.execute(
-                    f"WITH v AS (SELECT res.{name} AS x" + self._SUCCEEDED + f" AND res.{name} IS NOT NULL),"
-                    " o AS (SELECT x, ROW_NUMBER() OVER (ORDER BY x) AS rn, COUNT(*) OVER () AS n FROM v)"
-                    " SELECT MIN(x), MAX(x),"
-                    " AVG(CASE WHEN rn IN ((n + 1) / 2, (n + 2) / 2) THEN x END), COUNT(*)"
-                    " FROM o",
+                    f"WITH v AS (SELECT res.{name} AS x, res.incomplete AS inc"
+                    + self._SUCCEEDED
+                    + f" AND res.{name} IS NOT NULL),"
+                    " o AS (SELECT x, inc, ROW_NUMBER() OVER (ORDER BY x) AS rn, COUNT(*) OVER () AS n"
+                    " FROM v) SELECT MIN(x), MAX(x),"
+                    " AVG(CASE WHEN rn IN ((n + 1) / 2, (n + 2) / 2) THEN x END), COUNT(*),"
+                    " COALESCE(SUM(inc), 0) FROM o",
                     (sweep_seq,),
                 ).fetchone()
                 unit = conn.execute(
@@ -539,12 +641,13 @@ class Store:
                 ).fetchone()
                 stats[name] = {
                     "runs": row[3],
+                    "incomplete": row[4],
                     "min": row[0],
                     "median": row[2],
                     "max": row[1],
                     "unit": unit[0] if unit else None,
                 }
-        return {"runs": total, "retrograde": retro, "marginals": marginals, "cross": cross, "stats": stats}
+        return {"total": total, "marginals": marginals, "cross": cross, "stats": stats}
 
     # ----- the queue --------------------------------------------------------------------
 
@@ -701,10 +804,12 @@ class Store:
         if not n:
             return False
         retro = summary.get("retrograde")
+        terminated_by, incomplete = ending(summary)
         conn.execute(
-            "INSERT INTO results (run_seq, attempt, worker_id, summary, retrograde, "
+            "INSERT INTO results (run_seq, attempt, worker_id, summary, retrograde, terminated_by,"
+            " incomplete, "
             + ", ".join(SUMMARY_COLUMNS)
-            + ", created_at) VALUES (?, ?, ?, ?, ?, "
+            + ", created_at) VALUES (?, ?, ?, ?, ?, ?, ?, "
             + ", ".join("?" * len(SUMMARY_COLUMNS))
             + ", ?)",
             (
@@ -713,6 +818,8 @@ class Store:
                 worker_id,
                 json.dumps(summary),
                 None if retro is None else int(bool(retro)),
+                terminated_by,
+                int(incomplete),
                 *(summary.get(c) for c in SUMMARY_COLUMNS),
                 stamp,
             ),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import multiprocessing
 import sqlite3
 import time
@@ -9,8 +10,20 @@ import time
 import numpy as np
 import pytest
 
-from slosh.store import SCHEMA_VERSION, ConflictError, IdempotencyMismatchError, NewRun, Store
+from slosh.store import (
+    COMPLETE_ENDINGS,
+    SCHEMA_VERSION,
+    TERMINATIONS,
+    ConflictError,
+    IdempotencyMismatchError,
+    NewRun,
+    Store,
+    TallyCounts,
+    ending,
+)
 from slosh.store.blobs import decode, encode
+from slosh.store.sqlite import MIGRATIONS
+from tests.service_helpers import db_rows, store_ended_early_sweep
 
 LEASE = dict(lease_seconds=30.0, max_attempts=3)
 
@@ -162,11 +175,130 @@ def test_tally_is_sql(tmp_path):
         i = int(c.run_id.split("-")[1])
         store.complete(c, "W", summary(i, retro=i % 2 == 0), None)
     t = store.tally(seq, [0])
-    assert t["runs"] == 5 and t["retrograde"] == 3
-    assert t["marginals"][0] == {i: (1, int(i % 2 == 0)) for i in range(5)}
+    assert t["total"] == TallyCounts(runs=5, retrograde=3, incomplete=0, not_retrograde=2)
+    assert t["marginals"][0] == {i: (1, int(i % 2 == 0), 0, int(i % 2 == 1)) for i in range(5)}
     stat = t["stats"]["closest_approach"]
     assert (stat["min"], stat["median"], stat["max"], stat["runs"], stat["unit"]) == (0.0, 2.0, 4.0, 5, "ft")
+    assert stat["incomplete"] == 0
     assert t["stats"]["retrograde_time"]["runs"] == 0
+
+
+# ----- runs that ended early ------------------------------------------------------------
+
+
+def test_tally_counts_runs_that_ended_early(tmp_path):
+    """retrograde counts flags, incomplete counts early ends, not_retrograde only complete runs."""
+    store_ended_early_sweep(tmp_path / "s.db")
+    store = Store(str(tmp_path / "s.db"))
+    t = store.tally(store.get_sweep("ended")["seq"], [0, 1])
+    assert t["total"] == TallyCounts(runs=6, retrograde=3, incomplete=3, not_retrograde=1)
+    assert t["marginals"][0] == {0: (2, 1, 0, 1), 1: (2, 1, 2, 0), 2: (2, 1, 1, 0)}  # by C_f
+    assert t["marginals"][1] == {0: (3, 1, 2, 1), 1: (3, 2, 1, 0)}  # by fill
+    assert t["cross"] == {
+        (0, 0): (1, 0, 0, 1),
+        (0, 1): (1, 1, 0, 0),
+        (1, 0): (1, 1, 1, 0),  # came back, then ended early: retrograde all the same
+        (1, 1): (1, 0, 1, 0),  # ended early unflagged: unknown, not "not retrograde"
+        (2, 0): (1, 0, 1, 0),  # old summary: event_limit without `incomplete`
+        (2, 1): (1, 1, 0, 0),  # old summary: no terminated_by at all, so complete
+    }
+    assert (t["stats"]["closest_approach"]["runs"], t["stats"]["closest_approach"]["incomplete"]) == (3, 1)
+    assert (t["stats"]["min_separation_speed"]["runs"], t["stats"]["min_separation_speed"]["incomplete"]) == (
+        6,
+        3,
+    )
+
+
+def test_sweep_counts_early_endings_and_runs_filter_on_them(tmp_path):
+    store_ended_early_sweep(tmp_path / "s.db")
+    store = Store(str(tmp_path / "s.db"))
+    sweep = store.get_sweep("ended")
+    assert sweep["ended_early"] == {"runs": {"event_limit": 3}, "nominal": {"budget": 1}}
+    assert store.list_sweeps(before_seq=None, limit=5)[0]["ended_early"] == sweep["ended_early"]
+    seq = sweep["seq"]
+
+    def indices(**filters) -> list[int]:
+        return [r["index"] for r in store.list_runs(seq, **filters)]
+
+    assert indices(terminated_by="event_limit") == [2, 3, 4]
+    assert indices(terminated_by="duration") == [0, 5]  # run 5's summary has no terminated_by
+    assert indices(incomplete=True) == [2, 3, 4]
+    assert indices(incomplete=False) == [0, 1, 5]
+    assert indices(incomplete=True, retrograde=True) == [2]
+    assert indices(incomplete=False, retrograde=False) == [0]
+    assert indices(terminated_by="event_limit", after_index=2, limit=1) == [3]  # with paging
+    assert indices(incomplete=True, nominal=True) == [1]
+    # old summaries come back with the fields derived, as stored ones do
+    by_index = {r["index"]: r["summary"] for r in store.list_runs(seq)}
+    assert (by_index[4]["terminated_by"], by_index[4]["incomplete"]) == ("event_limit", True)
+    assert (by_index[5]["terminated_by"], by_index[5]["incomplete"]) == ("duration", False)
+    assert store.get_run("ended-4")["summary"]["incomplete"] is True
+    plotted = store.plot_runs(seq, nominal=False, history=False)
+    assert [r["incomplete"] for r in plotted] == [False, False, True, True, True, False]
+
+
+def test_migration_to_v2_derives_how_stored_runs_ended(tmp_path):
+    """A v1 database (no ending columns) gets terminated_by/incomplete from its summaries."""
+    path = tmp_path / "old.db"
+    conn = sqlite3.connect(path)
+    for statement in MIGRATIONS[0]:
+        conn.execute(statement)
+    conn.execute("PRAGMA user_version = 1")
+    conn.execute(
+        "INSERT INTO sweeps (id, request, factors, store_history, engine, created_at)"
+        " VALUES ('old', '{}', '[]', 0, 'fast', 'x')"
+    )
+    old = [
+        {"retrograde": True},  # before terminated_by existed: it ran to its duration
+        {"retrograde": False, "terminated_by": "stop_radius"},
+        {"retrograde": False, "terminated_by": "event_limit"},  # before `incomplete` existed
+        {"retrograde": True, "terminated_by": "budget", "incomplete": True},  # the summary says
+        {"retrograde": False, "terminated_by": None},
+    ]
+    for i, summary in enumerate(old):
+        conn.execute(
+            "INSERT INTO runs (id, sweep_seq, nominal, idx, factors, levels, scenario, status)"
+            " VALUES (?, 1, 0, ?, '{}', '[]', '{}', 'succeeded')",
+            (f"old-{i}", i),
+        )
+        conn.execute(
+            "INSERT INTO results (run_seq, attempt, summary, retrograde, created_at)"
+            " VALUES (?, 1, ?, ?, 'x')",
+            (i + 1, json.dumps(summary), int(summary["retrograde"])),
+        )
+    conn.commit()
+    conn.close()
+    store = Store(str(path))
+    assert store.schema_version() == SCHEMA_VERSION
+    rows = db_rows(path, "SELECT terminated_by, incomplete FROM results ORDER BY run_seq")
+    assert rows == [("duration", 0), ("stop_radius", 0), ("event_limit", 1), ("budget", 1), ("duration", 0)]
+    assert store.tally(1, [])["total"] == TallyCounts(runs=5, retrograde=2, incomplete=2, not_retrograde=2)
+    assert store.get_sweep("old")["ended_early"]["runs"] == {"budget": 1, "event_limit": 1}
+    assert [r["summary"]["incomplete"] for r in store.list_runs(1)] == [False, False, True, True, False]
+
+
+def test_ending_of_a_summary():
+    assert ending({}) == ("duration", False)
+    assert ending({"terminated_by": "stop_radius"}) == ("stop_radius", False)
+    assert ending({"terminated_by": "event_limit"}) == ("event_limit", True)
+    assert ending({"terminated_by": "budget", "incomplete": True}) == ("budget", True)
+    assert ending({"terminated_by": "duration", "incomplete": False}) == ("duration", False)
+
+
+def test_endings_agree_with_the_engine():
+    """The store's copy of the engine's endings (it does not import the engine) is the same."""
+    import re
+    from pathlib import Path
+
+    import slosh.engine
+    from slosh.engine import _driver
+
+    assert set(COMPLETE_ENDINGS) == set(slosh.engine.COMPLETE_ENDINGS)
+    source = Path(_driver.__file__).read_text()
+    names = set(re.findall(r"terminated_by\s*=\s*([A-Z_]+)\b", source))
+    assert names, "no terminated_by assignment found in slosh/engine/_driver.py"
+    assert {getattr(_driver, n) for n in names} | set(COMPLETE_ENDINGS) <= set(TERMINATIONS)
+    assert set(COMPLETE_ENDINGS) <= set(TERMINATIONS)
 
 
 def test_history_blob_roundtrip():

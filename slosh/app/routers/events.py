@@ -63,7 +63,7 @@ async def sweep_events(
             resource = service.sweep_resource(row)
             position = _position(resource)
             done = resource["status"] in TERMINAL
-            key = json.dumps([resource["status"], resource["runs"], resource["nominal"]])
+            key = json.dumps([resource[k] for k in ("status", "runs", "nominal", "warnings")])
             if key != last and (position > seen or last is not None or done):
                 yield _event("end" if done else "progress", position, resource)
                 beat = time.monotonic()

@@ -7,7 +7,7 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Header, Query, Request, Response
 from fastapi.responses import JSONResponse
 
-from slosh.store import ConflictError
+from slosh.store import TERMINATIONS, ConflictError
 from slosh.sweeps import SweepRequest
 
 from .. import service
@@ -17,6 +17,7 @@ from ..schemas import RunPage, SweepOut, SweepPage, TallyOut
 
 router = APIRouter(prefix="/v1/sweeps", tags=["sweeps"])
 NOT_MODIFIED = {304: {"description": "Not modified (If-None-Match matched the ETag)"}}
+Termination = Literal[TERMINATIONS]  # the known `terminated_by` values (slosh.store); others are a 422
 
 
 @router.post(
@@ -82,13 +83,12 @@ def delete_sweep(sweep_id: str, store: StoreDep) -> Response:
     return Response(status_code=204)
 
 
-def _runs_page(store, sweep_id: str, page: Page, *, nominal: bool, status=None, retrograde=None) -> dict:
+def _runs_page(store, sweep_id: str, page: Page, *, nominal: bool, **filters) -> dict:
     row = service.find_sweep(store, sweep_id)
     runs = store.list_runs(
         row["seq"],
         nominal=nominal,
-        status=status,
-        retrograde=retrograde,
+        **filters,
         after_index=page.position if page.position is not None else -1,
         limit=page.size + 1,
     )
@@ -106,9 +106,24 @@ def list_runs(
         Literal["queued", "running", "succeeded", "failed", "cancelled"] | None, Query()
     ] = None,
     retrograde: Annotated[bool | None, Query(description="Only runs whose summary says so.")] = None,
+    terminated_by: Annotated[
+        Termination | None, Query(description="Only runs that ended this way (summary `terminated_by`).")
+    ] = None,
+    incomplete: Annotated[
+        bool | None, Query(description="Only runs that ended early (true) or reached their end (false).")
+    ] = None,
 ) -> dict:
-    """The grid runs in index order, with factor levels, status and summary."""
-    return _runs_page(store, sweep_id, page, nominal=False, status=status, retrograde=retrograde)
+    """The grid runs in index order, with factor levels, status and summary; filters combine (AND)."""
+    return _runs_page(
+        store,
+        sweep_id,
+        page,
+        nominal=False,
+        status=status,
+        retrograde=retrograde,
+        terminated_by=terminated_by,
+        incomplete=incomplete,
+    )
 
 
 @router.get("/{sweep_id}/nominal", response_model=RunPage, responses=problem_responses(404, 422))
@@ -126,7 +141,11 @@ def read_tally(
     store: StoreDep,
     by: Annotated[list[str] | None, Query(description="Factor names; default all of them.")] = None,
 ) -> Response:
-    """Retrograde tallies over succeeded runs: marginals, the cross table of the first two, statistics."""
+    """Retrograde tallies over succeeded runs: marginals, the cross table of the first two, statistics.
+
+    Every count comes with `incomplete` (runs that ended early) and `not_retrograde`
+    (complete runs only), so that a run that ended early never counts as not retrograde.
+    """
     row = service.find_sweep(store, sweep_id)
     names = by if by else [f["name"] for f in row["factors"]]
     return etag_json(request, service.tally(store, row, names))
