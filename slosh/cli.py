@@ -142,7 +142,9 @@ def build_parser() -> argparse.ArgumentParser:
     client.add_connection(submit)
     submit.set_defaults(handler=client.guarded(client.cmd_submit))
 
-    tally = commands.add_parser("tally", help="a sweep's retrograde tally (client)")
+    tally = commands.add_parser(
+        "tally", help="a sweep's retrograde tally, incomplete runs and warnings included (client)"
+    )
     tally.add_argument("sweep", help="sweep id")
     tally.add_argument("--by", nargs="+", metavar="FACTOR", help="factors (default: all)")
     tally.add_argument("--json", action="store_true", help="the raw JSON instead of tables")

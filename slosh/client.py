@@ -135,13 +135,39 @@ def tally(client: httpx.Client, sweep_id: str, by: list[str] | None) -> dict:
     return _request(client, "GET", f"/v1/sweeps/{sweep_id}/tally", params={"by": by or []}).json()
 
 
-def format_tally(t: dict) -> str:
-    """A plain-text table: totals, marginals and the cross table (retrograde/runs)."""
-    lines = [f"retrograde: {t['retrograde']} of {t['runs']} succeeded runs", ""]
+def sweep(client: httpx.Client, sweep_id: str) -> dict:
+    return _request(client, "GET", f"/v1/sweeps/{sweep_id}").json()
+
+
+def _cell(c: dict) -> str:
+    """`retrograde/runs`, and `+k inc.` when k of those runs ended early."""
+    return f"{c['retrograde']}/{c['runs']}" + (f" +{c['incomplete']} inc." if c.get("incomplete") else "")
+
+
+def format_tally(t: dict, warnings: list[str] | None = None) -> str:
+    """Plain-text tables: the sweep's warnings, totals, marginals and the cross table.
+
+    Every table has the incomplete runs (ended early) next to runs and retrograde; a run
+    that ended early unflagged is neither retrograde nor "not retrograde" (its answer is
+    unknown), so the not-retrograde total counts complete runs only.
+    """
+    lines = [f"warning: {w}" for w in warnings or []]
+    if lines:
+        lines.append("")
+    lines.append(f"retrograde: {t['retrograde']} of {t['runs']} succeeded runs")
+    if t.get("incomplete"):
+        lines.append(
+            f"incomplete (ended early): {t['incomplete']} of {t['runs']};"
+            f" not retrograde (complete runs only): {t['not_retrograde']}"
+        )
+    lines.append("")
     for name, rows in t["by"].items():
         width = max([len(name)] + [len(str(r["level"])) for r in rows])
-        lines.append(f"{name:<{width}}  {'runs':>6}  {'retrograde':>10}")
-        lines += [f"{r['level']!s:<{width}}  {r['runs']:>6}  {r['retrograde']:>10}" for r in rows]
+        lines.append(f"{name:<{width}}  {'runs':>6}  {'retrograde':>10}  {'incomplete':>10}")
+        lines += [
+            f"{r['level']!s:<{width}}  {r['runs']:>6}  {r['retrograde']:>10}  {r.get('incomplete', 0):>10}"
+            for r in rows
+        ]
         lines.append("")
     cross = t.get("cross")
     if cross:
@@ -149,19 +175,21 @@ def format_tally(t: dict) -> str:
         rows_a = list(dict.fromkeys(json.dumps(c["levels"][0]) for c in cross["cells"]))
         cols_b = list(dict.fromkeys(json.dumps(c["levels"][1]) for c in cross["cells"]))
         cells = {(json.dumps(c["levels"][0]), json.dumps(c["levels"][1])): c for c in cross["cells"]}
-        lines.append(f"{a} \\ {b} (retrograde/runs)")
-        lines.append("".ljust(14) + "".join(json.loads(c).__str__().rjust(10) for c in cols_b))
+        width = max(
+            [10] + [len(_cell(c)) + 2 for c in cross["cells"]] + [len(str(json.loads(c))) + 2 for c in cols_b]
+        )
+        note = "; +k inc.: k of them ended early" if any(c.get("incomplete") for c in cross["cells"]) else ""
+        lines.append(f"{a} \\ {b} (retrograde/runs{note})")
+        lines.append("".ljust(14) + "".join(str(json.loads(c)).rjust(width) for c in cols_b))
         for ra in rows_a:
             row = str(json.loads(ra)).ljust(14)
-            row += "".join(
-                f"{cells[(ra, cb)]['retrograde']}/{cells[(ra, cb)]['runs']}".rjust(10) for cb in cols_b
-            )
+            row += "".join(_cell(cells[(ra, cb)]).rjust(width) for cb in cols_b)
             lines.append(row)
         lines.append("")
     for name, s in (t.get("stats") or {}).items():
-        lines.append(
-            f"{name}: min {s['min']} median {s['median']} max {s['max']} {s['unit'] or ''} ({s['runs']} runs)"
-        )
+        inc = f", {s['incomplete']} incomplete" if s.get("incomplete") else ""
+        spread = f"min {s['min']} median {s['median']} max {s['max']} {s['unit'] or ''}"
+        lines.append(f"{name}: {spread} ({s['runs']} runs{inc})")
     return "\n".join(lines).rstrip() + "\n"
 
 
@@ -193,7 +221,11 @@ def cmd_submit(args) -> int:
 def cmd_tally(args) -> int:
     with connect(args.url, args.api_key) as client:
         t = tally(client, args.sweep, args.by)
-    print(json.dumps(t, indent=2) if args.json else format_tally(t), end="" if not args.json else "\n")
+        if args.json:
+            print(json.dumps(t, indent=2))
+            return 0
+        warnings = sweep(client, args.sweep).get("warnings", [])
+    print(format_tally(t, warnings), end="")
     return 0
 
 

@@ -18,8 +18,9 @@ from . import _kernels as k
 
 # Constraint stabilization (Baumgarte): C'' + 2 a C' + a^2 C = 0 on the wall, so drift
 # decays critically damped at this rate; on the constraint manifold the terms vanish.
-# 1/s keeps |C| ~ 1e-12 at the default tolerance without making the ODE stiff for
-# steps of up to a few seconds.
+# 1/s keeps |C| below 7e-9 at rtol 1e-10 and 3.4e-7 at rtol 1e-8 over the 600-s Apollo
+# base case (every 0.01-s sample, docs/model.md) without making the ODE stiff for steps
+# of up to a few seconds.
 BAUMGARTE_RATE = 1.0
 
 # A rebound slower than this many tank lengths a1 per second is resting contact (e > 0).

@@ -1,4 +1,4 @@
-"""Runs that ended early, through the whole service: tallies, warnings, run filters, plots.
+"""Runs that ended early, through the whole service: tallies, warnings, run filters, CLI, plots.
 
 The data has incomplete and retrograde runs mixed (tests/service_helpers.py, ENDINGS): a
 `slosh serve` without workers reads a sweep written straight into its database through
@@ -11,6 +11,7 @@ import pytest
 
 from tests.app.conftest import API_KEY
 from tests.app.test_api_contract import assert_problem, locs
+from tests.app.test_cli_client import slosh
 from tests.app.test_plots import png_size, svg_root
 from tests.service_helpers import Service, all_runs, finished_sweep, store_ended_early_sweep
 
@@ -119,6 +120,27 @@ def test_unknown_ending_is_422_naming_the_field(api):
     assert "event_limit" in body["detail"]  # it lists the known values
     body = assert_problem(api.get(f"/v1/sweeps/{SWEEP}/runs", params={"incomplete": "perhaps"}), 422)
     assert ["query", "incomplete"] in locs(body)
+
+
+def test_cli_tally_prints_incomplete_counts_and_warnings(ended):
+    done = slosh("tally", SWEEP, "--by", "C_f", "fill", url=ended.url)
+    assert done.returncode == 0, done.stderr
+    out = done.stdout
+    assert "warning: 3 runs ended early: event_limit" in out
+    assert "warning: 1 nominal run ended early: budget" in out
+    assert "retrograde: 3 of 6 succeeded runs" in out
+    assert "incomplete (ended early): 3 of 6; not retrograde (complete runs only): 1" in out
+    lines = out.splitlines()
+    header = lines.index(next(line for line in lines if line.startswith("C_f ")))
+    assert lines[header].split() == ["C_f", "runs", "retrograde", "incomplete"]
+    assert [line.split() for line in lines[header + 1 : header + 4]] == [
+        ["100.0", "2", "1", "0"],
+        ["300.0", "2", "1", "2"],
+        ["500.0", "2", "1", "1"],
+    ]
+    assert "C_f \\ fill (retrograde/runs; +k inc.: k of them ended early)" in out
+    assert out.count("+1 inc.") == 3 and "1/1 +1 inc." in out and "0/1 +1 inc." in out
+    assert "closest_approach: min 11.0 median 12.0 max 15.0 ft (3 runs, 1 incomplete)" in out
 
 
 def test_plots_mark_incomplete_runs(api):

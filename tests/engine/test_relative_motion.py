@@ -77,8 +77,8 @@ def _closed_form():
     return roots, d, sdot
 
 
-def test_retrograde_onset_and_closest_approach_match_the_closed_form():
-    summary = simulate(Scenario.model_validate(_there_and_back())).summary
+def test_retrograde_onset_and_closest_approach_match_the_closed_form(engine):
+    summary = simulate(Scenario.model_validate(_there_and_back()), engine=engine).summary
     roots, d, sdot = _closed_form()
     onset, turn = roots[0], roots[1]  # r.v turns negative, then positive again
     assert summary["retrograde"] is True
@@ -89,10 +89,10 @@ def test_retrograde_onset_and_closest_approach_match_the_closed_form():
     assert summary["final_separation_speed"] == pytest.approx(sdot(T_END), rel=1e-9)
 
 
-def test_minimum_separation_speed_is_taken_from_the_end_of_the_push_off():
+def test_minimum_separation_speed_is_taken_from_the_end_of_the_push_off(engine):
     """sdot rises until the thrust reverses at T1 (a kink, its first local maximum), then
     falls to a minimum between the two roots of r.v."""
-    summary = simulate(Scenario.model_validate(_there_and_back())).summary
+    summary = simulate(Scenario.model_validate(_there_and_back()), engine=engine).summary
     roots, d, sdot = _closed_form()
     best = minimize_scalar(sdot, bounds=(roots[0], roots[1]), method="bounded", options={"xatol": 1e-10})
     assert summary["min_separation_speed"] == pytest.approx(best.fun, rel=1e-9)
@@ -102,35 +102,35 @@ def test_minimum_separation_speed_is_taken_from_the_end_of_the_push_off():
     assert summary["min_separation_speed"] < 0.0
 
 
-def test_no_local_maximum_means_the_margin_is_the_final_speed():
+def test_no_local_maximum_means_the_margin_is_the_final_speed(engine):
     data = _rigid_bus(
         [{"name": "out", "force": [F, 0.0, 0.0], "torque": [0.0, 0.0, 0.0]}],
         [{"thruster": "out", "on": 0.0, "off": 20.0}],
         duration=20.0,
     )
-    summary = simulate(Scenario.model_validate(data)).summary
+    summary = simulate(Scenario.model_validate(data), engine=engine).summary
     assert summary["retrograde"] is False and summary["closest_approach"] is None
     assert summary["min_separation_speed_time"] == 20.0
     assert summary["min_separation_speed"] == pytest.approx(F / MASS * 20.0, rel=1e-12)
     assert summary["final_separation_distance"] == pytest.approx(0.5 * F / MASS * 400.0, rel=1e-12)
 
 
-def test_cos_theta_first_goes_negative_a_quarter_turn_into_a_steady_spin():
+def test_cos_theta_first_goes_negative_a_quarter_turn_into_a_steady_spin(engine):
     rate = 0.37
     data = _rigid_bus([], [], omega=(0.0, 0.0, rate), duration=10.0)
-    result = simulate(Scenario.model_validate(data))
+    result = simulate(Scenario.model_validate(data), engine=engine)
     assert abs(result.summary["cos_theta_negative_time"] - math.pi / (2 * rate)) < TIME_TOLERANCE
     np.testing.assert_allclose(
         result.history.channels["cos_theta"], np.cos(rate * result.history.t), atol=1e-9
     )
 
 
-def test_nominal_run_freezes_the_liquid_into_the_bus():
+def test_nominal_run_freezes_the_liquid_into_the_bus(engine):
     """thrust_from_rest's nominal: m_B + m_P under F through b, so d = F t^2 / (2 (m_B + m_P))."""
     data = cases.thrust_from_rest()
     nominal = nominal_scenario(Scenario.model_validate(data))
     assert nominal.tanks == [] and nominal.spacecraft.mass == 4700.0
-    result = simulate(nominal)
+    result = simulate(nominal, engine=engine)
     accel = 1800.0 / 4700.0
     np.testing.assert_allclose(
         result.history.channels["separation_distance"], 0.5 * accel * result.history.t**2, rtol=1e-10
