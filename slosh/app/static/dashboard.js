@@ -99,7 +99,13 @@ function renderMeta(sweep) {
   $("#sweep-title").textContent = `${sweep.name || "sweep"} — ${sweep.status}`;
   $("#sweep-meta").replaceChildren(progress(sweep),
     ` engine ${sweep.engine} · ${sweep.runs.total} runs + ${sweep.nominal.total} nominal · id ${sweep.id}`);
+  const warnings = sweep.warnings || [];
+  $("#sweep-warnings").hidden = !warnings.length;
+  $("#sweep-warnings").replaceChildren(...warnings.map((w) => el("li", {}, "⚠ " + w)));
 }
+
+// `retrograde/runs`, and `+k inc.` when k of those runs ended early (their answer may be unknown).
+function cellText(c) { return `${c.retrograde}/${c.runs}` + (c.incomplete ? ` +${c.incomplete} inc.` : ""); }
 
 function plotUrl(path, params) {
   const q = new URLSearchParams();
@@ -141,11 +147,16 @@ async function drawTally(sweep) {
   const q = new URLSearchParams(); by.forEach((n) => q.append("by", n));
   const t = await api(`/v1/sweeps/${sweep.id}/tally?${q}`);
   const parts = [el("p", { id: "tally-total" }, `Retrograde: ${t.retrograde} of ${t.runs} runs`)];
+  if (t.incomplete) {
+    parts.push(el("p", { id: "tally-incomplete", class: "warn" },
+      `Incomplete (ended early): ${t.incomplete} of ${t.runs} runs; not retrograde (complete runs only): ${t.not_retrograde}`));
+  }
   for (const [name, rows] of Object.entries(t.by)) {
     parts.push(el("table", { class: "marginal" },
-      el("thead", {}, el("tr", {}, el("th", {}, name), el("th", {}, "runs"), el("th", {}, "retrograde"))),
+      el("thead", {}, el("tr", {}, el("th", {}, name), el("th", {}, "runs"), el("th", {}, "retrograde"), el("th", {}, "incomplete"))),
       el("tbody", {}, ...rows.map((r) => el("tr", {}, el("td", {}, fmt(r.level)), el("td", {}, r.runs),
-        el("td", { class: r.retrograde ? "retro" : "" }, r.retrograde))))));
+        el("td", { class: r.retrograde ? "retro" : "" }, r.retrograde),
+        el("td", { class: r.incomplete ? "incomplete" : "" }, r.incomplete))))));
   }
   if (t.cross) {
     const [fa, fb] = t.cross.factors;
@@ -155,8 +166,8 @@ async function drawTally(sweep) {
     parts.push(el("table", { class: "cross" },
       el("thead", {}, el("tr", {}, el("th", {}, `${fa} \\ ${fb}`), ...lb.map((l) => el("th", {}, fmt(JSON.parse(l)))))),
       el("tbody", {}, ...la.map((x) => el("tr", {}, el("th", {}, fmt(JSON.parse(x))), ...lb.map((y) => {
-        const c = cell.get(`[${x},${y}]`) || { runs: 0, retrograde: 0 };
-        return el("td", { class: c.retrograde ? "retro" : "" }, `${c.retrograde}/${c.runs}`);
+        const c = cell.get(`[${x},${y}]`) || { runs: 0, retrograde: 0, incomplete: 0 };
+        return el("td", { class: (c.retrograde ? "retro" : "") + (c.incomplete ? " incomplete" : "") }, cellText(c));
       }))))));
     const done = TERMINAL.includes(sweep.status);
     $("#heatmap").hidden = !done;  // the plot endpoints answer 409 until the sweep has finished
@@ -185,12 +196,15 @@ async function drawPlots(sweep) {
 async function drawRuns(sweep) {
   const q = new URLSearchParams({ page_size: "100" });
   if ($("#runs-retro").checked) q.set("retrograde", "true");
+  if ($("#runs-incomplete").checked) q.set("incomplete", "true");
   const page = await api(`/v1/sweeps/${sweep.id}/runs?${q}`);
   $("#runs tbody").replaceChildren(...page.runs.map((r) => el("tr", { class: "pick", onclick: () => showRun(r.id) },
     el("td", {}, r.index),
     el("td", {}, Object.entries(r.factors).map(([k, v]) => `${k}=${fmt(v)}`).join(", ")),
     el("td", {}, r.status),
     el("td", { class: r.summary && r.summary.retrograde ? "retro" : "" }, r.summary ? String(r.summary.retrograde) : "—"),
+    el("td", { class: r.summary && r.summary.incomplete ? "incomplete" : "" },
+      r.summary ? (r.summary.incomplete ? `early: ${r.summary.terminated_by}` : r.summary.terminated_by || "duration") : "—"),
     el("td", {}, r.summary ? fmt(r.summary.closest_approach) : "—"))));
 }
 
@@ -255,7 +269,7 @@ async function init() {
   const redraw = () => current && api(`/v1/sweeps/${current}`).then(drawPlots);
   ["#plot-name", "#plot-retro", "#plot-max"].forEach((s) => $(s).addEventListener("change", redraw));
   ["#tally-a", "#tally-b"].forEach((s) => $(s).addEventListener("change", () => current && api(`/v1/sweeps/${current}`).then(drawTally)));
-  $("#runs-retro").addEventListener("change", () => current && api(`/v1/sweeps/${current}`).then(drawRuns));
+  ["#runs-retro", "#runs-incomplete"].forEach((s) => $(s).addEventListener("change", () => current && api(`/v1/sweeps/${current}`).then(drawRuns)));
   $("#run-plot-name").addEventListener("change", drawRunPlot);
   const presets = await api("/v1/presets");
   $("#preset").replaceChildren(...presets.presets.map((p) => el("option", { value: p.name }, `${p.name} (${p.runs} runs)`)));
