@@ -7,11 +7,13 @@ are seen as sign changes between steps, so one that comes and goes within a step
 missed; a run whose event sequence changes when the step is capped finely has missed
 (or invented) some. Only the kinds in COMPARED are compared (same count of each kind,
 same kinds in the same order, times equal within `--time-tol`); other kinds are
-counted. Prints the tallies, every mismatching run with its first differing event, the
+counted. Walking both sequences in time, an event with no same-kind partner within
+`--pair-window` on the other side is one that side alone saw (a missed brief flight).
+Prints the tallies, every mismatching run with its first differing event, the
 retrograde flags that differ, and each setting's total engine wall time. Run by hand:
 
     .venv/bin/python bench/events.py [--duration 60] [--fine-step 0.002] [--time-tol 1e-6]
-        [--sequence original|revised] [--limit N] [--jobs 2] [--json FILE]
+        [--pair-window 0.01] [--sequence original|revised] [--limit N] [--jobs 2] [--json FILE]
 
 Histories are asked for (the events come from them) on a one-sample-per-run output
 grid: events are recorded at their instants whatever the grid (`_driver` appends them
@@ -61,6 +63,7 @@ class Comparison:
     times_differ: bool = False
     max_dt: float | None = None  # largest |dt| when the kinds match in order
     first: dict | None = None  # the first differing event
+    unpaired: dict | None = None  # the first event only one side has (within the pair window)
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -110,7 +113,26 @@ def first_difference(a: list[tuple[float, str]], b: list[tuple[float, str]], tol
     return None
 
 
-def compare(index: int, factors: dict, default: Side, fine: Side, tol: float) -> Comparison:
+def first_unpaired(a: list[tuple[float, str]], b: list[tuple[float, str]], window: float) -> dict | None:
+    """The first event (in time) of either side with no same-kind event within `window` at its place.
+
+    Walks both sequences together, so that a brief flight that only one side saw shows
+    as that side's event, not as the drift of the times after it.
+    """
+    i = j = 0
+    while i < len(a) or j < len(b):
+        ea = a[i] if i < len(a) else None
+        eb = b[j] if j < len(b) else None
+        if ea is not None and eb is not None and ea[1] == eb[1] and abs(ea[0] - eb[0]) <= window:
+            i, j = i + 1, j + 1
+        elif eb is None or (ea is not None and ea[0] <= eb[0]):
+            return {"side": "default", "event": ea}
+        else:
+            return {"side": "fine", "event": eb}
+    return None
+
+
+def compare(index: int, factors: dict, default: Side, fine: Side, tol: float, window: float) -> Comparison:
     c = Comparison(index=index, factors=factors, default=default, fine=fine)
     kinds_a = [kind for _, kind in default.events]
     kinds_b = [kind for _, kind in fine.events]
@@ -121,6 +143,8 @@ def compare(index: int, factors: dict, default: Side, fine: Side, tol: float) ->
         c.max_dt = max(dts, default=0.0)
         c.times_differ = c.max_dt > tol
     c.first = first_difference(default.events, fine.events, tol)
+    if c.counts_differ or c.order_differs or (c.max_dt or 0.0) > window:
+        c.unpaired = first_unpaired(default.events, fine.events, window)
     if default.other != fine.other:
         c.notes.append(f"other kinds {default.other} vs {fine.other}")
     if default.terminated_by != fine.terminated_by:
@@ -128,12 +152,12 @@ def compare(index: int, factors: dict, default: Side, fine: Side, tol: float) ->
     return c
 
 
-def run_case(args: tuple[int, dict, dict, float, float]) -> Comparison:
-    index, factors, doc, fine_step, tol = args
+def run_case(args: tuple[int, dict, dict, float, float, float]) -> Comparison:
+    index, factors, doc, fine_step, tol, window = args
     default = run_side(doc)
     fine_doc = copy.deepcopy(doc)
     fine_doc.setdefault("solver", {})["max_step"] = fine_step
-    return compare(index, factors, default, run_side(fine_doc), tol)
+    return compare(index, factors, default, run_side(fine_doc), tol, window)
 
 
 def labels(factors: dict) -> str:
@@ -168,7 +192,7 @@ def report(results: list[Comparison], args: argparse.Namespace, elapsed: float) 
     other = {s: sum((Counter(getattr(c, s).other) for c in results), Counter()) for s in SETTINGS}
     print(
         f"duration={args.duration:g} s fine max_step={args.fine_step:g} s time tol={args.time_tol:g} s "
-        f"sequence={args.sequence or 'all'} jobs={args.jobs}"
+        f"sequence={args.sequence or 'all'} jobs={args.jobs} rtol={args.rtol or 'engine default'}"
     )
     print(f"  runs                                {len(results):8d}")
     print(f"  counts differ                       {sum(c.counts_differ for c in results):8d}")
@@ -180,6 +204,11 @@ def report(results: list[Comparison], args: argparse.Namespace, elapsed: float) 
     differ = [c for c in results if c.counts_differ]
     more = Counter("fine" if len(c.fine.events) > len(c.default.events) else "default" for c in differ)
     print(f"  counts differ: more events in       fine {more['fine']}, default {more['default']}")
+    unpaired = Counter(c.unpaired["side"] for c in results if c.unpaired)
+    print(
+        f"  runs with an event only one side has (none within {args.pair_window:g} s): "
+        f"{sum(unpaired.values())} (first one in fine {unpaired['fine']}, in default {unpaired['default']})"
+    )
     for s in SETTINGS:
         total = sum(len(getattr(c, s).events) for c in results)
         print(f"  {s:7s} compared events {total:8d}   other kinds {dict(other[s])}")
@@ -196,6 +225,7 @@ def report(results: list[Comparison], args: argparse.Namespace, elapsed: float) 
         print(
             f"  {c.index:5d} {labels(c.factors)}: {what}; {kind_counts(c.default)} vs {kind_counts(c.fine)};"
             f" first at #{first['position']}: {event_text(first['default'])} | {event_text(first['fine'])}"
+            + (f"; only in {c.unpaired['side']}: {event_text(c.unpaired['event'])}" if c.unpaired else "")
             + "".join(f"; {note}" for note in c.notes)
         )
     noted = [c for c in results if c.notes and not c.mismatch]
@@ -212,18 +242,28 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=60.0, help="simulated seconds per run")
     parser.add_argument("--fine-step", type=float, default=0.002, help="solver.max_step of the fine run, s")
     parser.add_argument("--time-tol", type=float, default=1e-6, help="event times agree within this, s")
+    parser.add_argument(
+        "--pair-window", type=float, default=0.01, help="events this close (s) count as the same one"
+    )
     parser.add_argument("--sequence", choices=sorted(apollo.SEQUENCES), help="only this sequence's runs")
     parser.add_argument("--limit", type=int, help="at most this many runs, spread evenly over the grid")
     parser.add_argument("--jobs", type=int, default=2, help="runs in parallel (processes)")
     parser.add_argument("--json", metavar="FILE", help="write the per-run comparison here")
+    parser.add_argument(
+        "--rtol", type=float, help="solver.rtol of both runs (default: the engine's own, 1e-8 for fast)"
+    )
     args = parser.parse_args()
-    if min(args.duration, args.fine_step, args.jobs, 1 if args.limit is None else args.limit) <= 0:
-        parser.error("--duration, --fine-step, --jobs and --limit must be positive")
+    positive = (args.duration, args.fine_step, args.pair_window, args.jobs, args.limit or 1)
+    if min(positive) <= 0:
+        parser.error("--duration, --fine-step, --pair-window, --jobs and --limit must be positive")
 
     work = [
-        (index, factors, doc, args.fine_step, args.time_tol)
+        (index, factors, doc, args.fine_step, args.time_tol, args.pair_window)
         for index, factors, doc in grid_runs(args.duration, args.sequence, args.limit)
     ]
+    if args.rtol is not None:  # the same tolerance on both sides: only the step cap differs
+        for _index, _factors, doc, *_ in work:
+            doc.setdefault("solver", {})["rtol"] = args.rtol
     started = time.perf_counter()
     # Each process compiles (or loads) the fast engine before its first run.
     with ProcessPoolExecutor(max_workers=args.jobs, initializer=warm_up) as pool:
