@@ -10,10 +10,13 @@ same kinds in the same order, times equal within `--time-tol`); other kinds are
 counted. Walking both sequences in time, an event with no same-kind partner within
 `--pair-window` on the other side is one that side alone saw (a missed brief flight).
 Prints the tallies, every mismatching run with its first differing event, the
-retrograde flags that differ, and each setting's total engine wall time. Run by hand:
+retrograde flags that differ, and each setting's total engine wall time. `--rtol` runs
+both settings at that tolerance, to compare where integration error is below
+`--time-tol`. Run by hand:
 
     .venv/bin/python bench/events.py [--duration 60] [--fine-step 0.002] [--time-tol 1e-6]
-        [--pair-window 0.01] [--sequence original|revised] [--limit N] [--jobs 2] [--json FILE]
+        [--pair-window 0.01] [--rtol R] [--sequence original|revised] [--limit N] [--jobs 2]
+        [--json FILE]
 
 Histories are asked for (the events come from them) on a one-sample-per-run output
 grid: events are recorded at their instants whatever the grid (`_driver` appends them
@@ -29,6 +32,8 @@ import time
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
+
+from pydantic import ValidationError
 
 from slosh.engine import simulate, warm_up
 from slosh.presets import apollo, get_preset
@@ -71,7 +76,9 @@ class Comparison:
         return self.counts_differ or self.order_differs or self.times_differ
 
 
-def grid_runs(duration: float, sequence: str | None, limit: int | None) -> list[tuple[int, dict, dict]]:
+def grid_runs(
+    duration: float, sequence: str | None, limit: int | None, rtol: float | None
+) -> list[tuple[int, dict, dict]]:
     """(index, factor levels, scenario document) for the runs asked for."""
     preset = get_preset("apollo-sm-jettison")
     grid = Grid.model_validate(preset["grid"])
@@ -86,6 +93,8 @@ def grid_runs(duration: float, sequence: str | None, limit: int | None) -> list[
         doc = copy.deepcopy(run.scenario)
         doc["duration"] = duration
         doc["output"] = {"interval": duration}
+        if rtol is not None:  # both settings at this tolerance
+            doc.setdefault("solver", {})["rtol"] = rtol
         out.append((run.index, run.factors, doc))
     return out
 
@@ -245,6 +254,7 @@ def main() -> None:
     parser.add_argument(
         "--pair-window", type=float, default=0.01, help="events this close (s) count as the same one"
     )
+    parser.add_argument("--rtol", type=float, help="solver.rtol of both settings (default: the engine's)")
     parser.add_argument("--sequence", choices=sorted(apollo.SEQUENCES), help="only this sequence's runs")
     parser.add_argument("--limit", type=int, help="at most this many runs, spread evenly over the grid")
     parser.add_argument("--jobs", type=int, default=2, help="runs in parallel (processes)")
@@ -259,8 +269,12 @@ def main() -> None:
 
     work = [
         (index, factors, doc, args.fine_step, args.time_tol, args.pair_window)
-        for index, factors, doc in grid_runs(args.duration, args.sequence, args.limit)
+        for index, factors, doc in grid_runs(args.duration, args.sequence, args.limit, args.rtol)
     ]
+    try:
+        Scenario.model_validate(work[0][2])
+    except ValidationError as error:
+        parser.error(f"the runs are invalid: {error}")
     if args.rtol is not None:  # the same tolerance on both sides: only the step cap differs
         for _index, _factors, doc, *_ in work:
             doc.setdefault("solver", {})["rtol"] = args.rtol
