@@ -259,9 +259,6 @@ def main() -> None:
     parser.add_argument("--limit", type=int, help="at most this many runs, spread evenly over the grid")
     parser.add_argument("--jobs", type=int, default=2, help="runs in parallel (processes)")
     parser.add_argument("--json", metavar="FILE", help="write the per-run comparison here")
-    parser.add_argument(
-        "--rtol", type=float, help="solver.rtol of both runs (default: the engine's own, 1e-8 for fast)"
-    )
     args = parser.parse_args()
     positive = (args.duration, args.fine_step, args.pair_window, args.jobs, args.limit or 1)
     if min(positive) <= 0:
@@ -275,9 +272,6 @@ def main() -> None:
         Scenario.model_validate(work[0][2])
     except ValidationError as error:
         parser.error(f"the runs are invalid: {error}")
-    if args.rtol is not None:  # the same tolerance on both sides: only the step cap differs
-        for _index, _factors, doc, *_ in work:
-            doc.setdefault("solver", {})["rtol"] = args.rtol
     started = time.perf_counter()
     # Each process compiles (or loads) the fast engine before its first run.
     with ProcessPoolExecutor(max_workers=args.jobs, initializer=warm_up) as pool:
