@@ -19,6 +19,8 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
+import numpy as np
+
 from slosh.scenario import DEFAULT_ENGINE, DEFAULT_RTOL, ENGINE_NAMES, Scenario, nominal_scenario
 
 from . import _fast, _kernels, _reference
@@ -122,5 +124,7 @@ def warm_up() -> float:
     kern.resting_rebound_speed(y, model.params, model.segments[0].controls, 1e-6)
     kern.impact(y, model.params, 0.5)
     kern.project_to_wall(y, model.params)
+    # the observers' values at root states (a tiny run above may have no observer root)
+    _fast._observe_all(np.ascontiguousarray(y[None, :]), model.params, model.segments[0].controls, 0)
     _WARM = True
     return time.perf_counter() - started
