@@ -60,7 +60,7 @@ from ._segment import OBSERVER_NAMES, SegmentResult
 # which invalidates the cache; an edit of either without it turns the cache off rather
 # than loading stale physics.
 PHYSICS_SOURCES = (Path(k.__file__), Path(ev.__file__))
-PHYSICS_SHA256 = "cdd30cad4cda115044714c1e53de8a68d434e704b96b6187e1535b09522f0bdf"
+PHYSICS_SHA256 = "bdbe81d50dd5f3eef4acb1c4d766dde39cefa9318a51c25dd33b635da91fd2af"
 _CACHE = hashlib.sha256(b"".join(path.read_bytes() for path in PHYSICS_SOURCES)).hexdigest() == PHYSICS_SHA256
 
 # --- DOP853 tables (numba freezes global arrays as constants) -------------------------
@@ -705,7 +705,8 @@ def _close_look(
     """The event on the dense output at the step's nodes: a root in every bracket with a sign change.
 
     For the contact, also a maximum of C between two nodes (dC/dt from + to -, located by
-    Brent) at which C >= 0: the graze, located between the bracket's start and the maximum.
+    Brent) at which C >= p[P_GRAZE_MIN]: the graze, located between the bracket's start and
+    the maximum.
     node_y holds the dense-output states at the interior nodes.
     """
     dense_g[0, j] = node_g[0, j]
@@ -731,7 +732,8 @@ def _close_look(
             and dense_g[r + 1, j] < 0.0
         ):
             t_peak = _brentq(ev.EV_CONTACT_RATE, t_a, t_b, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius)
-            if _brent_fun(t_peak, kind, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius) >= 0.0:
+            c_peak = _brent_fun(t_peak, kind, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius)
+            if c_peak >= p[k.P_GRAZE_MIN]:
                 root = _brentq(kind, t_a, t_peak, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius)
         if root == root:
             step_j[n_step] = j

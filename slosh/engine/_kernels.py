@@ -75,7 +75,8 @@ P_HAS_PARTICLE = 40
 P_XB0 = 41  # 3: body x axis at t = 0, inertial components
 P_INV_MB, P_INV_MASS = 44, 45  # 1/m_B and 1/m_P + 1/m_B, so that the inner loop multiplies
 P_Q = 46  # 9, row-major: Q = C_tb^T W C_tb, the ellipsoid's matrix in body axes
-N_PARAM = 55
+P_GRAZE_MIN = 55  # the least C at a maximum of C between two nodes that makes a graze a contact
+N_PARAM = 56
 
 # --- controls: piecewise-constant thruster force and torque, body axes ------------
 U_FORCE, U_TORQUE = 0, 3

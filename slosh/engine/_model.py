@@ -26,6 +26,13 @@ BAUMGARTE_RATE = 1.0
 # A rebound slower than this many tank lengths a1 per second is resting contact (e > 0).
 REST_SPEED_PER_LENGTH = 1e-6
 
+# A maximum of C between two nodes of a step (docs/model.md, "Event completeness") is a
+# contact only if C there exceeds this many times rtol: C is known to about rtol (the
+# particle's position to rtol x the tank size), and a shallower graze is a matter of
+# integration error (two step sequences at rtol 1e-8 disagreed on 42 such touches in
+# the Apollo grid's first minute).
+GRAZE_RESOLUTION = 4.0
+
 
 @dataclass(frozen=True)
 class ControlSegment:
@@ -132,10 +139,11 @@ def build_model(scenario: Scenario, default_rtol: float = DEFAULT_RTOL["referenc
         rest_speed = REST_SPEED_PER_LENGTH * a1
     else:
         p[k.P_MP] = 1.0  # unused without a particle; keeps every expression finite
+    rtol = sc.solver.rtol if sc.solver.rtol is not None else default_rtol
+    p[k.P_GRAZE_MIN] = GRAZE_RESOLUTION * rtol
     p[k.P_INV_MB] = 1.0 / p[k.P_MB]
     p[k.P_INV_MASS] = 1.0 / p[k.P_MP] + 1.0 / p[k.P_MB]
 
-    rtol = sc.solver.rtol if sc.solver.rtol is not None else default_rtol
     # Absolute tolerances in natural scales: tank length for relative positions (so the
     # bus-CM distance and the particle in the tank are held to the same precision in any
     # unit system), radians for angles, and the orbit radius for the CM's own position.

@@ -126,7 +126,7 @@ def _close_look(
             and dense_g[r + 1] < 0.0
         ):
             t_peak = step.root(ev.EV_CONTACT_RATE, t_a, t_b)
-            if step.value(kind, t_peak) >= 0.0:
+            if step.value(kind, t_peak) >= p[k.P_GRAZE_MIN]:
                 root = step.root(kind, t_a, t_peak)
         if root is not None:
             roots.append((root, j))

@@ -15,7 +15,8 @@ import pytest
 from slosh.engine import _kernels as k
 from slosh.engine import simulate
 from slosh.engine._driver import REST_BAND
-from slosh.scenario import Scenario
+from slosh.engine._model import GRAZE_RESOLUTION
+from slosh.scenario import DEFAULT_RTOL, Scenario
 
 from . import cases
 from .helpers import raw_run, states
@@ -70,12 +71,19 @@ def _graze(depth: float) -> tuple[dict, float]:
     return _accelerating_frame(3.0, [0.0, GRAZE_HEIGHT, 0.0], [v, 0.0, 0.0]), t_contact
 
 
-def test_every_graze_of_a_free_flight_is_found(engine):
+@pytest.mark.parametrize("rtol", [1e-12, None], ids=["rtol1e-12", "default-rtol"])
+def test_every_graze_of_a_free_flight_is_found(engine, rtol):
     """25 parabolas leave the tank by 1e-9 .. 1e-3 of its radius, for 0.1 ms to 0.1 s, at
-    the default step control (steps of up to 0.1 s): each contact is found at its closed-form
-    time, and no sample of the free particle is outside its wall."""
+    the default step control (steps of up to 0.1 s; the parabola is integrated exactly):
+    each contact is found at its closed-form time, and no sample of the free particle is
+    outside its wall. At the engine's default tolerance, grazes shallower than the
+    resolution GRAZE_RESOLUTION x rtol in C (C_peak = 2 depth) are not asked for."""
     for depth in GRAZE_DEPTHS:
         data, expected = _graze(float(depth))
+        if rtol is not None:
+            data["solver"] = {"rtol": rtol}
+        elif 2.0 * depth < GRAZE_RESOLUTION * DEFAULT_RTOL[engine]:
+            continue
         model, raw = raw_run(data, engine=engine)
         contacts = [e for e in raw.events if e["kind"] == "contact"]
         assert contacts, f"the graze {depth:.1e} deep was missed"
