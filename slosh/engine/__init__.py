@@ -10,7 +10,7 @@ Public surface:
 
 The machinery lives in private modules: `_kernels` (the physics on flat arrays),
 `_model` (scenario -> arrays), `_driver` (the hybrid loop), `_segment` (what a segment
-integrator returns), `_reference` (solve_ivp), `_fast` (the same DOP853 stepping under
+integrator returns), `_reference` (SciPy's DOP853 stepper), `_fast` (the same DOP853 stepping under
 numba), `_results` (summary and histories). docs/model.md gives the equations.
 """
 

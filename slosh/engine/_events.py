@@ -9,14 +9,16 @@ functions themselves.
 **Finding events inside a step (docs/model.md, "Event completeness").** Checking an
 event function only at the ends of each accepted step misses an excursion that starts
 and ends within one step. Every accepted DOP853 step evaluates the right-hand side at
-ten interior stage states (the abscissae in `NODE_C`, at most 0.267 h apart), and
-the event functions are evaluated there too, from that very evaluation; the contact
+ten interior stage states; at the eight of them that are good estimates of the solution
+(the abscissae in `NODE_C`, at most 0.267 h apart) the event functions are evaluated
+too, from that very evaluation; the contact
 function also gets its rate Ċ there. A step whose node values show more sign changes
 than its end values (an excursion), or, for the contact, a maximum of C between two
 nodes (a graze), is looked at closely: the same functions are evaluated on the dense
 output (the solution between steps) at the node times, and every sign change found
 there is located by Brent's method in its own bracket. Steps with no such sign are
-handled as solve_ivp handles them (ends only), so they cost nothing more.
+handled as solve_ivp handles them (ends only): what every step costs more is the event
+functions at its nodes, a few dot products each.
 
 All the functions here are `jitable` (the small ones inlined by numba): the reference
 engine calls them as Python, the fast engine compiles them into its step loop.
@@ -24,6 +26,7 @@ engine calls them as Python, the fast engine compiles them into its step loop.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,12 +45,17 @@ TERMINAL_NAMES = {EV_CONTACT: CONTACT, EV_RELEASE: RELEASE, EV_STOP: STOP}
 
 # --- the nodes of a step: its start, DOP853's interior stage abscissae, its end ----------
 # Stages 1 .. 10 lie inside the step (stage 11 is at c = 1, a second estimate of the end,
-# and the end itself is the step's solution). NODE_STAGES lists them in time order;
-# NODE_ROW[s] is the row (in time order) of stage s, 0 for stages that are not nodes.
+# and the end itself is the step's solution). A stage state is the stage's own estimate
+# of the solution there, not the solution: stages 1 and 2 (c = 0.053, 0.079, an Euler
+# predictor and its first correction) are too rough to be nodes (their C was off by up
+# to 6e-2 and 3e-4 of the step's largest |C| in an Apollo run at rtol 1e-8, against 1e-5
+# at c = 0.28 and 1e-6 from c = 0.6 on), and leaving them out keeps the largest gap.
+# NODE_STAGES lists the nodes in time order; NODE_ROW[s] is the row (in time order) of
+# stage s, 0 for stages that are not nodes.
 _C = np.asarray(_coef.C[: _coef.N_STAGES], dtype=float)
-NODE_STAGES = tuple(int(s) for s in sorted(range(1, 11), key=lambda s: _C[s]))
+NODE_STAGES = tuple(int(s) for s in sorted(range(3, 11), key=lambda s: _C[s]))
 NODE_C = np.array([0.0, *(_C[s] for s in NODE_STAGES), 1.0])
-N_NODES = NODE_C.size  # 12
+N_NODES = NODE_C.size  # 10
 NODE_ROW = np.zeros(_coef.N_STAGES, dtype=np.int64)
 for _row, _stage in enumerate(NODE_STAGES, start=1):
     NODE_ROW[_stage] = _row
@@ -149,8 +157,10 @@ def event_values_from(kinds, y, p, stop_radius, a_bm, lam, c_ddot_free, g_norm, 
             out[row, j] = k.dot(k.vec(y, k.DCM), k.vec(p, k.P_XB0))
         elif kind == OBS_BASE + 1:
             out[row, j] = rv
-        else:
+        elif kind == OBS_BASE + 2:
             out[row, j] = k.dot(r, r) * (k.dot(v, v) + k.dot(r, a_bm)) - rv * rv
+        else:  # no event of a table (d itself, the contact rate): never watched
+            out[row, j] = math.nan
 
 
 # --- which steps need a closer look -------------------------------------------------------

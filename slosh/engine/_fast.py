@@ -60,7 +60,7 @@ from ._segment import OBSERVER_NAMES, SegmentResult
 # which invalidates the cache; an edit of either without it turns the cache off rather
 # than loading stale physics.
 PHYSICS_SOURCES = (Path(k.__file__), Path(ev.__file__))
-PHYSICS_SHA256 = "bdbe81d50dd5f3eef4acb1c4d766dde39cefa9318a51c25dd33b635da91fd2af"
+PHYSICS_SHA256 = "881e7b83f5879cf3d67bb4d3f973129da3f416cbabb37befd962b7470c0f3137"
 _CACHE = hashlib.sha256(b"".join(path.read_bytes() for path in PHYSICS_SOURCES)).hexdigest() == PHYSICS_SHA256
 
 # --- DOP853 tables (numba freezes global arrays as constants) -------------------------
@@ -438,35 +438,33 @@ def _rk_stages(K, h, y, ytmp, p, u, mode, kinds, stop_radius, node_g, node_rate,
     At each interior stage (a node of the step, _events.NODE_ROW) the event functions are
     evaluated from the stage's own right-hand side into its row of node_g."""
     _stage_state_1(K, h, y, ytmp)
-    a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[1])
-    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 1)
+    k.rhs_into_and_wall(ytmp, p, u, mode, K[1])
     _stage_state_2(K, h, y, ytmp)
-    a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[2])
-    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 2)
+    k.rhs_into_and_wall(ytmp, p, u, mode, K[2])
     _stage_state_3(K, h, y, ytmp)
     a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[3])
-    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 3)
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 1)
     _stage_state_4(K, h, y, ytmp)
     a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[4])
-    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 5)
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 3)
     _stage_state_5(K, h, y, ytmp)
     a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[5])
-    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 7)
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 5)
     _stage_state_6(K, h, y, ytmp)
     a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[6])
-    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 4)
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 2)
     _stage_state_7(K, h, y, ytmp)
     a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[7])
-    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 6)
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 4)
     _stage_state_8(K, h, y, ytmp)
     a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[8])
-    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 9)
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 7)
     _stage_state_9(K, h, y, ytmp)
     a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[9])
-    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 8)
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 6)
     _stage_state_10(K, h, y, ytmp)
     a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[10])
-    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 10)
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 8)
     _stage_state_11(K, h, y, ytmp)
     k.rhs_into_and_wall(ytmp, p, u, mode, K[11])
 
@@ -824,7 +822,7 @@ def _march(
     Runs until the segment ends (OK), a terminal event (OK, ist[TERMINAL_EV] >= 0), a
     failure (FAILED), or until the root arrays might not hold one more step's roots
     (NEED_ROOM: the caller grows them and calls again). Everything the loop carries
-    from step to step lives in st, ist, W, K, node_g and watching, so a call resumes
+    from step to step lives in st, ist, W, K, node_g, node_rate and watching, so a call resumes
     exactly where the last one stopped.
     """
     n_ev = kinds.size
@@ -881,11 +879,13 @@ def _march(
             max_c, max_tension = _monitor_wall(
                 max_c, max_tension, c_new, lam_new, c_ddot_new, g_norm_new, p[k.P_FADH]
             )
+        # the attitude back onto the rotations first, so that the step end's event values
+        # are those of the state the dense output ends at and the next step starts from
+        k.orthonormalize_attitude(y)
         _node_values(
             kinds, y, p, stop_radius, a_bm_new, lam_new, c_ddot_new, g_norm_new,
             node_g, node_rate, contact_col, LAST_NODE,
         )  # fmt: skip
-        k.orthonormalize_attitude(y)
 
         # --- events (find_active_events, handle_events) -------------------------------
         t_stop = t

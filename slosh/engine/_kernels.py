@@ -490,8 +490,9 @@ def orthonormalize_attitude(y):
     """Bring C_bi back onto the rotations, in place: C <- (3C - C C^T C) / 2.
 
     One Newton step of the polar decomposition: a matrix within e of orthogonal comes
-    out within about e^2 (round-off, for the 1e-12 an integration step drifts), so the
-    attitude stays a rotation however long the run. Called after every accepted step.
+    out within about e^2 (round-off, for the up to 6e-10 an integration step drifts at
+    rtol 1e-8), so the attitude stays a rotation however long the run. Called after every
+    accepted step and on every state a segment reports.
     """
     c = (y[DCM], y[DCM + 1], y[DCM + 2], y[DCM + 3], y[DCM + 4], y[DCM + 5])
     c = (*c, y[DCM + 6], y[DCM + 7], y[DCM + 8])

@@ -55,7 +55,7 @@ def _node_values(table: ev.EventTable, call: tuple, p, stop_radius: float, node_
     """`_fast._node_values`: the events at node `row`, from a recorded right-hand-side call."""
     y, (a_bm, lam, c_ddot, _c, g_norm) = call
     ev.event_values_from(table.kinds, y, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, row)
-    if table.contact_column >= 0:
+    if ev.EV_CONTACT in table.kinds:
         node_rate[row] = ev.contact_rate(y, p)
 
 
@@ -73,18 +73,14 @@ class _Step:
             self._sol = self.solver.dense_output()
         return self._sol
 
-    @property
-    def dense_built(self) -> bool:
-        return self._sol is not None
-
     def value(self, kind: int, t: float) -> float:
         return ev.event_value(kind, self.sol()(t), self.p, self.u, self.mode, self.stop_radius)
 
     def root(self, kind: int, t_a: float, t_b: float) -> float:
         """Brent's root of event `kind` in [t_a, t_b]; t_b if the dense output shows no sign change.
 
-        (The bracket comes from node values, which agree with the dense output's to round-off;
-        where they disagree in sign there is no root to locate, as `_fast._brentq` says too.)
+        (The bracket comes from node values; where the dense output disagrees with them in
+        sign there is no root to locate there, and `_fast._brentq` answers the same.)
         """
         g_a, g_b = self.value(kind, t_a), self.value(kind, t_b)
         if g_a == 0.0:
@@ -208,8 +204,7 @@ def integrate_segment(
                 raise RuntimeError(f"DOP853 failed in [{t0}, {t1}]: {message}")
             steps += 1
             calls = list(rhs.calls)
-            y_step, found = calls[-1]
-            a_bm, lam, c_ddot, c_val, g_norm = found
+            a_bm, lam, c_ddot, c_val, g_norm = calls[-1][1]
             if mode == k.MODE_WALL:
                 max_c = max(max_c, abs(c_val))
                 excess = g_norm * lam - p[k.P_FADH]
@@ -217,8 +212,9 @@ def integrate_segment(
                     max_tension = max(max_tension, excess + p[k.P_FADH])
             for s in NODE_STAGES:
                 _node_values(table, calls[s - 1], p, stop_radius, node_g, node_rate, int(ev.NODE_ROW[s]))
-            _node_values(table, calls[-1], p, stop_radius, node_g, node_rate, LAST_NODE)
+            # the attitude back onto the rotations first, as _fast does, then the step end
             k.orthonormalize_attitude(solver.y)
+            _node_values(table, (solver.y, calls[-1][1]), p, stop_radius, node_g, node_rate, LAST_NODE)
 
             step = _Step(solver, p, u, mode, stop_radius)
             t_stop = step.t

@@ -234,8 +234,9 @@ class Solver(_Strict):
     max_step: float = Field(
         default=0.1,
         gt=0.0,
-        description="Largest step, s. Events are seen as sign changes between steps, so one that "
-        "comes and goes within a step would be missed: this bounds how brief an event can be.",
+        description="Largest step, s. Events are looked for at each step's ends and at interior "
+        "nodes at most 0.267 steps apart, so this bounds how brief an event can be and still "
+        "be sure to be found (26.7 ms at the default).",
     )
 
 

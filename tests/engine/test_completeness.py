@@ -95,6 +95,20 @@ def test_every_graze_of_a_free_flight_is_found(engine, rtol):
         assert np.max(C) <= 0.0, depth
 
 
+def test_the_nodes_are_stage_abscissae_at_most_0267_steps_apart():
+    """The bound docs/model.md states: nodes at DOP853's own stage times, none of the two
+    roughest stages, no gap wider than that of all ten interior stages together."""
+    from scipy.integrate._ivp import dop853_coefficients as coef
+
+    from slosh.engine import _events as ev
+
+    assert np.array_equal(ev.NODE_C[1:-1], coef.C[list(ev.NODE_STAGES)])
+    assert 1 not in ev.NODE_STAGES and 2 not in ev.NODE_STAGES
+    every_stage = np.sort(np.concatenate(([0.0, 1.0], coef.C[1:11])))
+    assert np.max(np.diff(every_stage)) == ev.MAX_NODE_GAP
+    assert 0.266 < ev.MAX_NODE_GAP < 0.267
+
+
 def _event_list(data: dict, engine: str) -> list[tuple[str, float]]:
     result = simulate(Scenario.model_validate(data), history=True, engine=engine)
     return [(e["kind"], e["t"]) for e in result.history.events if e["kind"] in ("contact", "separation")]
@@ -154,6 +168,11 @@ def test_the_attitude_stays_a_rotation_and_the_particle_on_its_wall_between_step
     C_bi = Y[:, k.DCM : k.DCM + 9].reshape(-1, 3, 3)
     deviation = np.abs(np.einsum("nij,nkj->nik", C_bi, C_bi) - np.eye(3)).max()
     assert deviation < 1e-12, deviation
+    # the integrated state itself (not only the samples, which are corrected as they are
+    # taken): the run's last state is the stepper's own, corrected after every step
+    C_end = raw.y_end[k.DCM : k.DCM + 9].reshape(3, 3)
+    assert raw.terminated_by == "duration"
+    assert np.abs(C_end @ C_end.T - np.eye(3)).max() < 1e-12
     order = np.argsort(np.concatenate(raw.rows_t), kind="stable")
     wall = np.concatenate(raw.rows_mode)[order] == k.MODE_WALL
     C = np.abs([k.surface_value(y, model.params) for y in Y[wall]])

@@ -35,12 +35,6 @@ REL = 1e-6
 TIME_TOLERANCE = 1e-9  # s
 ABSOLUTE_FLOORS = {"max_constraint_violation": 1e-12, "energy_dissipated_projection": 1e-9}
 NOT_COMPARED = {"wall_time", "engine"}
-# A contact at almost no normal speed (a graze, found at the maximum of C) is located
-# where C barely exceeds 0, so its time is known only to the engines' agreement in
-# position (round-off, ~1e-13 of the tank here) divided by that speed; its impulse and
-# normal speed (~1e-8) likewise carry no relative precision.
-GRAZING_SPEED = 1e-6  # scenario length unit per s
-POSITION_AGREEMENT = 1e-12  # scenario length unit
 
 PRESET = get_preset("apollo-sm-jettison")
 FACTORS = {factor["name"]: factor for factor in PRESET["grid"]["factors"]}
@@ -137,18 +131,6 @@ def _compiled():
     warm_up()
 
 
-def _grazing(event: dict) -> bool:
-    return event["kind"] == "contact" and event["normal_speed"] < GRAZING_SPEED
-
-
-def _time_tolerance(event: dict) -> float:
-    """1e-9 s, or for a grazing contact the time its crossing is known to: a position known
-    to POSITION_AGREEMENT, crossed at the contact's normal speed."""
-    if _grazing(event):
-        return TIME_TOLERANCE + POSITION_AGREEMENT / event["normal_speed"]
-    return TIME_TOLERANCE
-
-
 def _close(name: str, a, b) -> bool:
     if isinstance(a, bool) or isinstance(b, bool) or a is None or b is None or isinstance(a, (str, dict)):
         return a == b
@@ -180,14 +162,10 @@ def test_fast_and_reference_agree(name, rtol):
 
     fast_events, ref_events = fast.history.events, ref.history.events
     assert [e["kind"] for e in fast_events] == [e["kind"] for e in ref_events]
-    previous = None
     for a, b in zip(fast_events, ref_events, strict=True):
-        # a separation at the instant of a grazing contact shares its time
-        grazed = previous is not None and previous["t"] == b["t"] and _grazing(previous)
-        assert abs(a["t"] - b["t"]) <= _time_tolerance(previous if grazed else b), (a, b)
-        previous = b
+        assert abs(a["t"] - b["t"]) <= TIME_TOLERANCE, (a, b)
         for key in ("impulse", "normal_speed", "energy_loss"):
             if key in b:
-                assert _close(key, a[key], b[key]) or _grazing(b), (key, a, b)
+                assert _close(key, a[key], b[key]), (key, a, b)
         if "bounce" in b:
             assert a["bounce"] == b["bounce"]
