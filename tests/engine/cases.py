@@ -85,20 +85,19 @@ def thrust_from_rest(duration: float = 6.0) -> dict:
     }
 
 
-def loop_the_loop(v0_squared_over_AR: float = 2.6) -> dict:
-    """A particle sliding round the inside of a spherical tank in a uniform field.
+def accelerating_frame(
+    duration: float, position, velocity, restitution: float = 0.0, accel: float = 1.0, interval: float = 0.01
+) -> dict:
+    """A unit spherical tank in a bus 1e12 times heavier than the particle, thrust along +x.
 
-    The bus is 1e12 times heavier than the particle, so it is an ideal accelerating
-    frame: thrust along +x gives the particle a pseudo-force -A x (A = F / m_B). It
-    starts at s = (-R, 0, 0), pressed outward, moving along +y with speed v0, and
-    climbs the wall. Frictionless, it leaves where v^2 = A R cos(phi), i.e. at
-    cos(phi*) = (v0^2 - 2 A R) / (3 A R): the classic loop-the-loop.
+    The bus is then an ideal accelerating frame: the particle feels a pseudo-force
+    -accel x (accel = F / m_B) and nothing rotates, so a free particle moves on the
+    parabola s0 + v0 t - accel t^2 x / 2, which DOP853 integrates exactly.
     """
     heavy = 1e12
-    R, A, mp = 1.0, 1.0, 1.0
     return {
         "units": "si",
-        "duration": 3.0,
+        "duration": duration,
         "gravity": {"mu": 0.0},
         "spacecraft": {
             "mass": heavy,
@@ -110,19 +109,29 @@ def loop_the_loop(v0_squared_over_AR: float = 2.6) -> dict:
         "tanks": [
             {
                 "center": [0.0, 0.0, 0.0],
-                "semi_axes": [R, R],
+                "semi_axes": [1.0, 1.0],
                 "friction_coefficient": 0.0,
-                "particle": {
-                    "mass": mp,
-                    "position": [-R, 0.0, 0.0],
-                    "velocity": [0.0, float(np.sqrt(v0_squared_over_AR * A * R)), 0.0],
-                },
+                "restitution": restitution,
+                "particle": {"mass": 1.0, "position": list(position), "velocity": list(velocity)},
             }
         ],
-        "thrusters": [{"name": "push", "force": [A * heavy, 0.0, 0.0], "torque": [0.0, 0.0, 0.0]}],
-        "schedule": [{"thruster": "push", "on": 0.0, "off": 3.0}],
-        "output": {"interval": 0.5},
+        "thrusters": [{"name": "push", "force": [accel * heavy, 0.0, 0.0], "torque": [0.0, 0.0, 0.0]}],
+        "schedule": [{"thruster": "push", "on": 0.0, "off": duration}],
+        "output": {"interval": interval},
     }
+
+
+def loop_the_loop(v0_squared_over_AR: float = 2.6) -> dict:
+    """A particle sliding round the inside of a spherical tank in a uniform field.
+
+    In the `accelerating_frame` (R = 1, A = 1) the particle starts at s = (-R, 0, 0),
+    pressed outward, moving along +y with speed v0, and climbs the wall. Frictionless, it
+    leaves where v^2 = A R cos(phi), i.e. at cos(phi*) = (v0^2 - 2 A R) / (3 A R): the
+    classic loop-the-loop.
+    """
+    R, A = 1.0, 1.0
+    v0 = float(np.sqrt(v0_squared_over_AR * A * R))
+    return accelerating_frame(3.0, [-R, 0.0, 0.0], [0.0, v0, 0.0], accel=A, interval=0.5)
 
 
 def apollo(duration: float, **changes) -> dict:

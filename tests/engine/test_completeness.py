@@ -23,41 +23,6 @@ from .helpers import raw_run, states
 
 TIME_TOLERANCE = 1e-9  # s
 
-HEAVY = 1e12  # a bus this heavy is an ideal accelerating frame for the particle
-
-
-def _accelerating_frame(duration: float, position, velocity, restitution: float = 0.0, accel: float = 1.0):
-    """A unit spherical tank in a bus accelerating at `accel` along +x, nothing rotating.
-
-    Relative to the tank the free particle moves on s(t) = s0 + v0 t - (accel t^2 / 2) x:
-    a parabola, which DOP853 integrates exactly, so event times have closed forms.
-    """
-    return {
-        "units": "si",
-        "duration": duration,
-        "gravity": {"mu": 0.0},
-        "spacecraft": {
-            "mass": HEAVY,
-            "inertia": [[HEAVY, 0.0, 0.0], [0.0, HEAVY, 0.0], [0.0, 0.0, HEAVY]],
-            "position": [0.0, 0.0, 0.0],
-            "velocity": [0.0, 0.0, 0.0],
-            "attitude": cases.IDENTITY,
-        },
-        "tanks": [
-            {
-                "center": [0.0, 0.0, 0.0],
-                "semi_axes": [1.0, 1.0],
-                "friction_coefficient": 0.0,
-                "restitution": restitution,
-                "particle": {"mass": 1.0, "position": list(position), "velocity": list(velocity)},
-            }
-        ],
-        "thrusters": [{"name": "push", "force": [accel * HEAVY, 0.0, 0.0], "torque": [0.0, 0.0, 0.0]}],
-        "schedule": [{"thruster": "push", "on": 0.0, "off": duration}],
-        "output": {"interval": 0.01},
-    }
-
-
 GRAZE_DEPTHS = np.geomspace(1e-9, 1e-3, 25)  # how far (in tank radii) each parabola leaves the tank
 GRAZE_HEIGHT = 0.6  # the particle's constant y: the parabola's apex is off the tank's axis
 
@@ -68,7 +33,7 @@ def _graze(depth: float) -> tuple[dict, float]:
     v = math.sqrt(2.0 * x_apex)  # apex x = v^2 / (2 accel), accel = 1
     x_wall = math.sqrt(1.0 - GRAZE_HEIGHT**2)
     t_contact = (v - math.sqrt(v * v - 2.0 * x_wall)) / 1.0  # first root of v t - t^2 / 2 = x_wall
-    return _accelerating_frame(3.0, [0.0, GRAZE_HEIGHT, 0.0], [v, 0.0, 0.0]), t_contact
+    return cases.accelerating_frame(3.0, [0.0, GRAZE_HEIGHT, 0.0], [v, 0.0, 0.0]), t_contact
 
 
 @pytest.mark.parametrize("rtol", [1e-12, None], ids=["rtol1e-12", "default-rtol"])
@@ -144,7 +109,7 @@ def test_bounces_on_an_accelerating_wall_settle_into_sliding(engine, restitution
     expected = 0
     while (v := restitution ** (expected + 1) * w0) >= math.sqrt(REST_BAND * (1.0 + v * v)):
         expected += 1
-    data = _accelerating_frame(20.0, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], restitution=restitution)
+    data = cases.accelerating_frame(20.0, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], restitution=restitution)
     result = simulate(Scenario.model_validate(data), history=True, engine=engine)
     contacts = [e for e in result.history.events if e["kind"] == "contact"]
     bounces = [e["bounce"] for e in contacts]
