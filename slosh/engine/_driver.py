@@ -123,12 +123,15 @@ class _Hybrid:
             self.kern.place_at_level(y, self.p, -FREE_START_MARGIN)
             return k.MODE_FREE
         e = m.restitution
-        if e > 0.0:
+        if e > 0.0:  # the bounce, on a copy: kept unless it could not leave the wall by REST_BAND
             rebound = y.copy()
-            self.kern.impact(rebound, self.p, e)
+            impulse, _, loss = self.kern.impact(rebound, self.p, e)
             if e * w_n < max(m.rest_speed, self.kern.resting_rebound_speed(rebound, self.p, u, REST_BAND)):
-                e = 0.0  # the rebound could not take the particle off its wall by more than REST_BAND
-        impulse, w_n, loss = self.kern.impact(y, self.p, e)
+                e = 0.0
+            else:
+                y[:] = rebound
+        if e == 0.0:
+            impulse, _, loss = self.kern.impact(y, self.p, 0.0)
         raw.energy_impacts += loss
         raw.events.append(
             {

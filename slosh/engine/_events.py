@@ -72,12 +72,7 @@ class EventTable:
     terminal: np.ndarray
     first_only: np.ndarray
     names: tuple[str, ...]
-
-    @property
-    def contact_column(self) -> int:
-        """The contact event's column, -1 if the segment does not watch it."""
-        found = np.flatnonzero(self.kinds == EV_CONTACT)
-        return int(found[0]) if found.size else -1
+    contact_column: int  # the contact event's column, -1 if the segment does not watch it
 
 
 _TABLES: dict[tuple, EventTable] = {}
@@ -104,6 +99,7 @@ def event_table(model: Model, mode: int, release_enabled: bool, observers: tuple
             terminal=np.array([r[2] for r in rows], dtype=np.bool_),
             first_only=np.array([r[3] in FIRST_ONLY for r in rows], dtype=np.bool_),
             names=tuple(r[3] for r in rows),
+            contact_column=next((j for j, r in enumerate(rows) if r[0] == EV_CONTACT), -1),
         )
         _TABLES[key] = table
     return table

@@ -60,7 +60,7 @@ from ._segment import OBSERVER_NAMES, SegmentResult
 # which invalidates the cache; an edit of either without it turns the cache off rather
 # than loading stale physics.
 PHYSICS_SOURCES = (Path(k.__file__), Path(ev.__file__))
-PHYSICS_SHA256 = "881e7b83f5879cf3d67bb4d3f973129da3f416cbabb37befd962b7470c0f3137"
+PHYSICS_SHA256 = "c4003aa5e9662a9fe2edb50bd8b8e22f4f15f13d5226e17355e11180ae1ac87e"
 _CACHE = hashlib.sha256(b"".join(path.read_bytes() for path in PHYSICS_SOURCES)).hexdigest() == PHYSICS_SHA256
 
 # --- DOP853 tables (numba freezes global arrays as constants) -------------------------

@@ -55,7 +55,7 @@ def _node_values(table: ev.EventTable, call: tuple, p, stop_radius: float, node_
     """`_fast._node_values`: the events at node `row`, from a recorded right-hand-side call."""
     y, (a_bm, lam, c_ddot, _c, g_norm) = call
     ev.event_values_from(table.kinds, y, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, row)
-    if ev.EV_CONTACT in table.kinds:
+    if table.contact_column >= 0:
         node_rate[row] = ev.contact_rate(y, p)
 
 

@@ -483,18 +483,16 @@ class Store:
             "WHERE r.sweep_seq = ? AND r.nominal = ? AND r.idx > ?",
         ]
         params: list[Any] = [sweep_seq, int(nominal), after_index]
-        if status is not None:
-            sql.append("AND r.status = ?")
-            params.append(status)
-        if retrograde is not None:
-            sql.append("AND res.retrograde = ?")
-            params.append(int(retrograde))
-        if terminated_by is not None:
-            sql.append("AND res.terminated_by = ?")
-            params.append(terminated_by)
-        if incomplete is not None:
-            sql.append("AND res.incomplete = ?")
-            params.append(int(incomplete))
+        filters = (
+            ("r.status", status),
+            ("res.retrograde", None if retrograde is None else int(retrograde)),
+            ("res.terminated_by", terminated_by),
+            ("res.incomplete", None if incomplete is None else int(incomplete)),
+        )
+        for column, value in filters:
+            if value is not None:
+                sql.append(f"AND {column} = ?")
+                params.append(value)
         sql.append("ORDER BY r.idx LIMIT ?")
         params.append(limit)
         with self._read() as conn:
