@@ -2,7 +2,10 @@
 
 Public surface:
 
-- `simulate(scenario, history=True, engine="fast")` -> `RunResult`
+- `simulate(scenario, history=True, engine="fast", interrupt=None)` -> `RunResult`
+- `Interrupt`: a stop request another thread makes while a run computes; the run then
+  raises `RunInterruptedError`. A run that takes its scenario's `solver.max_steps` raises
+  `StepLimitError`. Both are `RunHaltedError` (`_limits`)
 - `nominal_scenario(scenario)`: the no-slosh baseline of a scenario (from slosh.scenario)
 - `warm_up()`: compile (or load from numba's cache) the fast engine, once per process
 - `ENGINES`, `ENGINE_VERSION`, `HISTORY_CHANNELS`, `SUMMARY_FIELDS`
@@ -25,6 +28,7 @@ from slosh.scenario import DEFAULT_ENGINE, DEFAULT_RTOL, ENGINE_NAMES, Scenario,
 
 from . import _fast, _kernels, _reference
 from ._driver import COMPLETE_ENDINGS, Integrator, run_hybrid
+from ._limits import Interrupt, RunHaltedError, RunInterruptedError, StepLimitError
 from ._model import build_model
 from ._results import HISTORY_CHANNELS, SUMMARY_FIELDS, History, build_history, convert_summary, summarize
 
@@ -42,7 +46,11 @@ __all__ = [
     "HISTORY_CHANNELS",
     "SUMMARY_FIELDS",
     "History",
+    "Interrupt",
+    "RunHaltedError",
+    "RunInterruptedError",
     "RunResult",
+    "StepLimitError",
     "nominal_scenario",
     "simulate",
     "warm_up",
@@ -57,17 +65,26 @@ class RunResult:
     history: History | None
 
 
-def simulate(scenario: Scenario, *, history: bool = True, engine: str = DEFAULT_ENGINE) -> RunResult:
+def simulate(
+    scenario: Scenario,
+    *,
+    history: bool = True,
+    engine: str = DEFAULT_ENGINE,
+    interrupt: Interrupt | None = None,
+) -> RunResult:
     """Run one validated scenario to its end time (or its stop condition).
 
     The scenario's `solver.rtol` applies to either engine; without one, each engine uses
-    its own default (`slosh.scenario.DEFAULT_RTOL`), and the summary says which.
+    its own default (`slosh.scenario.DEFAULT_RTOL`), and the summary says which. The
+    fast engine computes without the GIL: another thread may `interrupt.request(reason)`
+    to stop the run at its next step (`RunInterruptedError`); `solver.max_steps` caps its steps
+    (`StepLimitError`).
     """
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; known: {sorted(ENGINES)}")
     started = time.perf_counter()
     model = build_model(scenario, default_rtol=DEFAULT_RTOL[engine])
-    raw = run_hybrid(model, ENGINES[engine], history=history)
+    raw = run_hybrid(model, ENGINES[engine], history=history, interrupt=interrupt)
     wall_time = time.perf_counter() - started
     summary = convert_summary(summarize(raw, engine, ENGINE_VERSION, wall_time), scenario.units)
     return RunResult(summary=summary, history=build_history(raw, scenario.units) if history else None)

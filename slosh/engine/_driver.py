@@ -19,6 +19,7 @@ import numpy as np
 from slosh.scenario.schema import SURFACE_TOLERANCE
 
 from . import _kernels as k
+from ._limits import HALT_STEP_LIMIT, Interrupt, RunInterruptedError, StepLimitError
 from ._model import Model
 from ._segment import CONTACT, FIRST_ONLY, OBSERVER_NAMES, RELEASE, STOP, SegmentResult
 
@@ -103,8 +104,12 @@ class RawRun:
 
 
 class _Hybrid:
-    def __init__(self, model: Model, integrator: Integrator, history: bool) -> None:
+    def __init__(
+        self, model: Model, integrator: Integrator, history: bool, interrupt: Interrupt | None = None
+    ) -> None:
         self.model = model
+        self.interrupt = interrupt
+        self.stop_flag = interrupt.flag if interrupt is not None else None
         self.p = model.params
         self.integrate = integrator.integrate_segment
         self.kern = integrator.kernels
@@ -213,9 +218,12 @@ class _Hybrid:
             raw.marks.append(self.mark(t, "boundary_post", y, p, u, mode))
             observers = tuple(name for name in OBSERVER_NAMES if name not in self.first_found)
             result = self.integrate(
-                m, mode, t, y, t_stop, u, outputs, release_enabled=t >= self.hold_until, observers=observers
-            )
+                m, mode, t, y, t_stop, u, outputs, release_enabled=t >= self.hold_until, observers=observers,
+                stop_flag=self.stop_flag, max_steps=m.max_steps - raw.steps,
+            )  # fmt: skip
             raw.steps += result.steps
+            if result.halted is not None:
+                self.halt(result.halted, result.t_end, raw.steps)
             raw.rhs_evaluations += result.rhs_evaluations
             raw.max_constraint_violation = max(raw.max_constraint_violation, result.max_constraint_violation)
             raw.max_held_tension = max(raw.max_held_tension, result.max_held_tension)
@@ -265,6 +273,13 @@ class _Hybrid:
             self.record(raw, np.array([t]), y[None, :], mode)
         return raw
 
+    def halt(self, how: str, t: float, steps: int) -> None:
+        """A run limit stopped the run at t: it has no result (`_limits`)."""
+        if how == HALT_STEP_LIMIT:
+            raise StepLimitError(self.model.max_steps, t, self.model.duration)
+        assert self.interrupt is not None
+        raise RunInterruptedError(self.interrupt.reason or "requested", t, self.model.duration, steps)
+
     def mark(self, t: float, kind: str, y: np.ndarray, p: np.ndarray, u: np.ndarray, mode: int) -> Mark:
         d, sdot, sddot, _cos = self.kern.separation_observables(y, p, u, mode)
         return Mark(t, kind, d, sdot, _sign(sddot))
@@ -277,6 +292,12 @@ class _Hybrid:
         raw.rows_mode.append(np.full(len(t), float(mode)))
 
 
-def run_hybrid(model: Model, integrator: Integrator, history: bool = True) -> RawRun:
-    """Run the whole scenario with the given integrator."""
-    return _Hybrid(model, integrator, history).run()
+def run_hybrid(
+    model: Model, integrator: Integrator, history: bool = True, interrupt: Interrupt | None = None
+) -> RawRun:
+    """Run the whole scenario with the given integrator.
+
+    Raises `RunInterruptedError` when `interrupt` is requested while it runs, `StepLimitError`
+    when it takes the model's max_steps steps (`_limits`).
+    """
+    return _Hybrid(model, integrator, history, interrupt).run()

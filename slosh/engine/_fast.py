@@ -51,6 +51,7 @@ from scipy.integrate._ivp import dop853_coefficients as _coef
 from . import _events as ev
 from . import _kernels as k
 from ._events import LAST_NODE, N_NODES, NODE_C
+from ._limits import HALT_INTERRUPT, HALT_STEP_LIMIT
 from ._model import Model
 from ._segment import OBSERVER_NAMES, SegmentResult
 
@@ -86,8 +87,10 @@ EPS = float(np.finfo(float).eps)
 BRENT_TOL = 4.0 * EPS
 BRENT_MAXITER = 100
 
-# Segment status codes returned by the compiled loop.
-OK, FAILED, NEED_ROOM = 0, -1, 1
+# Segment status codes returned by the compiled loop: the two halts are the run limits
+# of _limits.py (the stop flag raised, solver.max_steps reached), checked before each step.
+OK, FAILED, NEED_ROOM, STOP_REQUESTED, STEP_LIMIT = 0, -1, 1, 2, 3
+HALTS = {STOP_REQUESTED: HALT_INTERRUPT, STEP_LIMIT: HALT_STEP_LIMIT}
 
 # The step loop's carried state between `_march` calls: floats in st, integers in ist
 # (IS_Y, IS_Y_OLD, IS_Y_NEW: the rows of the work array that hold y, y_old, y_new).
@@ -109,6 +112,23 @@ def _void_pointer(typingctx, address):
 
     def codegen(context, builder, signature, args):
         return builder.inttoptr(args[0], cgutils.voidptr_t)
+
+    return sig, codegen
+
+
+@intrinsic
+def _load_acquire(typingctx, flag):
+    """flag[0] of an int64 array, read with an atomic (acquire) load.
+
+    Another thread sets the flag while the step loop runs without the GIL; an atomic
+    load is never hoisted out of the loop or cached in a register, so every step sees
+    the flag's current value.
+    """
+    sig = types.int64(flag)
+
+    def codegen(context, builder, signature, args):
+        array = context.make_array(signature.args[0])(context, builder, args[0])
+        return builder.load_atomic(array.data, "acquire", 8)
 
     return sig, codegen
 
@@ -816,14 +836,16 @@ def _march(
     p, u, mode, t1, rtol, atol, max_step, t_eval, kinds, directions, terminal, first_only,
     contact_col, stop_radius, wall, K, F, W, node_g, node_rate, dense_g, dense_rate, node_y,
     step_j, step_t, order_buf, watching, out_t, out_y, root_ev, root_t, root_y, y_end, st, ist,
+    stop_flag, max_steps,
 ):  # fmt: skip
     """The step loop of `_integrate`, on arrays it allocated: no reference counting inside.
 
     Runs until the segment ends (OK), a terminal event (OK, ist[TERMINAL_EV] >= 0), a
-    failure (FAILED), or until the root arrays might not hold one more step's roots
-    (NEED_ROOM: the caller grows them and calls again). Everything the loop carries
-    from step to step lives in st, ist, W, K, node_g, node_rate and watching, so a call resumes
-    exactly where the last one stopped.
+    failure (FAILED), a halt before a step (STOP_REQUESTED: stop_flag[0] was set by
+    another thread; STEP_LIMIT: `max_steps` steps taken), or until the root arrays might
+    not hold one more step's roots (NEED_ROOM: the caller grows them and calls again).
+    Everything the loop carries from step to step lives in st, ist, W, K, node_g,
+    node_rate and watching, so a call resumes exactly where the last one stopped.
     """
     n_ev = kinds.size
     n_eval = t_eval.size
@@ -853,6 +875,12 @@ def _march(
     while True:
         if n_root + n_ev * LAST_NODE > root_t.size:  # a step records at most that many roots
             status = NEED_ROOM
+            break
+        if steps >= max_steps or _load_acquire(stop_flag) != 0:
+            status = STEP_LIMIT if steps >= max_steps else STOP_REQUESTED
+            t_end = t
+            for i in range(N):
+                y_end[i] = y[i]
             break
         accepted, t_new, h, h_abs, attempts, a_bm_new, lam_new, c_ddot_new, c_new, g_norm_new = _step_impl(
             t, h_abs, t1, max_step, rtol, atol, K, y, y_new, ytmp, f, err5, err3,
@@ -966,12 +994,16 @@ def _march(
     return status
 
 
-@numba.njit(cache=_CACHE, error_model="numpy")
+@numba.njit(cache=_CACHE, error_model="numpy", nogil=True)
 def _integrate(
     p, u, mode, t0, y0, t1, rtol, atol, max_step, t_eval, kinds, directions, terminal, first_only,
-    contact_col, stop_radius, wall, K, F, work,
+    contact_col, stop_radius, wall, K, F, work, stop_flag, max_steps,
 ):  # fmt: skip
     """One segment, as solve_ivp(method="DOP853", t_eval=..., events=...) integrates it.
+
+    It runs without the GIL (`nogil`), so that the worker's other threads (heartbeat,
+    watchdog) run while it computes; `stop_flag` and `max_steps` are the run limits
+    (`_march`).
 
     An event flagged `first_only` is no longer watched once a root of it at t > 0 is
     recorded (FIRST_ONLY observers; it never changes the steps). `contact_col` is the
@@ -1054,6 +1086,7 @@ def _integrate(
             p, u, mode, t1, rtol, atol, max_step, t_eval, kinds, directions, terminal, first_only,
             contact_col, stop_radius, wall, K, F, W, node_g, node_rate, dense_g, dense_rate, node_y,
             step_j, step_t, order_buf, watching, out_t, out_y, root_ev, root_t, root_y, y_end, st, ist,
+            stop_flag, max_steps,
         )  # fmt: skip
         if status != NEED_ROOM:
             break
@@ -1068,7 +1101,7 @@ def _integrate(
         root_ev, root_t, root_y = new_ev, new_t, new_y
     n_out = ist[IS_N_OUT]
     n_root = ist[IS_N_ROOT]
-    t_end = st[ST_T] if status == FAILED else st[ST_T_END]
+    t_end = st[ST_T] if status != OK else st[ST_T_END]
     return (
         status,
         ist[IS_TERMINAL_EV],
@@ -1103,11 +1136,15 @@ def integrate_segment(
     output_times: np.ndarray,
     release_enabled: bool = True,
     observers: tuple[str, ...] = OBSERVER_NAMES,
+    stop_flag: np.ndarray | None = None,
+    max_steps: int | None = None,
 ) -> SegmentResult:
     """Integrate from t0 to t1 (or the first terminal event) in one contact mode.
 
     Same signature, meaning and results as `_reference.integrate_segment`.
     """
+    if stop_flag is None:
+        stop_flag = np.zeros(1, dtype=np.int64)
     table = ev.event_table(model, mode, release_enabled, observers)
     kinds = table.kinds
     output_times = np.asarray(output_times, dtype=np.float64)
@@ -1150,7 +1187,14 @@ def integrate_segment(
         np.zeros((N_STAGES_EXTENDED, NP)),
         np.zeros((INTERPOLATOR_POWER, NP)),
         np.zeros((N_WORK, NP)),
+        stop_flag,
+        model.max_steps if max_steps is None else int(max_steps),
     )
+    if status in HALTS:
+        return SegmentResult(
+            t_end=float(t_end), y_end=y_end, terminal=None, steps=int(steps), rhs_evaluations=int(nfev),
+            max_constraint_violation=float(max_c), max_held_tension=float(max_tension), halted=HALTS[status],
+        )  # fmt: skip
     if status != OK:
         raise RuntimeError(
             f"fast DOP853 failed in [{t0}, {t1}]: required step size is less than spacing between numbers."

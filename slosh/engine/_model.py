@@ -55,6 +55,7 @@ class Model:
     rtol: float
     atol: np.ndarray
     max_step: float
+    max_steps: int
     has_particle: bool
     restitution: float
     rest_speed: float
@@ -168,6 +169,7 @@ def build_model(scenario: Scenario, default_rtol: float = DEFAULT_RTOL["referenc
         rtol=rtol,
         atol=atol,
         max_step=sc.solver.max_step,
+        max_steps=sc.solver.max_steps,
         has_particle=bool(sc.tanks),
         restitution=restitution,
         rest_speed=rest_speed,

@@ -20,6 +20,7 @@ from scipy.optimize import brentq
 from . import _events as ev
 from . import _kernels as k
 from ._events import LAST_NODE, NODE_C, NODE_STAGES
+from ._limits import HALT_INTERRUPT, HALT_STEP_LIMIT
 from ._model import Model
 from ._segment import OBSERVER_NAMES, SegmentResult
 
@@ -164,12 +165,17 @@ def integrate_segment(
     output_times: np.ndarray,
     release_enabled: bool = True,
     observers: tuple[str, ...] = OBSERVER_NAMES,
+    stop_flag: np.ndarray | None = None,
+    max_steps: int | None = None,
 ) -> SegmentResult:
     """Integrate from t0 to t1 (or the first terminal event) in one contact mode.
 
     `observers` names the observer functions to watch; a FIRST_ONLY one reports only its
-    first root and is then no longer watched.
+    first root and is then no longer watched. Before each step the run limits are
+    checked (`_limits`): `stop_flag[0]` set, or `max_steps` steps taken (default: the
+    model's), halt the segment where it is.
     """
+    max_steps = model.max_steps if max_steps is None else int(max_steps)
     p = model.params
     table = ev.event_table(model, mode, release_enabled, observers)
     n_ev = table.kinds.size
@@ -199,6 +205,13 @@ def integrate_segment(
         solver = DOP853(rhs, t0, y, t1, rtol=model.rtol, atol=model.atol, max_step=model.max_step)
         t_eval_i = 0
         while True:
+            if steps >= max_steps or (stop_flag is not None and stop_flag[0]):
+                halted = HALT_STEP_LIMIT if steps >= max_steps else HALT_INTERRUPT
+                return SegmentResult(
+                    t_end=float(solver.t), y_end=np.array(solver.y, dtype=float), terminal=None,
+                    steps=steps, rhs_evaluations=int(solver.nfev), max_constraint_violation=max_c,
+                    max_held_tension=max_tension, halted=halted,
+                )  # fmt: skip
             message = solver.step()
             if solver.status == "failed":
                 raise RuntimeError(f"DOP853 failed in [{t0}, {t1}]: {message}")

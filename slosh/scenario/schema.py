@@ -200,6 +200,13 @@ DEFAULT_RTOL = {"fast": 1e-8, "reference": 1e-10}
 # run at the rtol its summary reports.
 MIN_RTOL = 1e-13
 MAX_RTOL = 1e-8
+# The most accepted steps one run may take (solver.max_steps): its default, and the
+# largest value accepted. At the fast engine's 1-8 microseconds a step, the default is
+# minutes of compute; the service's compute budget (SLOSH_RUN_TIMEOUT_SECONDS) bounds
+# the time as well. A scenario whose duration needs more steps than this at its
+# solver.max_step (duration / max_step) is refused.
+DEFAULT_MAX_STEPS = 100_000_000
+MAX_MAX_STEPS = 1_000_000_000
 
 
 def _rtol_in_range(value: float) -> float:
@@ -237,6 +244,13 @@ class Solver(_Strict):
         description="Largest step, s. Events are looked for at each step's ends and at interior "
         "nodes at most 0.267 steps apart, so this bounds how brief an event can be and still "
         "be sure to be found (26.7 ms at the default).",
+    )
+    max_steps: int = Field(
+        default=DEFAULT_MAX_STEPS,
+        ge=1,
+        le=MAX_MAX_STEPS,
+        description="Most accepted steps the run may take; past them it stops and fails "
+        "(terminated_by budget). The run needs at least duration / max_step of them.",
     )
 
 
@@ -288,6 +302,21 @@ class Scenario(_Strict):
                 f"{self.gravity.mu:g} > 0, |spacecraft.position| = {math.hypot(*position):.3g} makes "
                 "mu/|r|^3 infinite; start the bus away from the origin or set gravity.mu to 0",
                 position,
+            )
+        return self
+
+    @model_validator(mode="after")
+    def _fits_the_step_budget(self) -> Scenario:
+        """duration / solver.max_step steps at least: more than solver.max_steps cannot finish."""
+        needed = self.duration / self.solver.max_step
+        if needed > self.solver.max_steps:
+            raise _error(
+                ("solver", "max_steps"),
+                f"this run needs at least duration / solver.max_step = {self.duration:g} / "
+                f"{self.solver.max_step:g} = {needed:.4g} steps, more than solver.max_steps = "
+                f"{self.solver.max_steps} (at most {MAX_MAX_STEPS}); shorten the duration or "
+                "raise solver.max_step",
+                self.solver.max_steps,
             )
         return self
 
