@@ -4,10 +4,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
+import numpy as np
+
 from slosh import plots
+from slosh.plots import downsample
 from slosh.settings import Settings
-from slosh.store import Store
-from slosh.store.blobs import decode
+from slosh.store import RunStatus, Store
+from slosh.store.blobs import StoredHistory, decode_from
 
 from .problems import ApiError
 from .service import find_sweep, sweep_status
@@ -69,7 +72,7 @@ def _selection(row: dict, query: Mapping[str, str]) -> dict[int, int]:
 
 def _finished(row: dict) -> None:
     status = sweep_status(row)
-    if status in ("queued", "running"):
+    if status in RunStatus.ACTIVE:
         raise ApiError(409, f"sweep {row['id']} is {status}; its plots come when it has finished")
 
 
@@ -77,18 +80,55 @@ def _label(factors: dict) -> str:
     return ", ".join(f"{k}={v}" for k, v in factors.items())
 
 
-def _traces(store: Store, row: dict, levels: dict[int, int], retrograde, limit: int, nominal: bool):
+def _plot_history(store: Store, run_id: str, name: str, end: float | None) -> StoredHistory:
+    """One run's history, cut down to what plot `name` draws: its channels, bounded points.
+
+    Runs are read one at a time, each in pieces keeping only `t` and the plotted channel
+    (decode_from over the store's blob handle), and reduced to a few points per pixel
+    column (slosh.plots.downsample) before the next is read: a plot of 200 runs of 600,000
+    samples holds one run's `t` and channel at a time, never a whole blob."""
+    channels = plots.TRACE_CHANNELS[name]
+    with store.open_history(run_id) as handle:
+        if handle is None:  # deleted between the list and this read
+            return StoredHistory(t=np.zeros(0), channels={})
+        history = decode_from(handle, channels)
+    return downsample.for_plot(history, channels, end=_end(name, end))
+
+
+def _end(name: str, end: float | None) -> float | None:
+    return end if end is not None else plots.DEFAULT_END.get(name)
+
+
+def _traces(
+    store: Store, row: dict, name: str, levels: dict[int, int], retrograde, limit: int, nominal: bool, end
+):
     runs = store.plot_runs(row["seq"], nominal=False, levels=levels, retrograde=retrograde, limit=limit)
     traces = [
         plots.Trace(
-            _label(r["factors"]), decode(r["blob"]), retrograde=r["retrograde"], incomplete=r["incomplete"]
+            _label(r["factors"]),
+            _plot_history(store, r["id"], name, end),
+            retrograde=r["retrograde"],
+            incomplete=r["incomplete"],
         )
         for r in runs
     ]
     if nominal:
         for r in store.plot_runs(row["seq"], nominal=True, levels=levels, limit=limit):
-            traces.append(plots.Trace("nominal " + _label(r["factors"]), decode(r["blob"]), nominal=True))
+            history = _plot_history(store, r["id"], name, end)
+            traces.append(plots.Trace("nominal " + _label(r["factors"]), history, nominal=True))
     return traces
+
+
+def _stored_channels(spec: dict | None, sweep_id: str, name: str) -> None:
+    """409 when the sweep's history spec left out the channel this plot draws."""
+    kept = (spec or {}).get("channels")
+    missing = [c for c in plots.TRACE_CHANNELS[name] if kept is not None and c not in kept]
+    if missing:
+        raise ApiError(
+            409,
+            f"plot {name!r} draws {missing}, which sweep {sweep_id} does not store (its history"
+            f" channels: {kept})",
+        )
 
 
 def _title(name: str, levels: dict[int, int], row: dict, retrograde, shown: int, limit: int) -> str:
@@ -156,9 +196,12 @@ def sweep_plot(
         return plots.closest_approach_histogram(
             values, unit, runs=len(runs), incomplete=incomplete, bins=bins, fmt=fmt
         )
-    if not row["store_history"]:
-        raise ApiError(409, f"sweep {sweep_id} was submitted with history 'none': nothing to plot over time")
-    traces = _traces(store, row, levels, retrograde, limit, nominal)
+    if row["history"] is None:
+        raise ApiError(
+            409, f"sweep {sweep_id} was submitted with history 'summary': nothing to plot over time"
+        )
+    _stored_channels(row["history"], sweep_id, name)
+    traces = _traces(store, row, name, levels, retrograde, limit, nominal, end)
     shown = sum(1 for t in traces if not t.nominal)
     title = _title(name, levels, row, retrograde, shown, limit)
     return plots.render_traces(name, traces, fmt=fmt, title=title, end=end)
@@ -170,18 +213,19 @@ def run_plot(store: Store, run_id: str, name: str, *, fmt: str, nominal: bool, e
     run = store.get_run(run_id)
     if run is None:
         raise ApiError(404, f"no run {run_id!r}")
-    if run["status"] in ("queued", "running"):
+    if run["status"] in RunStatus.ACTIVE:
         raise ApiError(409, f"run {run_id} is {run['status']}; its plots come when it has finished")
-    blob = store.get_history_blob(run_id)
-    if blob is None:
-        raise ApiError(404, f"run {run_id} has no stored history (status {run['status']}, or history 'none')")
+    if not run["has_history"]:
+        raise ApiError(
+            404, f"run {run_id} has no stored history (status {run['status']}, or history 'summary')"
+        )
+    row = find_sweep(store, run["sweep_id"])
+    _stored_channels(row["history"], row["id"], name)
     summary = run["summary"] or {}
     retro, incomplete = bool(summary.get("retrograde")), bool(summary.get("incomplete"))
-    traces = [
-        plots.Trace(_label(run["factors"]) or "run", decode(blob), retrograde=retro, incomplete=incomplete)
-    ]
+    history = _plot_history(store, run_id, name, end)
+    traces = [plots.Trace(_label(run["factors"]) or "run", history, retrograde=retro, incomplete=incomplete)]
     if nominal and not run["nominal"]:
-        row = find_sweep(store, run["sweep_id"])
         names = [f["name"] for f in row["factors"]]
         levels = {}
         for pos, factor in enumerate(row["factors"]):
@@ -189,7 +233,7 @@ def run_plot(store: Store, run_id: str, name: str, *, fmt: str, nominal: bool, e
             if j is not None:
                 levels[pos] = j
         for r in store.plot_runs(row["seq"], nominal=True, levels=levels, limit=1):
-            traces.append(plots.Trace("nominal", decode(r["blob"]), nominal=True))
+            traces.append(plots.Trace("nominal", _plot_history(store, r["id"], name, end), nominal=True))
     title = f"{name.replace('_', ' ')} — run {run['index']}" + (
         f" ({_label(run['factors'])})" if run["factors"] else ""
     )

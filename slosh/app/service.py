@@ -13,29 +13,31 @@ from pydantic import ValidationError
 
 from slosh.presets import get_preset, preset_names
 from slosh.settings import Settings
-from slosh.store import IdempotencyMismatchError, NewRun, Store, TallyCounts
+from slosh.store import IdempotencyMismatchError, NewRun, RunStatus, Store, TallyCounts
 from slosh.store.blobs import StoredHistory, decode
-from slosh.sweeps import Grid, GridError, SweepRequest, expand
+from slosh.sweeps import Grid, GridError, SweepRequest, expand, storage
+from slosh.sweeps import history as history_modes
 
 from .problems import ApiError
 
-STATES = ("queued", "running", "succeeded", "failed", "cancelled")
+STATES = tuple(RunStatus)
 
 
 def _counts(by_state: dict[str, int]) -> dict[str, int]:
-    return {"total": sum(by_state.values()), **{s: by_state.get(s, 0) for s in STATES}}
+    return {"total": sum(by_state.values()), **{s.value: by_state.get(s, 0) for s in STATES}}
 
 
-def sweep_status(row: dict) -> str:
-    """queued | running | succeeded | failed | cancelled, from the run counts of grid and nominal runs."""
+def sweep_status(row: dict) -> RunStatus:
+    """A sweep's state, named as a run's: from the run counts of its grid and nominal runs."""
     merged = {s: row["counts"]["runs"][s] + row["counts"]["nominal"][s] for s in STATES}
     if row["cancelled"]:
-        return "cancelled"
-    if merged["queued"] + merged["running"] == 0:
-        return "succeeded" if merged["failed"] + merged["cancelled"] == 0 else "failed"
-    if merged["running"] or merged["succeeded"] or merged["failed"]:
-        return "running"
-    return "queued"
+        return RunStatus.CANCELLED
+    if merged[RunStatus.QUEUED] + merged[RunStatus.RUNNING] == 0:
+        failed = merged[RunStatus.FAILED] + merged[RunStatus.CANCELLED]
+        return RunStatus.SUCCEEDED if failed == 0 else RunStatus.FAILED
+    if merged[RunStatus.RUNNING] or merged[RunStatus.SUCCEEDED] or merged[RunStatus.FAILED]:
+        return RunStatus.RUNNING
+    return RunStatus.QUEUED
 
 
 def ended_early_warnings(ended_early: dict[str, dict[str, int]]) -> list[str]:
@@ -56,7 +58,7 @@ def sweep_resource(row: dict) -> dict:
         "runs": _counts(row["counts"]["runs"]),
         "nominal": _counts(row["counts"]["nominal"]),
         "engine": row["engine"],
-        "history": "full" if row["store_history"] else "none",
+        "history": history_modes.mode_of(row["history"]),
         "factors": row["factors"],
         "created_at": row["created_at"],
         "started_at": row["started_at"],
@@ -106,13 +108,16 @@ def submit_sweep(
         ) from None
     runs = [NewRun(r.index, False, r.factors, r.levels, r.scenario) for r in expansion.runs]
     runs += [NewRun(r.index, True, r.factors, r.levels, r.scenario) for r in expansion.nominal]
+    spec = history_modes.spec_of(request.history)
+    check_storage(settings, spec, [r.scenario for r in runs])
     try:
         sweep_id, created = store.create_sweep(
             sweep_id=uuid.uuid4().hex,
             name=request.name,
             request=request.model_dump(mode="json"),
             factors=expansion.factors,
-            store_history=request.history == "full",
+            store_history=spec is not None,
+            history=spec,
             engine=request.engine,
             runs=runs,
             idempotency_key=idempotency_key,
@@ -123,6 +128,32 @@ def submit_sweep(
     row = store.get_sweep(sweep_id)
     assert row is not None
     return sweep_resource(row), created
+
+
+def check_storage(settings: Settings, spec: dict | None, scenarios: list[dict]) -> int:
+    """The sweep's estimated stored bytes; 422 for an interval that does not suit its runs,
+    413 above `max_sweep_bytes` (slosh.sweeps.storage says how it is estimated)."""
+    why = history_modes.interval_error(spec, scenarios)
+    if why is not None:
+        errors = [{"loc": ["body", "history", "interval"], "msg": why}]
+        raise ApiError(422, why, slug="validation", errors=errors)
+    estimate = storage.sweep_bytes(scenarios, spec)
+    if estimate > settings.max_sweep_bytes:
+        detail = (
+            f"this sweep would store about {storage.human(estimate)} ({estimate} bytes, {len(scenarios)} runs"
+            f" with history {json.dumps(history_modes.mode_of(spec))}); the limit is"
+            f" {storage.human(settings.max_sweep_bytes)} ({settings.max_sweep_bytes} bytes,"
+            ' SLOSH_MAX_SWEEP_BYTES). To fit, store less of each history: "history": "summary"'
+            ' (no histories), or {"channels": [...], "interval": s} (fewer channels, a coarser'
+            " grid), or submit fewer runs"
+        )
+        raise ApiError(
+            413,
+            detail,
+            slug="too-large",
+            errors=[{"loc": ["body", "history"], "msg": f"{estimate} bytes > {settings.max_sweep_bytes}"}],
+        )
+    return estimate
 
 
 def idempotency_mismatch() -> ApiError:
@@ -186,9 +217,11 @@ def load_history(store: Store, run_id: str) -> StoredHistory:
         raise ApiError(404, f"no run {run_id!r}")
     blob = store.get_history_blob(run_id)
     if blob is None:
-        if run["status"] in ("queued", "running"):
+        if run["status"] in RunStatus.ACTIVE:
             raise ApiError(409, f"run {run_id} is {run['status']}; its history is not there yet")
-        raise ApiError(404, f"run {run_id} has no stored history (status {run['status']}, or history 'none')")
+        raise ApiError(
+            404, f"run {run_id} has no stored history (status {run['status']}, or history 'summary')"
+        )
     return decode(blob)
 
 

@@ -186,6 +186,18 @@ def channel_vs_time(
     return _encode(fig, fmt)
 
 
+# The channels each time-history plot draws (the service loads only those), and the plots
+# that stop at a time of their own unless `end=` says otherwise.
+TRACE_CHANNELS = {
+    "separation_distance": ("separation_distance",),
+    "separation_speed": ("separation_speed",),
+    "cos_theta": ("cos_theta",),
+    "particle_x": ("particle_s",),
+    "hill": ("hill_r",),
+}
+DEFAULT_END = {"cos_theta": 60.0}
+
+
 def separation_distance(traces: Sequence[Trace], *, title: str = "", fmt: str = "png", end=None) -> bytes:
     return channel_vs_time(
         traces,
@@ -209,7 +221,9 @@ def separation_speed(traces: Sequence[Trace], *, title: str = "", fmt: str = "pn
     )
 
 
-def cos_theta(traces: Sequence[Trace], *, title: str = "", fmt: str = "png", end=60.0) -> bytes:
+def cos_theta(
+    traces: Sequence[Trace], *, title: str = "", fmt: str = "png", end=DEFAULT_END["cos_theta"]
+) -> bytes:
     return channel_vs_time(
         traces,
         "cos_theta",

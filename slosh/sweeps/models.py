@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
-from typing import Literal
+import math
+from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, JsonValue, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, JsonValue, field_validator, model_validator
 from pydantic_core import InitErrorDetails, PydanticCustomError, ValidationError
 
 from slosh.scenario import DEFAULT_ENGINE, ENGINE_NAMES, Scenario
+
+from .history import CHANNEL_NAMES
 
 # Integrators a sweep may ask for; the worker passes the name to simulate().
 ENGINES: tuple[str, ...] = tuple(sorted(ENGINE_NAMES))
@@ -24,11 +27,29 @@ def _error(loc: tuple, message: str, value: object) -> ValidationError:
     )
 
 
+def _finite(value: JsonValue) -> JsonValue:
+    """Every number in a grid value is finite: a NaN level would be stored and break every read."""
+    stack = [value]
+    while stack:
+        item = stack.pop()
+        if isinstance(item, float) and not math.isfinite(item):
+            raise ValueError(f"{item} is not a finite number; every value in a grid must be finite")
+        if isinstance(item, dict):
+            stack.extend(item.values())
+        elif isinstance(item, list):
+            stack.extend(item)
+    return value
+
+
+# A grid value: any JSON, every number in it finite (the error names the value's place).
+FiniteJson = Annotated[JsonValue, AfterValidator(_finite)]
+
+
 class Level(_Strict):
     """One labelled level: several paths set together (linked levels)."""
 
     label: str = Field(min_length=1, max_length=200)
-    set: dict[str, JsonValue] = Field(min_length=1, description="Dotted path -> value.")
+    set: dict[str, FiniteJson] = Field(min_length=1, description="Dotted path -> value.")
 
 
 class Factor(_Strict):
@@ -38,7 +59,7 @@ class Factor(_Strict):
     path: str | None = Field(
         default=None, min_length=1, max_length=500, description="Dotted path, indices as numbers."
     )
-    values: list[JsonValue] | None = Field(default=None, min_length=1)
+    values: list[FiniteJson] | None = Field(default=None, min_length=1)
     levels: list[Level] | None = Field(default=None, min_length=1)
 
     @model_validator(mode="after")
@@ -87,6 +108,26 @@ class Grid(_Strict):
         return self
 
 
+class HistorySpec(_Strict):
+    """Store only some channels, or only the samples on a coarser grid (slosh.sweeps.history)."""
+
+    channels: list[Literal[CHANNEL_NAMES]] | None = Field(
+        default=None,
+        min_length=1,
+        description="Channels to store (t is always stored); default: all. Use history 'summary' for none.",
+    )
+    interval: float | None = Field(
+        default=None,
+        gt=0,
+        allow_inf_nan=False,
+        description="Store only the samples at multiples of this time, plus each run's final sample; "
+        "a whole multiple of every run's output.interval. Default: every sample.",
+    )
+
+
+HistoryMode = Literal["full", "summary", "none"]
+
+
 class SweepRequest(_Strict):
     """A base scenario (inline or a preset's) plus its dispersion grid."""
 
@@ -97,7 +138,11 @@ class SweepRequest(_Strict):
     include_nominal: bool = Field(
         default=True, description="Also run the no-slosh baselines (model.md: every sweep reports them)."
     )
-    history: Literal["full", "none"] = Field(default="full", description="Store time histories or not.")
+    history: HistoryMode | HistorySpec = Field(
+        default="full",
+        description="What to store of each run's time history: 'full', 'summary' (none; 'none' is its"
+        " old name) or {channels, interval}.",
+    )
     engine: str = Field(
         default=DEFAULT_ENGINE,
         description=f"Integrator, one of {list(ENGINES)}.",
@@ -110,6 +155,32 @@ class SweepRequest(_Strict):
         if value not in ENGINES:
             raise ValueError(f"unknown engine {value!r}; known: {list(ENGINES)}")
         return value
+
+    @field_validator("history", mode="before")
+    @classmethod
+    def _history(cls, value: object) -> object:
+        """One error naming the field (not one per union branch); "none" becomes "summary"."""
+        if isinstance(value, dict):
+            try:
+                spec = HistorySpec.model_validate(value)
+            except ValidationError as error:
+                raise ValidationError.from_exception_data(
+                    "SweepRequest",
+                    [
+                        InitErrorDetails(
+                            type=PydanticCustomError("value_error", e["msg"]), loc=e["loc"], input=e["input"]
+                        )
+                        for e in error.errors()
+                    ],
+                ) from None
+            if spec.channels is not None:
+                spec.channels = list(dict.fromkeys(spec.channels))
+            return "full" if spec.channels is None and spec.interval is None else spec
+        if value == "none":
+            return "summary"
+        if value in ("full", "summary") or isinstance(value, HistorySpec):
+            return value
+        raise ValueError("history must be 'full', 'summary' or an object {channels, interval}")
 
     @model_validator(mode="after")
     def _one_source(self) -> SweepRequest:
