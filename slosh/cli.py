@@ -38,11 +38,25 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _settings(args: argparse.Namespace):
-    """Settings from the environment, with any command-line overrides on top."""
+    """Settings from the environment, with any command-line overrides on top.
+
+    A setting that is refused (e.g. SLOSH_API_KEY set but empty) ends the command with
+    status 2 and one line per refused setting naming its variable, not a traceback.
+    """
+    from pydantic import ValidationError
+
     from slosh.settings import Settings
 
     overrides = {k: v for k in ("db", "workers", "host", "port") if (v := getattr(args, k, None)) is not None}
-    return Settings(**overrides)
+    try:
+        return Settings(**overrides)
+    except ValidationError as error:
+        for e in error.errors():
+            name = "SLOSH_" + "_".join(str(p) for p in e["loc"]).upper()
+            message = e["msg"].removeprefix("Value error, ")
+            line = message if "SLOSH_" in message else f"{name}: {message}"
+            print(f"slosh {args.command}: {line}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 def _worker(args: argparse.Namespace) -> int:
@@ -73,32 +87,14 @@ def _worker(args: argparse.Namespace) -> int:
 def _serve(args: argparse.Namespace) -> int:
     """`slosh serve`: the API (uvicorn) plus SLOSH_WORKERS embedded, supervised worker processes."""
     import logging
-    import signal
-    import threading
 
-    import uvicorn
-
-    from slosh.app import create_app
-    from slosh.worker import Supervisor
+    from slosh.app.server import serve
 
     settings = _settings(args)
     logging.basicConfig(
         level=settings.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s"
     )
-    app = create_app(settings)
-    supervisor = Supervisor(settings)
-    thread = threading.Thread(target=supervisor.run, name="supervisor", daemon=True)
-    thread.start()
-    # uvicorn re-raises the signal that stopped it once it has shut down; a no-op handler
-    # of ours lets the workers be stopped gracefully after that.
-    signal.signal(signal.SIGTERM, lambda signum, frame: None)
-    signal.signal(signal.SIGINT, lambda signum, frame: None)
-    try:
-        uvicorn.run(app, host=settings.host, port=settings.port, log_level=settings.log_level.lower())
-    finally:
-        supervisor.stop()
-        thread.join(timeout=5)
-    return 0
+    return serve(settings)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,4 +1,4 @@
-"""The one configuration class of the service (api.md, "Operations").
+"""The one configuration class of the service (docs/service.md, "Configuration").
 
 Every knob comes from an environment variable with the `SLOSH_` prefix and a safe
 default, so that `slosh serve` works with no configuration at all and the API and
@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 from functools import lru_cache
 
-from pydantic import Field
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -49,6 +49,39 @@ class Settings(BaseSettings):
         default=200, ge=1, description="Most runs one plot overlays (max_runs= may ask for fewer)."
     )
     log_level: str = Field(default="info", description="Logging level.")
+    run_timeout_seconds: float = Field(
+        default=600.0,
+        gt=0,
+        description="Compute budget of one run: past it the run is stopped and fails (terminated_by budget).",
+    )
+    max_sweep_bytes: int = Field(
+        default=8_000_000_000,
+        ge=1,
+        description="Largest estimated storage of one sweep (summaries + histories); above it POST is a 413.",
+    )
+    retention_days: float | None = Field(
+        default=None,
+        gt=0,
+        description="Delete finished sweeps this many days after they finished (off: keep).",
+    )
+    protect_reads: bool = Field(
+        default=False, description="Require the API key on every endpoint but /v1/health, reads included."
+    )
+
+    @field_validator("api_key")
+    @classmethod
+    def _no_empty_key(cls, value: str | None) -> str | None:
+        """An empty SLOSH_API_KEY is a mistake, not a wish to turn authentication off."""
+        if value is not None and not value.strip():
+            raise ValueError("SLOSH_API_KEY is set but empty: unset it to run without a key, or give a key")
+        return value
+
+    @model_validator(mode="after")
+    def _protected_reads_need_a_key(self) -> Settings:
+        """Protecting reads without a key would protect nothing: refuse rather than run open."""
+        if self.protect_reads and not self.api_key:
+            raise ValueError("SLOSH_PROTECT_READS is true but SLOSH_API_KEY is not set: give a key")
+        return self
 
 
 @lru_cache

@@ -15,9 +15,14 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from slosh.settings import Settings
 from slosh.store import Store
 
+from . import finite_json
 from .problems import ApiError
 
-_bearer = HTTPBearer(auto_error=False, description="Needed on mutating endpoints when SLOSH_API_KEY is set.")
+_bearer = HTTPBearer(
+    auto_error=False,
+    description="Needed on mutating endpoints when SLOSH_API_KEY is set, and on every endpoint but"
+    " /v1/health when SLOSH_PROTECT_READS is true as well.",
+)
 
 
 def get_settings(request: Request) -> Settings:
@@ -49,7 +54,49 @@ def require_api_key(
         )
 
 
+def require_read_key(
+    settings: SettingsDep,
+    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+) -> None:
+    """With SLOSH_PROTECT_READS, reads need the key as well (every router but health's has this)."""
+    if settings.protect_reads:
+        require_api_key(settings, credentials)
+
+
 ApiKey = Depends(require_api_key)
+ReadKey = Depends(require_read_key)
+
+
+MAX_POSITION = 2**62  # keyset positions are SQLite integers (below 2**63); headroom for +1
+MAX_TOKEN_LENGTH = 200
+
+
+def _bad_token(why: str) -> ApiError:
+    return ApiError(
+        400,
+        f"page_token is not a token this service issued ({why}); use next_page_token of the previous page",
+        slug="invalid-page-token",
+        errors=[{"loc": ["query", "page_token"], "msg": f"invalid page token: {why}"}],
+    )
+
+
+def _position(token: str) -> int:
+    """The keyset position in a token, or a 400 naming page_token for anything else.
+
+    Tokens are opaque base64 of {"k": position}: a client can forge one, so whatever it
+    holds is checked here (an int in [0, 2**62)) and never reaches SQLite unchecked,
+    which would raise OverflowError (a 500) for an integer over 2**63.
+    """
+    if len(token) > MAX_TOKEN_LENGTH:
+        raise _bad_token(f"longer than {MAX_TOKEN_LENGTH} characters")
+    try:
+        data = json.loads(base64.urlsafe_b64decode(token.encode() + b"==="))
+    except (ValueError, RecursionError):  # not base64, not UTF-8 or not JSON
+        raise _bad_token("not base64 of JSON") from None
+    position = data.get("k") if isinstance(data, dict) else None
+    if type(position) is not int or not 0 <= position < MAX_POSITION:
+        raise _bad_token("its position is not an integer in [0, 2**62)")
+    return position
 
 
 class Page:
@@ -59,22 +106,12 @@ class Page:
         self,
         page_size: Annotated[int, Query(ge=1, le=1000, description="Items per page.")] = 100,
         page_token: Annotated[
-            str | None, Query(max_length=200, description="From `next_page_token`.")
+            str | None,
+            Query(description="From `next_page_token`; anything else is a 400 naming page_token."),
         ] = None,
     ) -> None:
         self.size = page_size
-        self.position: int | None = None
-        if page_token:
-            try:
-                data = json.loads(base64.urlsafe_b64decode(page_token.encode() + b"==="))
-                self.position = int(data["k"])
-            except Exception:  # any malformed token is the client's error
-                raise ApiError(
-                    422,
-                    "page_token is not a token this service issued",
-                    slug="validation",
-                    errors=[{"loc": ["query", "page_token"], "msg": "invalid page token"}],
-                ) from None
+        self.position: int | None = _position(page_token) if page_token else None
 
     @staticmethod
     def token(position: int) -> str:
@@ -85,8 +122,11 @@ PageDep = Annotated[Page, Depends(Page)]
 
 
 def etag_json(request: Request, payload: Any, status_code: int = 200) -> Response:
-    """JSON with an ETag over its bytes; 304 when If-None-Match already has it."""
-    body = json.dumps(payload, separators=(",", ":"), allow_nan=False).encode()
+    """JSON with an ETag over its bytes; 304 when If-None-Match already has it.
+
+    Non-finite floats are written as null (finite_json.py): a stored NaN never makes a read a 500.
+    """
+    body = finite_json.dumps(payload).encode()
     tag = 'W/"' + hashlib.sha256(body).hexdigest()[:32] + '"'
     wanted = request.headers.get("if-none-match")
     if wanted:

@@ -12,7 +12,8 @@ import slosh
 from slosh.settings import Settings
 from slosh.store import Store
 
-from . import problems
+from . import problems, retention, security
+from .lifecycle import Shutdown
 from .routers import dashboard, events, health, plots, presets, runs, sweeps
 
 
@@ -24,10 +25,13 @@ def create_app(settings: Settings | None = None, store: Store | None = None) -> 
         title="slosh sweep service",
         version=slosh.__version__,
         description="Submit dispersion sweeps of slosh scenarios; pull progress, tallies and time histories.",
+        lifespan=retention.lifespan,  # SLOSH_RETENTION_DAYS: old finished sweeps deleted
     )
     app.state.settings = settings
     app.state.store = store or Store(settings.db)
+    app.state.shutdown = Shutdown()  # set by slosh.app.server on SIGTERM: event streams end
     problems.install(app)
+    security.install(app)
     for module in (presets, sweeps, events, runs, plots, health, dashboard):
         app.include_router(module.router)
     app.mount("/static", StaticFiles(directory=dashboard.STATIC), name="static")

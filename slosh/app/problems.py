@@ -7,9 +7,10 @@ from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
 from pydantic import BaseModel, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from .finite_json import FiniteJSONResponse
 
 log = logging.getLogger("slosh.app")
 
@@ -73,7 +74,7 @@ def problem_response(
     slug: str | None = None,
     errors: list[dict] | None = None,
     headers: dict[str, str] | None = None,
-) -> JSONResponse:
+) -> FiniteJSONResponse:
     body: dict[str, Any] = {
         "type": f"urn:slosh:problem:{slug or _TITLES.get(status, 'error').lower().replace(' ', '-')}",
         "title": _TITLES.get(status, "Error"),
@@ -83,7 +84,9 @@ def problem_response(
     }
     if errors is not None:
         body["errors"] = errors
-    return JSONResponse(body, status_code=status, headers=headers, media_type=PROBLEM_MEDIA_TYPE)
+    # nosniff here too: a 500 is answered outside the middleware that adds it (security.py)
+    headers = {**(headers or {}), "X-Content-Type-Options": "nosniff"}
+    return FiniteJSONResponse(body, status_code=status, headers=headers, media_type=PROBLEM_MEDIA_TYPE)
 
 
 def _loc(loc: Any) -> list[str | int]:
@@ -94,26 +97,26 @@ def install(app: FastAPI) -> None:
     """Register the handlers that turn every failure into a problem document."""
 
     @app.exception_handler(ApiError)
-    async def _api_error(request: Request, exc: ApiError) -> JSONResponse:
+    async def _api_error(request: Request, exc: ApiError) -> FiniteJSONResponse:
         return problem_response(
             request, exc.status, exc.detail, slug=exc.slug, errors=exc.errors, headers=exc.headers
         )
 
     @app.exception_handler(RequestValidationError)
-    async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
+    async def _validation(request: Request, exc: RequestValidationError) -> FiniteJSONResponse:
         errors = [{"loc": _loc(e.get("loc", ())), "msg": str(e.get("msg", ""))} for e in exc.errors()]
         detail = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in errors[:5])
         return problem_response(request, 422, detail or "invalid request", slug="validation", errors=errors)
 
     @app.exception_handler(StarletteHTTPException)
-    async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+    async def _http(request: Request, exc: StarletteHTTPException) -> FiniteJSONResponse:
         detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
         if exc.status_code == 404 and detail == "Not Found":
             detail = f"no resource at {request.url.path}"
         return problem_response(request, exc.status_code, detail, headers=getattr(exc, "headers", None))
 
     @app.exception_handler(Exception)
-    async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
+    async def _unexpected(request: Request, exc: Exception) -> FiniteJSONResponse:
         log.exception("unexpected error on %s %s", request.method, request.url.path)
         return problem_response(
             request, 500, "an unexpected error occurred; it has been logged", slug="internal"

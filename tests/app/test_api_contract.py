@@ -242,7 +242,8 @@ def test_sweep_list_pages(client, done_sweep):
         if token is None:
             break
     assert done_sweep["id"] in ids and len(ids) == len(set(ids))
-    assert_problem(client.get("/v1/sweeps", params={"page_token": "garbage!"}), 422)
+    problem = assert_problem(client.get("/v1/sweeps", params={"page_token": "garbage!"}), 400)
+    assert locs(problem) == [["query", "page_token"]]
     assert_problem(client.get("/v1/sweeps", params={"page_size": 1001}), 422)
     assert_problem(client.get("/v1/sweeps", params={"page_size": 0}), 422)
 
@@ -384,7 +385,6 @@ def test_cancel_and_delete(idle_client):
     assert c.get(f"/v1/sweeps/{sid}").json()["status"] == "queued"
     run = all_runs(c, sid)[0]
     assert_problem(c.get(f"/v1/runs/{run['id']}/history"), 409)  # not run yet
-    assert_problem(c.delete(f"/v1/sweeps/{sid}"), 409)  # still queued
     r = c.post(f"/v1/sweeps/{sid}/cancel")
     assert r.status_code == 200
     assert r.json()["status"] == "cancelled"
@@ -397,6 +397,13 @@ def test_cancel_and_delete(idle_client):
     assert_problem(c.get(f"/v1/runs/{run['id']}"), 404)
     assert_problem(c.delete(f"/v1/sweeps/{sid}"), 404)
     assert_problem(c.post(f"/v1/sweeps/{sid}/cancel"), 404)
+    # DELETE does not wait for a cancel: a sweep with queued runs goes at once, runs and all
+    r = c.post("/v1/sweeps", json={"scenario": short_scenario(), "grid": small_grid()})
+    sid = r.json()["id"]
+    assert c.get("/v1/health").json()["queue"]["queued"] == 6
+    assert c.delete(f"/v1/sweeps/{sid}").status_code == 204
+    assert_problem(c.get(f"/v1/sweeps/{sid}"), 404)
+    assert c.get("/v1/health").json()["queue"]["queued"] == 0
 
 
 def test_apollo_submission_is_fast(idle_client):

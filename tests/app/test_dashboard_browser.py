@@ -13,7 +13,7 @@ import shutil
 import pytest
 
 from tests.app.conftest import API_KEY
-from tests.service_helpers import short_scenario, small_grid
+from tests.service_helpers import Service, short_scenario, small_grid
 
 LAUNCH_ARGS = [
     "--headless",
@@ -87,3 +87,39 @@ def test_dashboard_submits_a_sweep_and_shows_its_tally(service, browser):
     assert "closest_approach" in page.inner_text("#run-summary")
     assert errors == []
     page.close()
+
+
+def test_dashboard_works_with_protected_reads(tmp_path, browser):
+    """SLOSH_PROTECT_READS: the page loads without the key and says so; with it, the sweep
+    list, the progress (an event stream read with fetch, which sends the key) and the plots
+    (fetched with the key) all work."""
+    svc = Service(tmp_path / "slosh.db", workers=1, SLOSH_API_KEY=API_KEY, SLOSH_PROTECT_READS="true").start()
+    try:
+        page = browser.new_page(viewport={"width": 1400, "height": 1000})
+        errors: list[str] = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(svc.url + "/")
+        page.wait_for_selector("#load-error:not([hidden])")
+        assert "401" in page.inner_text("#load-error") and "API key" in page.inner_text("#load-error")
+        page.fill("#api-key", API_KEY)
+        page.click("#key-form button")
+        page.wait_for_selector("#preset option", state="attached")
+        page.wait_for_selector("#load-error", state="hidden")  # the sweep list loaded too
+        page.check("input[name=source][value=pasted]")
+        page.fill("#sweep-name", "protected")
+        page.fill("#scenario", json.dumps(short_scenario()))
+        page.fill("#grid", json.dumps(small_grid()))
+        page.click("#submit")
+        page.wait_for_function("document.querySelector('#submit-state').textContent.startsWith('submitted')")
+        sweep_id = page.inner_text("#submit-state").split()[-1]
+        row = f'#sweeps tr[data-id="{sweep_id}"]'
+        page.wait_for_function(
+            f"document.querySelector('{row} td.status')?.textContent === 'succeeded'", timeout=120_000
+        )
+        assert "6/6" in page.inner_text(f"{row} td.progress")
+        page.wait_for_function("document.querySelector('#sweep-plot').naturalWidth > 0", timeout=30_000)
+        page.wait_for_function("document.querySelector('#heatmap').naturalWidth > 0", timeout=30_000)
+        assert errors == []
+        page.close()
+    finally:
+        svc.stop()

@@ -12,7 +12,7 @@ import pytest
 
 from tests.app.conftest import API_KEY
 from tests.app.test_api_contract import assert_problem
-from tests.service_helpers import finished_sweep, short_scenario, small_grid
+from tests.service_helpers import Service, finished_sweep, short_scenario, small_grid
 
 SWEEP_PLOTS = [
     "separation_distance",
@@ -57,6 +57,7 @@ def test_sweep_plots_are_pngs_of_the_stated_size(anon, sweep, name):
     r = anon.get(f"/v1/sweeps/{sweep['id']}/plots/{name}")
     assert r.status_code == 200, r.text
     assert r.headers["content-type"] == "image/png"
+    assert r.headers["x-content-type-options"] == "nosniff"
     width, height = png_size(r.content)
     if name == "hill":
         assert (width, height) == (1300, 480)
@@ -150,6 +151,7 @@ def _events(client: httpx.Client, sweep_id: str, **headers: str) -> list[dict]:
     with client.stream("GET", f"/v1/sweeps/{sweep_id}/events", headers=headers, timeout=60) as stream:
         assert stream.status_code == 200
         assert stream.headers["content-type"].startswith("text/event-stream")
+        assert stream.headers["x-content-type-options"] == "nosniff"
         for line in stream.iter_lines():
             if not line:
                 if "event" in event:
@@ -171,11 +173,79 @@ def test_events_stream_follows_a_sweep_to_its_end(service, client):
     assert ids == sorted(ids) and ids[-1] == 6 + 2  # 6 runs + 2 nominal
     last = json.loads(events[-1]["data"])
     assert last["status"] == "succeeded" and last["runs"]["succeeded"] == 6
-    # resuming from the last id of a finished sweep gives its end at once
+    # a finished sweep ends its stream with `end` whatever the client saw (resuming a sweep
+    # that is still going: test_events_resume_on_a_sweep_that_is_not_finished)
     with service.client() as anon:
         again = _events(anon, sweep_id, **{"Last-Event-ID": events[-1]["id"]})
     assert [e["event"] for e in again] == ["end"]
     assert_problem(client.get("/v1/sweeps/nope/events"), 404)
+
+
+def _finish_runs(db, n: int) -> None:
+    """Store results for `n` queued runs, as a worker would (the test's service has none)."""
+    from slosh.store import Store
+
+    store = Store(str(db))
+    try:
+        claims = store.claim("test-writer", batch=n, lease_seconds=600.0, max_attempts=3)
+        assert len(claims) == n
+        summary = {"retrograde": False, "terminated_by": "duration", "incomplete": False}
+        assert all(store.complete_many([(c, summary, None) for c in claims], "test-writer"))
+    finally:
+        store.close()
+
+
+def _succeeded(sweep: dict) -> int:
+    return sweep["runs"]["succeeded"] + sweep["nominal"]["succeeded"]
+
+
+def _next_event(lines) -> dict:
+    """The next whole event of an SSE line iterator (comments and `retry:` skipped)."""
+    event: dict = {}
+    for line in lines:
+        if not line:
+            if "event" in event:
+                return event
+            event = {}
+        elif not line.startswith(":"):
+            key, _, value = line.partition(":")
+            event[key] = value.strip()
+    raise AssertionError(f"the stream ended before an event came: {event}")
+
+
+def test_events_resume_on_a_sweep_that_is_not_finished(tmp_path):
+    """Last-Event-ID on a sweep still going: a client that is behind gets the current state at
+    once; a client that is up to date gets nothing as old as its id, only the next change.
+
+    No workers: the test finishes runs itself, so the sweep stays unfinished and every change
+    is one the test makes. The stream reads its first state before the response starts, so
+    a change made after the headers arrived is never in that first state.
+    """
+    svc = Service(tmp_path / "slosh.db", workers=0).start()
+    try:
+        with svc.client() as c:
+            sweep_id = c.post(
+                "/v1/sweeps", json={"scenario": short_scenario(), "grid": small_grid(cf=[100, 200, 300])}
+            ).json()["id"]
+            _finish_runs(svc.db, 2)  # 2 of 6 + 2 nominal finished: id 2, status running
+            assert c.get(f"/v1/sweeps/{sweep_id}").json()["status"] == "running"
+            url = f"/v1/sweeps/{sweep_id}/events"
+            # a read timeout under the stream's 15-s keep-alive: an event that never comes fails
+            opts = {"params": {"interval": 0.05}, "timeout": httpx.Timeout(10.0)}
+            # behind (it saw id 1): the current state, at once, with no change needed
+            with c.stream("GET", url, headers={"Last-Event-ID": "1"}, **opts) as stream:
+                first = _next_event(stream.iter_lines())
+            assert first["event"] == "progress" and first["id"] == "2"
+            assert _succeeded(json.loads(first["data"])) == 2
+            # up to date (it saw id 2): nothing until the sweep moves on, then the new state
+            with c.stream("GET", url, headers={"Last-Event-ID": "2"}, **opts) as stream:
+                assert stream.status_code == 200
+                _finish_runs(svc.db, 1)
+                first = _next_event(stream.iter_lines())
+            assert first["event"] == "progress" and first["id"] == "3", first
+            assert _succeeded(json.loads(first["data"])) == 3
+    finally:
+        svc.stop()
 
 
 def test_dashboard_and_its_assets_are_served_without_a_cdn(anon):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import asyncio
 import json
 import time
 from typing import Annotated
@@ -11,21 +10,32 @@ from fastapi import APIRouter, Header, Query, Request
 from fastapi.responses import StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
-from .. import service
-from ..deps import StoreDep
-from ..problems import problem_responses
+from slosh.store import RunStatus
 
-router = APIRouter(prefix="/v1/sweeps", tags=["sweeps"])
-TERMINAL = ("succeeded", "failed", "cancelled")
+from .. import finite_json, service
+from ..deps import ReadKey, StoreDep
+from ..lifecycle import Shutdown
+from ..problems import problem_responses
+from ..strict_json import StrictRoute
+
+router = APIRouter(
+    prefix="/v1/sweeps",
+    tags=["sweeps"],
+    dependencies=[ReadKey],  # the key on reads too under SLOSH_PROTECT_READS
+    responses=problem_responses(401),
+    route_class=StrictRoute,
+)
+TERMINAL = RunStatus.FINISHED
 
 
 def _position(resource: dict) -> int:
     """Finished runs (grid and nominal): the event id, which only grows."""
-    return sum(resource[k][s] for k in ("runs", "nominal") for s in ("succeeded", "failed", "cancelled"))
+    return sum(resource[k][s] for k in ("runs", "nominal") for s in RunStatus.FINISHED)
 
 
 def _event(kind: str, position: int, resource: dict) -> str:
-    return f"id: {position}\nevent: {kind}\ndata: {json.dumps(resource, separators=(',', ':'))}\n\n"
+    """One SSE event; its data is JSON with non-finite floats as null (never a bare NaN token)."""
+    return f"id: {position}\nevent: {kind}\ndata: {finite_json.dumps(resource)}\n\n"
 
 
 @router.get(
@@ -45,9 +55,14 @@ async def sweep_events(
     """`event: progress` with the sweep resource whenever it changes, `event: end` when it is done.
 
     The `id:` of each event is the number of finished runs; a client that reconnects with
-    `Last-Event-ID` gets the current state at once only if it moved on since. No API key
-    is needed (it reads, and EventSource cannot send headers).
+    `Last-Event-ID` gets the current state at once only if it moved on since. When the
+    server shuts down the stream sends `event: shutdown` (data `{}`) and ends; a client
+    reconnects later with its Last-Event-ID. A read like any other: it needs the API key
+    only under SLOSH_PROTECT_READS.
     """
+    shutdown: Shutdown = request.app.state.shutdown
+    # The first state is read before the response starts: a resuming client compares its
+    # Last-Event-ID with the sweep as it was when it asked.
     row = await run_in_threadpool(service.find_sweep, store, sweep_id)
     try:
         seen = int(last_event_id) if last_event_id is not None else -1
@@ -73,7 +88,9 @@ async def sweep_events(
             if time.monotonic() - beat > 15:
                 yield ": keep-alive\n\n"
                 beat = time.monotonic()
-            await asyncio.sleep(interval)
+            if await shutdown.wait(interval):
+                yield f"id: {position}\nevent: shutdown\ndata: {{}}\n\n"
+                return
             if await request.is_disconnected():
                 return
             row = await run_in_threadpool(store.get_sweep, sweep_id)

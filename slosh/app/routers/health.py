@@ -9,8 +9,10 @@ import slosh
 from ..deps import SettingsDep, StoreDep
 from ..problems import problem_responses
 from ..schemas import Health
+from ..strict_json import StrictRoute
 
-router = APIRouter(prefix="/v1", tags=["health"])
+# The one router without ReadKey: liveness stays open under SLOSH_PROTECT_READS.
+router = APIRouter(prefix="/v1", tags=["health"], route_class=StrictRoute)
 
 
 @router.get("/health", response_model=Health, responses=problem_responses())

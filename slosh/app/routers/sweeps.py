@@ -5,17 +5,24 @@ from __future__ import annotations
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Header, Query, Request, Response
-from fastapi.responses import JSONResponse
 
-from slosh.store import TERMINATIONS, ConflictError
+from slosh.store import TERMINATIONS, RunStatus
 from slosh.sweeps import SweepRequest
 
 from .. import service
-from ..deps import ApiKey, Page, PageDep, SettingsDep, StoreDep, etag_json
+from ..deps import ApiKey, Page, PageDep, ReadKey, SettingsDep, StoreDep, etag_json
+from ..finite_json import FiniteJSONResponse
 from ..problems import ApiError, problem_responses
 from ..schemas import RunPage, SweepOut, SweepPage, TallyOut
+from ..strict_json import StrictRoute
 
-router = APIRouter(prefix="/v1/sweeps", tags=["sweeps"])
+router = APIRouter(
+    prefix="/v1/sweeps",
+    tags=["sweeps"],
+    dependencies=[ReadKey],  # the key on reads too under SLOSH_PROTECT_READS
+    responses=problem_responses(401),
+    route_class=StrictRoute,
+)
 NOT_MODIFIED = {304: {"description": "Not modified (If-None-Match matched the ETag)"}}
 Termination = Literal[TERMINATIONS]  # the known `terminated_by` values (slosh.store); others are a 422
 
@@ -25,20 +32,20 @@ Termination = Literal[TERMINATIONS]  # the known `terminated_by` values (slosh.s
     status_code=202,
     response_model=SweepOut,
     dependencies=[ApiKey],
-    responses=problem_responses(401, 413, 422),
+    responses=problem_responses(401, 413, 415, 422),
 )
 def create_sweep(
     body: SweepRequest,
     store: StoreDep,
     settings: SettingsDep,
     idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key", max_length=200)] = None,
-) -> JSONResponse:
+) -> FiniteJSONResponse:
     """Expand and validate the grid, queue every run, answer 202 with the sweep's Location."""
     resource, _ = service.submit_sweep(store, settings, body, idempotency_key)
-    return JSONResponse(resource, status_code=202, headers={"Location": f"/v1/sweeps/{resource['id']}"})
+    return FiniteJSONResponse(resource, status_code=202, headers={"Location": f"/v1/sweeps/{resource['id']}"})
 
 
-@router.get("", response_model=SweepPage, responses=problem_responses(422))
+@router.get("", response_model=SweepPage, responses=problem_responses(400, 422))
 def list_sweeps(store: StoreDep, page: PageDep) -> dict:
     """Newest first."""
     rows = store.list_sweeps(before_seq=page.position, limit=page.size + 1)
@@ -60,25 +67,23 @@ def read_sweep(sweep_id: str, request: Request, store: StoreDep) -> Response:
     "/{sweep_id}/cancel",
     response_model=SweepOut,
     dependencies=[ApiKey],
-    responses=problem_responses(401, 404),
+    responses=problem_responses(401, 404, 415),
 )
 def cancel_sweep(sweep_id: str, store: StoreDep) -> dict:
-    """Cancel queued runs at once; running ones finish. Idempotent."""
+    """Cancel queued and running runs at once (running ones stop within about a second). Idempotent."""
     if not store.cancel_sweep(sweep_id):
         raise ApiError(404, f"no sweep {sweep_id!r}")
     return service.sweep_resource(service.find_sweep(store, sweep_id))
 
 
-@router.delete(
-    "/{sweep_id}", status_code=204, dependencies=[ApiKey], responses=problem_responses(401, 404, 409)
-)
+@router.delete("/{sweep_id}", status_code=204, dependencies=[ApiKey], responses=problem_responses(401, 404))
 def delete_sweep(sweep_id: str, store: StoreDep) -> Response:
-    """Delete the sweep with its runs and results; 409 while runs are queued or running."""
-    try:
-        found = store.delete_sweep(sweep_id)
-    except ConflictError as error:
-        raise ApiError(409, str(error)) from None
-    if not found:
+    """Cancel and delete the sweep at once, with its runs, results and histories, running or not.
+
+    Workers computing one of its runs stop within about a second (their run is gone); the
+    space comes back to the file system before the 204.
+    """
+    if not store.delete_sweep(sweep_id):
         raise ApiError(404, f"no sweep {sweep_id!r}")
     return Response(status_code=204)
 
@@ -97,14 +102,12 @@ def _runs_page(store, sweep_id: str, page: Page, *, nominal: bool, **filters) ->
     return {"runs": runs, "next_page_token": Page.token(runs[-1]["index"]) if more else None}
 
 
-@router.get("/{sweep_id}/runs", response_model=RunPage, responses=problem_responses(404, 422))
+@router.get("/{sweep_id}/runs", response_model=RunPage, responses=problem_responses(400, 404, 422))
 def list_runs(
     sweep_id: str,
     store: StoreDep,
     page: PageDep,
-    status: Annotated[
-        Literal["queued", "running", "succeeded", "failed", "cancelled"] | None, Query()
-    ] = None,
+    status: Annotated[RunStatus | None, Query()] = None,
     retrograde: Annotated[bool | None, Query(description="Only runs whose summary says so.")] = None,
     terminated_by: Annotated[
         Termination | None, Query(description="Only runs that ended this way (summary `terminated_by`).")
@@ -126,7 +129,7 @@ def list_runs(
     )
 
 
-@router.get("/{sweep_id}/nominal", response_model=RunPage, responses=problem_responses(404, 422))
+@router.get("/{sweep_id}/nominal", response_model=RunPage, responses=problem_responses(400, 404, 422))
 def list_nominal(sweep_id: str, store: StoreDep, page: PageDep) -> dict:
     """The no-slosh baseline runs (one per distinct nominal scenario) with their summaries."""
     return _runs_page(store, sweep_id, page, nominal=True)

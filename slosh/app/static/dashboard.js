@@ -6,15 +6,22 @@ const KEY = "slosh.apiKey";
 const TERMINAL = ["succeeded", "failed", "cancelled"];
 const SWEEP_PLOTS = ["separation_distance", "separation_speed", "cos_theta", "particle_x", "hill", "closest_approach"];
 const RUN_PLOTS = ["separation_distance", "separation_speed", "cos_theta", "particle_x", "hill"];
-const streams = new Map(); // sweep id -> EventSource
+const streams = new Map(); // sweep id -> {controller, lastId}: its open event stream
 let current = null; // the sweep shown on the right
+let retryMs = 1000; // the event streams' reconnection delay (the server's `retry:` sets it)
 
 function apiKey() { return localStorage.getItem(KEY) || ""; }
 
-async function api(path, options = {}) {
-  const headers = Object.assign({ Accept: "application/json" }, options.headers || {});
-  if (options.body) headers["Content-Type"] = "application/json";
+// Every request sends the key it has: with SLOSH_PROTECT_READS the server wants it on reads too.
+function authHeaders(extra = {}) {
+  const headers = Object.assign({}, extra);
   if (apiKey()) headers.Authorization = "Bearer " + apiKey();
+  return headers;
+}
+
+async function api(path, options = {}) {
+  const headers = authHeaders(Object.assign({ Accept: "application/json" }, options.headers || {}));
+  if (options.body) headers["Content-Type"] = "application/json";
   const r = await fetch(path, Object.assign({}, options, { headers }));
   const text = await r.text();
   const body = text ? JSON.parse(text) : null;
@@ -68,22 +75,102 @@ function updateRow(sweep) {
   if (current === sweep.id) renderMeta(sweep);
 }
 
+// ----- event streams ------------------------------------------------------------------------
+// Read with fetch() and a stream reader, not EventSource: EventSource cannot send the
+// Authorization header that SLOSH_PROTECT_READS needs. A stream that ends before the
+// sweep does (`event: shutdown` when the server stops, a network error, a 401) is opened
+// again after `retryMs`, with the Last-Event-ID it got to, like EventSource would.
+
+function parseEvent(block) {
+  const event = { type: "message", data: [] };
+  for (const line of block.split("\n")) {
+    if (!line || line.startsWith(":")) continue;
+    const colon = line.indexOf(":");
+    const field = colon < 0 ? line : line.slice(0, colon);
+    let value = colon < 0 ? "" : line.slice(colon + 1);
+    if (value.startsWith(" ")) value = value.slice(1);
+    if (field === "event") event.type = value;
+    else if (field === "data") event.data.push(value);
+    else if (field === "id") event.id = value;
+    else if (field === "retry" && /^\d+$/.test(value)) retryMs = Number(value);
+  }
+  event.data = event.data.join("\n");
+  return event;
+}
+
+// Handles one event of sweep `id`; true when the stream is over for good.
+function onEvent(id, event) {
+  if (event.type === "progress" || event.type === "end") {
+    const s = JSON.parse(event.data);
+    updateRow(s);
+    if (event.type === "end") {
+      if (current === s.id) showSweep(s.id);
+      return true;
+    }
+  } else if (event.type === "gone") {
+    loadSweeps();
+    return true;
+  }
+  return false; // "shutdown" too: the server is stopping; try again later
+}
+
+async function readStream(id, state) {
+  let over = false;
+  try {
+    const headers = authHeaders({ Accept: "text/event-stream" });
+    if (state.lastId !== null) headers["Last-Event-ID"] = state.lastId;
+    const r = await fetch(`/v1/sweeps/${id}/events`, { headers, signal: state.controller.signal });
+    if (r.status === 404) { over = true; loadSweeps(); return; }
+    if (!r.ok || !r.body) return; // e.g. 401 until the key is entered: retried below
+    const reader = r.body.pipeThrough(new TextDecoderStream()).getReader();
+    let buffer = "";
+    while (!over) {
+      const { value, done } = await reader.read();
+      if (done) break;
+      buffer += value.replace(/\r\n?/g, "\n");
+      let cut;
+      while (!over && (cut = buffer.indexOf("\n\n")) >= 0) {
+        const event = parseEvent(buffer.slice(0, cut));
+        buffer = buffer.slice(cut + 2);
+        if (event.id !== undefined) state.lastId = event.id;
+        over = onEvent(id, event);
+      }
+    }
+    if (over) state.controller.abort();
+  } catch (err) {
+    // a network error, or our own abort: retried below unless the stream is over
+  } finally {
+    if (over) {
+      if (streams.get(id) === state) streams.delete(id);
+    } else if (streams.get(id) === state) {
+      setTimeout(() => { if (streams.get(id) === state) readStream(id, state); }, retryMs);
+    }
+  }
+}
+
 function watch(sweep) {
   if (TERMINAL.includes(sweep.status) || streams.has(sweep.id)) return;
-  const source = new EventSource(`/v1/sweeps/${sweep.id}/events`);
-  streams.set(sweep.id, source);
-  const onEvent = (e) => {
-    const s = JSON.parse(e.data);
-    updateRow(s);
-    if (e.type === "end") {
-      source.close();
-      streams.delete(sweep.id);
-      if (current === s.id) showSweep(s.id);
-    }
-  };
-  source.addEventListener("progress", onEvent);
-  source.addEventListener("end", onEvent);
-  source.addEventListener("gone", () => { source.close(); streams.delete(sweep.id); loadSweeps(); });
+  const state = { controller: new AbortController(), lastId: null };
+  streams.set(sweep.id, state);
+  readStream(sweep.id, state);
+}
+
+// ----- images ---------------------------------------------------------------------------
+// Plots are fetched with the key and shown from a blob: an <img src> request cannot send
+// the Authorization header that SLOSH_PROTECT_READS needs.
+
+async function showImage(img, url) {
+  img.dataset.url = url;
+  try {
+    const r = await fetch(url, { headers: authHeaders() });
+    if (!r.ok) throw new Error(`${r.status}`);
+    const blob = await r.blob();
+    if (img.dataset.url !== url) return; // another plot was asked for meanwhile
+    if (img.src.startsWith("blob:")) URL.revokeObjectURL(img.src);
+    img.src = URL.createObjectURL(blob);
+  } catch (err) {
+    if (img.dataset.url === url) img.alt = `plot unavailable (${err.message})`;
+  }
 }
 
 async function loadSweeps() {
@@ -171,7 +258,7 @@ async function drawTally(sweep) {
       }))))));
     const done = TERMINAL.includes(sweep.status);
     $("#heatmap").hidden = !done;  // the plot endpoints answer 409 until the sweep has finished
-    if (done) $("#heatmap").src = plotUrl(`/v1/sweeps/${sweep.id}/plots/retrograde_heatmap`, { x: fb, y: fa });
+    if (done) showImage($("#heatmap"), plotUrl(`/v1/sweeps/${sweep.id}/plots/retrograde_heatmap`, { x: fb, y: fa }));
   } else {
     $("#heatmap").hidden = true;
   }
@@ -190,7 +277,7 @@ async function drawPlots(sweep) {
   const params = { retrograde: $("#plot-retro").value, max_runs: $("#plot-max").value };
   document.querySelectorAll("#plot-filters select").forEach((s) => { params[s.dataset.factor] = s.value; });
   if ($("#plot-name").value === "closest_approach") delete params.max_runs;
-  img.src = plotUrl(`/v1/sweeps/${sweep.id}/plots/${$("#plot-name").value}`, params);
+  showImage(img, plotUrl(`/v1/sweeps/${sweep.id}/plots/${$("#plot-name").value}`, params));
 }
 
 async function drawRuns(sweep) {
@@ -224,7 +311,7 @@ async function showRun(id) {
 
 function drawRunPlot() {
   const img = $("#run-plot");
-  img.src = `/v1/runs/${img.dataset.run}/plots/${$("#run-plot-name").value}`;
+  showImage(img, `/v1/runs/${img.dataset.run}/plots/${$("#run-plot-name").value}`);
 }
 
 // ----- wiring -----------------------------------------------------------------------------
@@ -257,10 +344,23 @@ async function submit(e) {
 
 function showKeyState() { $("#key-state").textContent = apiKey() ? "key set" : "no key"; }
 
+// Presets and sweeps; again whenever the key changes (with protected reads they need it).
+async function loadData() {
+  try {
+    const presets = await api("/v1/presets");
+    $("#preset").replaceChildren(...presets.presets.map((p) => el("option", { value: p.name }, `${p.name} (${p.runs} runs)`)));
+    await loadSweeps();
+    $("#load-error").hidden = true;
+  } catch (err) {
+    $("#load-error").hidden = false;
+    $("#load-error").textContent = `could not load the sweeps: ${err.message}` + (err.message.startsWith("401") ? " (enter the API key above)" : "");
+  }
+}
+
 async function init() {
   $("#api-key").value = apiKey();
   showKeyState();
-  $("#key-form").addEventListener("submit", (e) => { e.preventDefault(); localStorage.setItem(KEY, $("#api-key").value.trim()); showKeyState(); });
+  $("#key-form").addEventListener("submit", (e) => { e.preventDefault(); localStorage.setItem(KEY, $("#api-key").value.trim()); showKeyState(); loadData(); });
   $("#submit-form").addEventListener("submit", submit);
   $("#refresh").addEventListener("click", loadSweeps);
   $("#back").addEventListener("click", () => current && showSweep(current));
@@ -271,9 +371,7 @@ async function init() {
   ["#tally-a", "#tally-b"].forEach((s) => $(s).addEventListener("change", () => current && api(`/v1/sweeps/${current}`).then(drawTally)));
   ["#runs-retro", "#runs-incomplete"].forEach((s) => $(s).addEventListener("change", () => current && api(`/v1/sweeps/${current}`).then(drawRuns)));
   $("#run-plot-name").addEventListener("change", drawRunPlot);
-  const presets = await api("/v1/presets");
-  $("#preset").replaceChildren(...presets.presets.map((p) => el("option", { value: p.name }, `${p.name} (${p.runs} runs)`)));
-  await loadSweeps();
+  await loadData();
 }
 
 init().catch((err) => { document.body.prepend(el("p", { class: "error" }, "dashboard failed to start: " + err.message)); });
