@@ -232,7 +232,7 @@ def store_ended_early_sweep(db: Path, sweep_id: str = "ended") -> None:
 
     Grid runs as in ENDINGS (index = 2 * C_f level + fill level); the incomplete ones stop
     at t = 2 of 5. The nominal run of fill 2 ended early with an ending this code does not
-    know yet ("budget", incomplete said explicitly). Runs no worker, so it must be the only
+    know yet ("some_future_limit", incomplete said explicitly). Runs no worker, so it must be the only
     sweep with queued runs in `db`.
     """
     from slosh.store import NewRun, Store
@@ -261,10 +261,10 @@ def store_ended_early_sweep(db: Path, sweep_id: str = "ended") -> None:
         if nominal:
             ending = {"retrograde": False, "terminated_by": "duration", "incomplete": False}
             if index == 1:
-                ending = {"retrograde": False, "terminated_by": "budget", "incomplete": True}
+                ending = {"retrograde": False, "terminated_by": "some_future_limit", "incomplete": True}
         else:
             ending = ENDINGS[(index // 2, index % 2)]
-        early = ending.get("terminated_by") in ("event_limit", "budget")
+        early = ending.get("terminated_by") in ("event_limit", "some_future_limit")
         summary = {
             **ending,
             "closest_approach": 10.0 + index if ending["retrograde"] else None,

@@ -6,8 +6,11 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, JsonValue
 
-RunStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
-SweepStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+from slosh.store import RunStatus
+from slosh.sweeps.models import HistorySpec
+
+# A sweep's status is named as a run's (slosh.app.service.sweep_status).
+SweepStatus = RunStatus
 
 
 class _Open(BaseModel):
@@ -36,7 +39,9 @@ class SweepOut(_Open):
     runs: RunCounts
     nominal: RunCounts
     engine: str
-    history: Literal["full", "none"]
+    history: Literal["full", "summary"] | HistorySpec = Field(
+        description="What the sweep stores of each run's history: 'full', 'summary' (none) or the spec."
+    )
     factors: list[FactorOut]
     created_at: str
     started_at: str | None
@@ -59,9 +64,16 @@ class RunOut(_Open):
     factors: dict[str, JsonValue]
     status: RunStatus
     summary: dict[str, Any] | None
+    terminated_by: str | None = Field(
+        description="How the run ended: its summary's terminated_by, or 'budget' for a run stopped by a "
+        "limit (SLOSH_RUN_TIMEOUT_SECONDS, solver.max_steps), which fails without a summary."
+    )
     error: str | None
-    attempts: int
-    started_at: str | None
+    attempts: int = Field(
+        description="Computations of this run that ended: its result or failure, plus one for each "
+        "time its worker died while computing it."
+    )
+    started_at: str | None = Field(description="When the computation that produced its outcome began.")
     finished_at: str | None
 
 

@@ -1,22 +1,35 @@
-"""One worker process: claim a run, simulate it, store the result, repeat.
+"""One worker process: claim a batch of runs, compute them one by one, store the results.
 
 Why it is built this way:
-- The lease of every held run is renewed by a heartbeat thread (its own SQLite
-  connection), so a long run keeps its claim while a killed worker's claim expires and
-  goes back to the queue.
-- Runs are claimed in batches (`SLOSH_CLAIM_BATCH`) and their results written together
-  with `Store.complete_many`, one transaction per batch (or per `SLOSH_FLUSH_SECONDS`
-  for slow runs), each fenced on (run, attempt, worker): if this worker lost a lease,
-  that late result is dropped, never stored twice. Every claimed run is heartbeated
-  until its result is stored.
+- The engine computes in a thread of its own (the fast engine releases the GIL), so
+  that the process stays responsive while a run computes: the main thread handles
+  signals and watches the run's limits, the heartbeat thread renews the leases. A run
+  that lasts many leases keeps its claim.
+- Every run has limits (`Limits`): a compute budget (SLOSH_RUN_TIMEOUT_SECONDS) and the
+  scenario's own `solver.max_steps`. A run past either is stopped (the engine's
+  `Interrupt`) and fails with `terminated_by: "budget"` and an error naming the limit;
+  it does not go back to the queue.
+- A run that is cancelled, deleted or taken over while it computes is stopped within
+  about a second: the heartbeat thread checks every `_CHECK_SECONDS` whether this worker
+  still holds its runs (a read) and interrupts the one computing if not.
+- Only the run being computed is marked `executing` in the store (`Store.begin`), so if
+  this process dies (a poison run, kill -9), that run alone is charged an attempt; the
+  rest of its batch goes back to the queue as it was. `started_at` is when the
+  computation began.
+- Results are written together (`Store.complete_many`, one transaction per batch or per
+  `SLOSH_FLUSH_SECONDS` for slow runs), each fenced on (run, attempt, worker): a late
+  result of a run this worker lost is dropped, never stored twice.
 - An engine exception fails that run with a readable error; the worker goes on.
 - SIGTERM (or SIGINT) stops taking work; the current run may finish within
-  `shutdown_grace_seconds`, after which it is released back to the queue. A second
-  signal releases at once.
+  `shutdown_grace_seconds`, after which it is stopped and released back to the queue;
+  a second signal, or the supervisor's death (Linux: PR_SET_PDEATHSIG; elsewhere: the
+  parent pid is watched), releases at once.
+- An idle worker polls with a read (`Store.has_work`), not a write transaction.
 """
 
 from __future__ import annotations
 
+import concurrent.futures
 import ctypes
 import logging
 import math
@@ -27,17 +40,27 @@ import threading
 import time
 import traceback
 import uuid
+from dataclasses import dataclass
 from typing import Any
 
 from slosh.settings import Settings
 from slosh.store import Claim, Store
 from slosh.store.blobs import encode
+from slosh.store.schema import BUDGET
+from slosh.sweeps.history import reduce_history
 
 log = logging.getLogger("slosh.worker")
 
-
-class Shutdown(BaseException):
-    """Raised inside a simulation when the shutdown grace period is over."""
+# How often the heartbeat thread checks that the held runs are still this worker's (a
+# read; the leases themselves are renewed every heartbeat_seconds): the bound on how
+# long a cancelled or deleted run keeps computing.
+_CHECK_SECONDS = 0.5
+# How often the main thread looks at the computing run's limits (it wakes at once when
+# the run ends).
+_WATCH_SECONDS = 0.1
+# Why this process interrupts a computing run (the engine's Interrupt reason); a lost
+# run's reason is the store's ("cancelled", "deleted", "taken over").
+TIMEOUT, SHUTDOWN = "compute budget", "shutdown"
 
 
 def _finite(value: Any) -> Any:
@@ -53,19 +76,54 @@ def _finite(value: Any) -> Any:
     return value
 
 
-def _die_with_parent(parent_pid: int) -> None:
+def _die_with_parent() -> None:
     """Linux: get SIGTERM when the supervising process dies (even by SIGKILL)."""
     try:
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
         libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     except OSError:
         pass
-    if os.getppid() != parent_pid:
-        os.kill(os.getpid(), signal.SIGTERM)
+
+
+@dataclass
+class Outcome:
+    """What computing one claim gave: a result to store, a failure to record, or neither."""
+
+    summary: dict | None = None
+    blob: bytes | None = None
+    error: str | None = None
+    terminated_by: str | None = None
+    interrupted: str | None = None  # the Interrupt's reason, if the run was stopped
+
+
+def compute(claim: Claim, interrupt: Any) -> Outcome:
+    """Validate and simulate one claimed run; runs in the compute thread.
+
+    Every way a run can end becomes an Outcome; only a bug of this function raises.
+    """
+    from slosh.engine import RunInterruptedError, StepLimitError, simulate
+    from slosh.scenario import Scenario
+
+    try:
+        scenario = Scenario.model_validate(claim.scenario)
+        result = simulate(scenario, history=claim.store_history, engine=claim.engine, interrupt=interrupt)
+    except RunInterruptedError as stopped:
+        return Outcome(error=str(stopped), interrupted=stopped.reason)
+    except StepLimitError as over:
+        return Outcome(error=f"budget: {over}", terminated_by=BUDGET)
+    except Exception as error:
+        message = f"{type(error).__name__}: {error}"
+        log.warning("run %s failed: %s\n%s", claim.run_id, message, traceback.format_exc())
+        return Outcome(error=message)
+    blob = None
+    if result.history is not None and claim.history is not None:  # what the sweep stores of it
+        h = result.history
+        blob = encode(*reduce_history(h.t, h.channels, h.units, h.events, claim.history))
+    return Outcome(summary=_finite(result.summary), blob=blob)
 
 
 class Worker:
-    """The claim/simulate/store loop of one process."""
+    """The claim/compute/store loop of one process."""
 
     def __init__(
         self, settings: Settings, worker_id: str | None = None, parent_pid: int | None = None
@@ -75,66 +133,91 @@ class Worker:
         self.parent_pid = parent_pid
         self.store = Store(settings.db)
         self.stopping = threading.Event()
-        self._held: dict[int, int] = {}
+        self._held: dict[int, Claim] = {}  # run_seq -> claim, every claim until it is let go
         self._lock = threading.Lock()
-        self._simulating = False
-        self._release_now = False
+        self._computing: tuple[Claim, Any] | None = None  # (claim, its Interrupt)
+        self._release_at: float | None = None  # monotonic time the current run is released at
         self._pending: list[tuple[Claim, dict, bytes | None]] = []
         self._pending_since = 0.0
+        self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="compute")
+        self._warming = False
 
-    # ----- signals ----------------------------------------------------------------------
+    # ----- signals and the supervisor ---------------------------------------------------
+
+    def _parent_gone(self) -> bool:
+        return self.parent_pid is not None and os.getppid() != self.parent_pid
 
     def _on_term(self, signum: int, frame: object) -> None:
-        if self.stopping.is_set() or self.settings.shutdown_grace_seconds <= 0:
-            self._release_now = True
-            if self._simulating:
-                raise Shutdown()
-            return
-        log.info(
-            "worker %s: signal %s, finishing the current run (grace %.0f s)",
-            self.id,
-            signum,
-            self.settings.shutdown_grace_seconds,
-        )
+        if self._warming:  # nothing claimed yet: leave now rather than after the compilation
+            raise SystemExit(0)
+        now = time.monotonic()
+        if self.stopping.is_set() or self.settings.shutdown_grace_seconds <= 0 or self._parent_gone():
+            self._release_at = now
+        else:
+            log.info(
+                "worker %s: signal %s, finishing the current run (grace %.0f s)",
+                self.id,
+                signum,
+                self.settings.shutdown_grace_seconds,
+            )
+            self._release_at = now + self.settings.shutdown_grace_seconds
         self.stopping.set()
-        if self._simulating:
-            signal.setitimer(signal.ITIMER_REAL, self.settings.shutdown_grace_seconds)
-
-    def _on_alarm(self, signum: int, frame: object) -> None:
-        self._release_now = True
-        if self._simulating:
-            raise Shutdown()
 
     def install_signals(self) -> None:
         signal.signal(signal.SIGTERM, self._on_term)
         signal.signal(signal.SIGINT, self._on_term)
-        signal.signal(signal.SIGALRM, self._on_alarm)
 
     # ----- heartbeats -------------------------------------------------------------------
 
     def _heartbeat_loop(self, done: threading.Event) -> None:
-        while not done.wait(self.settings.heartbeat_seconds):
+        """Renew the leases every heartbeat_seconds; check every _CHECK_SECONDS that they are ours."""
+        last_beat = time.monotonic()
+        while not done.wait(min(_CHECK_SECONDS, self.settings.heartbeat_seconds)):
             with self._lock:
-                held = list(self._held.items())
+                held = [(seq, claim.attempt) for seq, claim in self._held.items()]
             try:
-                lost = self.store.heartbeat(self.id, held, lease_seconds=self.settings.lease_seconds)
+                if time.monotonic() - last_beat >= self.settings.heartbeat_seconds:
+                    last_beat = time.monotonic()
+                    lost = self.store.heartbeat(self.id, held, lease_seconds=self.settings.lease_seconds)
+                elif held:
+                    lost = self.store.lost_runs(self.id, held)
+                else:
+                    continue
             except Exception:
                 log.exception("worker %s: heartbeat failed", self.id)
                 continue
-            for run_seq in lost:
-                log.warning(
-                    "worker %s: lost the lease of run #%s; its result will be dropped", self.id, run_seq
-                )
+            for run_seq, why in lost.items():
+                self._lose(run_seq, why)
+
+    def _lose(self, run_seq: int, why: str) -> None:
+        """A held run is no longer ours: forget it, and stop computing it if it is the current one."""
+        with self._lock:
+            claim = self._held.pop(run_seq, None)
+            computing = self._computing
+        if claim is None:
+            return
+        level = logging.WARNING if why == "taken over" else logging.INFO
+        log.log(level, "worker %s: run #%s was %s; it will not be stored", self.id, run_seq, why)
+        if computing is not None and computing[0].run_seq == run_seq:
+            computing[1].request(why)
+
+    def _holds(self, claim: Claim) -> bool:
+        with self._lock:
+            return self._held.get(claim.run_seq) is claim
 
     # ----- the loop ---------------------------------------------------------------------
 
     def run(self) -> int:
         """Work until told to stop; returns the exit status."""
         if self.parent_pid is not None:
-            _die_with_parent(self.parent_pid)
+            _die_with_parent()
+            if self._parent_gone():
+                return 0
         from slosh.engine import warm_up
 
+        self._warming = True
         warm_up()  # compile (or load from cache) before taking work: never inside a run
+        self._warming = False
         self.store.register_worker(self.id, os.getpid(), socket.gethostname())
         done = threading.Event()
         beat = threading.Thread(target=self._heartbeat_loop, args=(done,), name="heartbeat", daemon=True)
@@ -142,43 +225,104 @@ class Worker:
         log.info("worker %s started on %s", self.id, self.settings.db)
         try:
             while not self.stopping.is_set():
-                if self.parent_pid is not None and os.getppid() != self.parent_pid:
+                if self._parent_gone():
                     log.warning("worker %s: supervisor is gone, stopping", self.id)
                     break
+                if not self.store.has_work():
+                    self.stopping.wait(self.settings.poll_seconds)
+                    continue
                 claims = self.store.claim(
                     self.id,
                     batch=self.settings.claim_batch,
                     lease_seconds=self.settings.lease_seconds,
                     max_attempts=self.settings.max_attempts,
                 )
-                if not claims:
-                    self.stopping.wait(self.settings.poll_seconds)
-                    continue
-                with self._lock:  # every claimed run is heartbeated until its result is stored
-                    self._held.update((c.run_seq, c.attempt) for c in claims)
+                with self._lock:  # every claimed run is heartbeated until it is let go
+                    self._held.update((c.run_seq, c) for c in claims)
                 self.process_batch(claims)
         finally:
             self.flush()
+            with self._lock:
+                left = list(self._held.values())
+            for claim in left:  # claimed, never settled (an error between claim and store)
+                self._let_go(claim, release=True)
             done.set()
+            self._pool.shutdown(wait=False, cancel_futures=True)
             self.store.unregister_worker(self.id)
             log.info("worker %s stopped", self.id)
         return 0
 
     def process_batch(self, claims: list[Claim]) -> None:
-        """Run a batch of claims; results are written together (one transaction per flush)."""
+        """Compute a batch of claims in order; results are written together (one transaction per flush)."""
+        previous: Claim | None = None
         for n, claim in enumerate(claims):
             if self.stopping.is_set():
                 for rest in claims[n:]:
-                    self._let_go(claim=rest, release=True)
+                    self._let_go(rest, release=True)
                 break
-            outcome = self.process(claim)
-            if outcome is not None:
-                if not self._pending:
-                    self._pending_since = time.monotonic()
-                self._pending.append((claim, *outcome))
-            if time.monotonic() - self._pending_since > self.settings.flush_seconds:
+            if not self._holds(claim) or not self.store.begin(claim, self.id, previous):
+                self._let_go(claim)  # cancelled, deleted or taken over before it began
+                continue
+            previous = claim
+            self._settle(claim, self.process(claim))
+            if self._pending and time.monotonic() - self._pending_since > self.settings.flush_seconds:
                 self.flush()
         self.flush()
+
+    def process(self, claim: Claim) -> Outcome:
+        """Compute one begun claim in the compute thread, watching its limits meanwhile."""
+        from slosh.engine import Interrupt
+
+        interrupt = Interrupt()
+        with self._lock:
+            self._computing = (claim, interrupt)
+        started = time.monotonic()
+        try:
+            future = self._pool.submit(compute, claim, interrupt)
+            while True:
+                try:
+                    outcome = future.result(timeout=_WATCH_SECONDS)
+                    break
+                except concurrent.futures.TimeoutError:
+                    pass
+                self._watch(interrupt, started)
+        finally:
+            with self._lock:
+                self._computing = None
+        if outcome.interrupted == TIMEOUT:
+            outcome.error = (
+                f"budget: the run computed for more than SLOSH_RUN_TIMEOUT_SECONDS ="
+                f" {self.settings.run_timeout_seconds:g} s and was stopped ({outcome.error})"
+            )
+            outcome.terminated_by = BUDGET
+        return outcome
+
+    def _watch(self, interrupt: Any, started: float) -> None:
+        """The computing run's limits: compute budget, shutdown deadline, the supervisor's life."""
+        now = time.monotonic()
+        if now - started > self.settings.run_timeout_seconds:
+            interrupt.request(TIMEOUT)
+        if self._parent_gone():
+            self._release_at = now
+            self.stopping.set()
+        if self._release_at is not None and now >= self._release_at:
+            interrupt.request(SHUTDOWN)
+
+    def _settle(self, claim: Claim, outcome: Outcome) -> None:
+        """Buffer a result, record a failure, release (shutdown), or forget the claim (lost)."""
+        if outcome.summary is not None:
+            if not self._pending:
+                self._pending_since = time.monotonic()
+            self._pending.append((claim, outcome.summary, outcome.blob))
+        elif outcome.interrupted == SHUTDOWN:
+            self._let_go(claim, release=True)
+        elif outcome.interrupted not in (None, TIMEOUT):
+            self._let_go(claim)  # cancelled, deleted or taken over while it computed: not ours
+        elif outcome.error is not None:
+            self.store.fail(claim, self.id, outcome.error, terminated_by=outcome.terminated_by)
+            self._let_go(claim)
+        else:
+            self._let_go(claim)
 
     def flush(self) -> None:
         """Store the buffered results in one transaction, fenced run by run."""
@@ -189,12 +333,8 @@ class Worker:
         for (claim, _summary, _blob), ok in zip(pending, stored, strict=True):
             self._let_go(claim)
             if not ok:
-                log.warning(
-                    "worker %s: run %s attempt %s was taken over; result dropped",
-                    self.id,
-                    claim.run_id,
-                    claim.attempt,
-                )
+                log.info("worker %s: run %s attempt %s was no longer ours; result dropped", self.id,
+                         claim.run_id, claim.attempt)  # fmt: skip
 
     def _let_go(self, claim: Claim, release: bool = False) -> None:
         with self._lock:
@@ -202,39 +342,6 @@ class Worker:
         if release:
             log.info("worker %s: releasing run %s (attempt %s)", self.id, claim.run_id, claim.attempt)
             self.store.release(claim, self.id)
-
-    def process(self, claim: Claim) -> tuple[dict, bytes | None] | None:
-        """Simulate one claimed run: (summary, history blob), or None if it failed or was released."""
-        from slosh.engine import simulate
-        from slosh.scenario import Scenario
-
-        try:
-            try:
-                self._simulating = True
-                if self._release_now:
-                    raise Shutdown()
-                scenario = Scenario.model_validate(claim.scenario)
-                result = simulate(scenario, history=claim.store_history, engine=claim.engine)
-            finally:
-                self._simulating = False
-                signal.setitimer(signal.ITIMER_REAL, 0)
-        except Shutdown:
-            self._let_go(claim, release=True)
-            self.stopping.set()
-            return None
-        except Exception as error:
-            message = f"{type(error).__name__}: {error}"
-            log.warning(
-                "worker %s: run %s failed: %s\n%s", self.id, claim.run_id, message, traceback.format_exc()
-            )
-            self.store.fail(claim, self.id, message)
-            self._let_go(claim)
-            return None
-        blob = None
-        if result.history is not None:
-            h = result.history
-            blob = encode(h.t, h.channels, h.units, h.events)
-        return _finite(result.summary), blob
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -13,6 +13,8 @@ import time
 from slosh.settings import Settings
 
 log = logging.getLogger("slosh.supervisor")
+# How long after its grace period a worker that has not exited is killed.
+STRAGGLER_SECONDS = 3.0
 
 
 def worker_env(settings: Settings) -> dict[str, str]:
@@ -69,13 +71,18 @@ class Supervisor:
             self.check()
 
     def stop(self, timeout: float | None = None) -> None:
-        """SIGTERM every worker, wait for them to finish or release their runs, then SIGKILL stragglers."""
+        """SIGTERM every worker, wait for them to finish or release their runs, then SIGKILL stragglers.
+
+        A worker stops its run when its grace period is over (the engine checks for it
+        at every step), so it exits within about a second of that; STRAGGLER_SECONDS more
+        and it is killed (its run then goes back to the queue when its lease expires).
+        """
         self.stopping.set()
         for proc in self.procs:
             if proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)
         deadline = time.monotonic() + (
-            self.settings.shutdown_grace_seconds + 10.0 if timeout is None else timeout
+            self.settings.shutdown_grace_seconds + STRAGGLER_SECONDS if timeout is None else timeout
         )
         for proc in self.procs:
             remaining = max(0.0, deadline - time.monotonic())

@@ -16,7 +16,7 @@ from tests.app.test_plots import png_size, svg_root
 from tests.service_helpers import Service, all_runs, finished_sweep, store_ended_early_sweep
 
 SWEEP = "ended"
-WARNINGS = ["3 runs ended early: event_limit", "1 nominal run ended early: budget"]
+WARNINGS = ["3 runs ended early: event_limit", "1 nominal run ended early: some_future_limit"]
 
 
 @pytest.fixture(scope="module")
@@ -115,7 +115,8 @@ def test_runs_filter_on_how_they_ended(api):
 
 
 def test_unknown_ending_is_422_naming_the_field(api):
-    body = assert_problem(api.get(f"/v1/sweeps/{SWEEP}/runs", params={"terminated_by": "budget"}), 422)
+    unknown = {"terminated_by": "some_future_limit"}
+    body = assert_problem(api.get(f"/v1/sweeps/{SWEEP}/runs", params=unknown), 422)
     assert ["query", "terminated_by"] in locs(body)
     assert "event_limit" in body["detail"]  # it lists the known values
     body = assert_problem(api.get(f"/v1/sweeps/{SWEEP}/runs", params={"incomplete": "perhaps"}), 422)
@@ -127,7 +128,7 @@ def test_cli_tally_prints_incomplete_counts_and_warnings(ended):
     assert done.returncode == 0, done.stderr
     out = done.stdout
     assert "warning: 3 runs ended early: event_limit" in out
-    assert "warning: 1 nominal run ended early: budget" in out
+    assert "warning: 1 nominal run ended early: some_future_limit" in out
     assert "retrograde: 3 of 6 succeeded runs" in out
     assert "incomplete (ended early): 3 of 6; not retrograde (complete runs only): 1" in out
     lines = out.splitlines()

@@ -14,7 +14,6 @@ from slosh.store import (
     COMPLETE_ENDINGS,
     SCHEMA_VERSION,
     TERMINATIONS,
-    ConflictError,
     IdempotencyMismatchError,
     NewRun,
     Store,
@@ -22,7 +21,7 @@ from slosh.store import (
     ending,
 )
 from slosh.store.blobs import decode, encode
-from slosh.store.sqlite import MIGRATIONS
+from slosh.store.schema import MIGRATIONS
 from tests.service_helpers import db_rows, store_ended_early_sweep
 
 LEASE = dict(lease_seconds=30.0, max_attempts=3)
@@ -78,7 +77,7 @@ def test_claim_complete_is_fenced_on_attempt(tmp_path):
     time.sleep(0.3)  # A's lease expires (A stopped heartbeating)
     [b] = store.claim("B", batch=1, **LEASE)
     assert b.run_seq == a.run_seq and b.attempt == 2
-    assert store.heartbeat("A", [(a.run_seq, a.attempt)], lease_seconds=30) == [a.run_seq]
+    assert store.heartbeat("A", [(a.run_seq, a.attempt)], lease_seconds=30) == {a.run_seq: "taken over"}
     assert store.complete(a, "A", summary(0), None) is False  # the stale worker is fenced off
     assert store.fail(a, "A", "late") is False
     assert store.complete(b, "B", summary(0), None) is True
@@ -106,27 +105,98 @@ def test_a_batch_of_results_is_fenced_run_by_run(tmp_path):
     assert store.get_sweep("s1")["counts"]["runs"]["succeeded"] == 3
 
 
+def expire(store: Store, *claims) -> None:
+    """Let these claims' leases run out, as when their worker is killed."""
+    with store._write() as conn:
+        for c in claims:
+            conn.execute("UPDATE runs SET lease_expires = 0 WHERE seq = ?", (c.run_seq,))
+
+
+def tries(store: Store, sweep: str = "s1") -> list[tuple[str, int, str | None]]:
+    return [(r["status"], r["attempts"], r["error"]) for r in store.list_runs(store.get_sweep(sweep)["seq"])]
+
+
 def test_attempts_are_capped(tmp_path):
     store = Store(str(tmp_path / "s.db"))
     make_sweep(store, 1)
     for _ in range(2):
-        assert store.claim("W", batch=1, lease_seconds=0.05, max_attempts=2)
-        time.sleep(0.1)
-    assert store.claim("W", batch=1, lease_seconds=0.05, max_attempts=2) == []
+        [c] = store.claim("W", batch=1, lease_seconds=30, max_attempts=2)
+        assert store.begin(c, "W")
+        expire(store, c)
+    assert store.claim("W", batch=1, lease_seconds=30, max_attempts=2) == []
     run = store.list_runs(store.get_sweep("s1")["seq"])[0]
-    assert run["status"] == "failed"
+    assert run["status"] == "failed" and run["attempts"] == 2
     assert "gave up after 2 attempts" in run["error"] and "stopped renewing its lease" in run["error"]
 
 
+def test_only_the_run_being_computed_is_charged_when_its_worker_dies(tmp_path):
+    """A killed worker's batch goes back to the queue; only its executing run counts a try."""
+    store = Store(str(tmp_path / "s.db"))
+    make_sweep(store, 3)
+    for death in (1, 2):
+        first, poison, third = store.claim("W", batch=3, lease_seconds=30, max_attempts=2)
+        assert store.begin(first, "W") and store.begin(poison, "W", previous=first)
+        expire(store, first, poison, third)  # W dies computing `poison`
+        assert store.requeue_expired(max_attempts=2) == 3
+        if death == 1:
+            assert [(s, n) for s, n, _ in tries(store)] == [("queued", 0), ("queued", 1), ("queued", 0)]
+            assert tries(store)[0][2] is None and "while computing this run" in tries(store)[1][2]
+    assert [(s, n) for s, n, _ in tries(store)] == [("queued", 0), ("failed", 2), ("queued", 0)]
+    rest = store.claim("W", batch=3, **LEASE)
+    assert [c.run_seq for c in rest] == [first.run_seq, third.run_seq]
+    for c in rest:
+        assert store.begin(c, "W") and store.complete(c, "W", summary(0), None)
+    assert [(s, n) for s, n, _ in tries(store)] == [("succeeded", 1), ("failed", 2), ("succeeded", 1)]
+
+
 def test_release_requeues_without_counting(tmp_path):
+    """A released run (graceful shutdown) is never charged; a lease that expires on it is."""
     store = Store(str(tmp_path / "s.db"))
     make_sweep(store, 1)
     for _ in range(5):
         [c] = store.claim("W", batch=1, lease_seconds=30, max_attempts=2)
-        assert store.release(c, "W")
+        assert store.begin(c, "W") and store.release(c, "W")
+    assert tries(store) == [("queued", 0, None)]
     [c] = store.claim("W", batch=1, lease_seconds=30, max_attempts=2)
-    assert c.attempt == 6
-    assert store.complete(c, "W", summary(0), None)
+    assert c.attempt == 6 and store.begin(c, "W")
+    expire(store, c)
+    assert store.requeue_expired(max_attempts=2) == 1
+    assert tries(store)[0][:2] == ("queued", 1)
+    [c] = store.claim("W", batch=1, lease_seconds=30, max_attempts=2)
+    assert store.begin(c, "W") and store.release(c, "W")
+    assert tries(store)[0][:2] == ("queued", 1)
+    [c] = store.claim("W", batch=1, lease_seconds=30, max_attempts=2)
+    assert store.begin(c, "W") and store.complete(c, "W", summary(0), None)
+    assert tries(store)[0][:2] == ("succeeded", 2)
+
+
+def test_begin_and_heartbeat_see_a_lost_run(tmp_path):
+    """A cancelled, deleted or taken-over run is not begun, and the heartbeat says why it is lost."""
+    store = Store(str(tmp_path / "s.db"))
+    make_sweep(store, 2)
+    make_sweep(store, 1, sweep_id="s2")
+    a, b, c = store.claim("W", batch=3, **LEASE)
+    held = [(x.run_seq, x.attempt) for x in (a, b, c)]
+    assert store.begin(a, "W") and store.complete(a, "W", summary(0), None)
+    assert store.lost_runs("W", held) == {}  # finished by W: not lost
+    assert store.cancel_sweep("s1")
+    assert store.lost_runs("W", held) == {b.run_seq: "cancelled"}
+    assert not store.begin(b, "W")
+    assert store.complete(b, "W", summary(1), None) is False
+    with store._write() as conn:
+        conn.execute("DELETE FROM runs WHERE seq = ?", (c.run_seq,))
+    assert store.heartbeat("W", held, lease_seconds=30) == {b.run_seq: "cancelled", c.run_seq: "deleted"}
+
+
+def test_has_work_is_a_read_that_sees_queued_runs_and_expired_leases(tmp_path):
+    store = Store(str(tmp_path / "s.db"))
+    assert not store.has_work()
+    make_sweep(store, 1)
+    assert store.has_work()
+    [c] = store.claim("W", batch=1, **LEASE)
+    assert not store.has_work()
+    expire(store, c)
+    assert store.has_work()
 
 
 def test_batch_claim_and_cancel(tmp_path):
@@ -134,13 +204,12 @@ def test_batch_claim_and_cancel(tmp_path):
     seq = make_sweep(store, 6)
     claims = store.claim("W", batch=4, **LEASE)
     assert [c.run_id for c in claims] == [f"s1-{i}" for i in range(4)]
-    assert store.cancel_sweep("s1")
+    assert store.complete(claims[0], "W", summary(0), encode(np.zeros(2), {"x": np.ones(2)}, {}, []))
+    assert store.cancel_sweep("s1")  # the queued and the running runs at once
     counts = store.get_sweep("s1")["counts"]["runs"]
-    assert counts["cancelled"] == 2 and counts["running"] == 4
-    with pytest.raises(ConflictError):
-        store.delete_sweep("s1")
-    for c in claims:
-        assert store.complete(c, "W", summary(0), encode(np.zeros(2), {"x": np.ones(2)}, {}, []))
+    assert counts["cancelled"] == 5 and counts["running"] == 0 and counts["succeeded"] == 1
+    for c in claims[1:]:  # a result computed after the cancel is dropped
+        assert not store.complete(c, "W", summary(0), encode(np.zeros(2), {"x": np.ones(2)}, {}, []))
     assert store.get_sweep("s1")["finished_at"]
     assert store.delete_sweep("s1")
     assert store.get_sweep("s1") is None
@@ -213,7 +282,7 @@ def test_sweep_counts_early_endings_and_runs_filter_on_them(tmp_path):
     store_ended_early_sweep(tmp_path / "s.db")
     store = Store(str(tmp_path / "s.db"))
     sweep = store.get_sweep("ended")
-    assert sweep["ended_early"] == {"runs": {"event_limit": 3}, "nominal": {"budget": 1}}
+    assert sweep["ended_early"] == {"runs": {"event_limit": 3}, "nominal": {"some_future_limit": 1}}
     assert store.list_sweeps(before_seq=None, limit=5)[0]["ended_early"] == sweep["ended_early"]
     seq = sweep["seq"]
 

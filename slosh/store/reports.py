@@ -1,0 +1,315 @@
+"""Reports: runs with their results, history blobs, the runs a plot draws, and tallies.
+
+All reads. A run's summary is stored whole (JSON) and its tallied fields again in columns
+of `results` (schema.py), so that tallies and statistics are SQL aggregates over the
+succeeded grid runs of a sweep and no summary is decoded to count. A history is one blob
+per run, read whole (`get_history_blob`) or in pieces (`open_history`).
+"""
+
+from __future__ import annotations
+
+import sqlite3
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any, NamedTuple
+
+from .database import Database
+from .schema import STAT_FIELDS, RunStatus, _load
+
+# ----- runs -------------------------------------------------------------------------------
+
+# A run's row with its result's summary and ending; the two `terminated_by`s apart (the
+# result's, or the run's own for a run that failed on a limit).
+RUN_WITH_RESULT = """
+    SELECT r.*, r.terminated_by AS run_terminated_by, res.summary,
+        res.terminated_by AS summary_terminated_by, res.incomplete"""
+# The runs of one sweep, grid or nominal, after an index; list_runs adds its filters
+# ("AND column = ?") and "ORDER BY r.idx LIMIT ?".
+LIST_RUNS = (
+    RUN_WITH_RESULT
+    + """
+    FROM runs r LEFT JOIN results res ON res.run_seq = r.seq
+    WHERE r.sweep_seq = ? AND r.nominal = ? AND r.idx > ?"""
+)
+# The columns list_runs can filter on (each "= ?"), by filter.
+RUN_FILTERS = {
+    "status": "r.status",
+    "retrograde": "res.retrograde",
+    "terminated_by": "COALESCE(res.terminated_by, r.terminated_by)",
+    "incomplete": "res.incomplete",
+}
+# One run by id, with its sweep's id and whether it has a history.
+GET_RUN = (
+    RUN_WITH_RESULT
+    + """, s.id AS sweep_id,
+        EXISTS (SELECT 1 FROM histories h WHERE h.run_seq = r.seq) AS has_history
+    FROM runs r JOIN sweeps s ON s.seq = r.sweep_seq
+    LEFT JOIN results res ON res.run_seq = r.seq WHERE r.id = ?"""
+)
+# Every stored result of a sweep, in run order.
+RESULT_ROWS = """
+    SELECT r.id, res.attempt, res.worker_id, res.summary FROM results res
+    JOIN runs r ON r.seq = res.run_seq WHERE r.sweep_seq = ? ORDER BY r.nominal, r.idx"""
+
+# ----- histories --------------------------------------------------------------------------
+
+# A run's history blob, whole.
+GET_HISTORY_BLOB = "SELECT h.blob FROM histories h JOIN runs r ON r.seq = h.run_seq WHERE r.id = ?"
+# The row of a run's history blob (to open it for incremental reading).
+HISTORY_ROW = "SELECT h.run_seq FROM histories h JOIN runs r ON r.seq = h.run_seq WHERE r.id = ?"
+
+# ----- plots ------------------------------------------------------------------------------
+
+# The succeeded runs of one sweep, grid or nominal, that a plot draws; plot_runs adds
+# HAS_HISTORY, its level and retrograde filters, and "ORDER BY r.idx LIMIT ?".
+PLOT_RUNS = f"""
+    SELECT r.id, r.idx, r.factors, r.levels, res.summary, res.retrograde, res.incomplete,
+        res.terminated_by
+    FROM runs r JOIN results res ON res.run_seq = r.seq
+    WHERE r.sweep_seq = ? AND r.nominal = ? AND r.status = '{RunStatus.SUCCEEDED}'"""
+HAS_HISTORY = "AND EXISTS (SELECT 1 FROM histories h WHERE h.run_seq = r.seq)"
+# A grid run at a level of the factor at a position (parameters: "$[pos]", level); a
+# nominal run also at -1, its baseline serving every level of that factor.
+AT_LEVEL = "AND json_extract(r.levels, ?) = ?"
+NOMINAL_AT_LEVEL = "AND json_extract(r.levels, ?) IN (?, -1)"
+
+# ----- tallies (SQL aggregates over the summary columns) ----------------------------------
+
+# The succeeded grid runs of a sweep with their results: what every tally counts.
+SUCCEEDED_GRID_RESULTS = f"""
+    FROM runs r JOIN results res ON res.run_seq = r.seq
+    WHERE r.sweep_seq = ? AND r.nominal = 0 AND r.status = '{RunStatus.SUCCEEDED}'"""
+# The four numbers of a TallyCounts, in its order. A run that ended early without the
+# retrograde flag is in `runs` and `incomplete` but in neither of the other two.
+TALLY_COUNTS = """
+    COUNT(*), COALESCE(SUM(res.retrograde), 0), COALESCE(SUM(res.incomplete), 0),
+    COALESCE(SUM(res.incomplete = 0 AND COALESCE(res.retrograde, 0) = 0), 0)"""
+# The counts over all those runs.
+TALLY_TOTAL = "SELECT " + TALLY_COUNTS + SUCCEEDED_GRID_RESULTS
+# The counts by the level of one factor (parameters: "$[pos]", sweep).
+TALLY_BY_LEVEL = (
+    "SELECT json_extract(r.levels, ?) AS lv, " + TALLY_COUNTS + SUCCEEDED_GRID_RESULTS + " GROUP BY lv"
+)
+# The counts by the levels of two factors (parameters: "$[a]", "$[b]", sweep).
+TALLY_BY_TWO_LEVELS = (
+    "SELECT json_extract(r.levels, ?) AS a, json_extract(r.levels, ?) AS b, "
+    + TALLY_COUNTS
+    + SUCCEEDED_GRID_RESULTS
+    + " GROUP BY a, b"
+)
+# Min, max, median, count and incomplete count of the summary column {name} (one of
+# STAT_FIELDS, a constant) over the runs where it occurs (parameter: sweep).
+TALLY_STAT = (
+    "WITH v AS (SELECT res.{name} AS x, res.incomplete AS inc"
+    + SUCCEEDED_GRID_RESULTS
+    + """ AND res.{name} IS NOT NULL),
+    o AS (SELECT x, inc, ROW_NUMBER() OVER (ORDER BY x) AS rn, COUNT(*) OVER () AS n FROM v)
+    SELECT MIN(x), MAX(x), AVG(CASE WHEN rn IN ((n + 1) / 2, (n + 2) / 2) THEN x END), COUNT(*),
+        COALESCE(SUM(inc), 0) FROM o"""
+)
+# The unit of a statistic, from one summary (parameters: '$.units."name"', sweep).
+TALLY_UNIT = "SELECT json_extract(res.summary, ?)" + SUCCEEDED_GRID_RESULTS + " LIMIT 1"
+
+
+class TallyCounts(NamedTuple):
+    """One tally cell. `retrograde` counts retrograde flags (a run that came back before it
+    ended early did come back); `incomplete` counts runs that ended early; `not_retrograde`
+    counts only complete runs without the flag: for an incomplete one the answer is unknown."""
+
+    runs: int
+    retrograde: int
+    incomplete: int
+    not_retrograde: int
+
+
+def _summary(row: sqlite3.Row) -> dict | None:
+    """The stored summary, with `terminated_by` and `incomplete` filled in where it lacks them."""
+    if row["summary"] is None:
+        return None
+    summary = _load(row["summary"])
+    if summary.get("terminated_by") is None:
+        summary["terminated_by"] = row["summary_terminated_by"]
+    if not isinstance(summary.get("incomplete"), bool):
+        summary["incomplete"] = bool(row["incomplete"])
+    return summary
+
+
+def _run_dict(row: sqlite3.Row, *, scenario: bool = False) -> dict:
+    out = {
+        "id": row["id"],
+        "index": row["idx"],
+        "nominal": bool(row["nominal"]),
+        "factors": _load(row["factors"]),
+        "status": row["status"],
+        "summary": _summary(row),
+        "error": row["error"],
+        "attempts": row["tries"],
+        "terminated_by": row["summary_terminated_by"] or row["run_terminated_by"],
+        "started_at": row["started_at"],
+        "finished_at": row["finished_at"],
+    }
+    if scenario:
+        out["scenario"] = _load(row["scenario"])
+        out["sweep_id"] = row["sweep_id"]
+        out["has_history"] = bool(row["has_history"])
+    return out
+
+
+class ReportQueries(Database):
+    """Runs, histories, plots and tallies, read on the Database's connections."""
+
+    # ----- runs ---------------------------------------------------------------------------
+
+    def list_runs(
+        self,
+        sweep_seq: int,
+        *,
+        nominal: bool = False,
+        status: str | None = None,
+        retrograde: bool | None = None,
+        terminated_by: str | None = None,
+        incomplete: bool | None = None,
+        after_index: int = -1,
+        limit: int = 100,
+    ) -> list[dict]:
+        """Runs of a sweep in index order, keyset-paged, optionally filtered.
+
+        The result filters (`retrograde`, `incomplete`) only match runs that have a result;
+        `terminated_by` also matches failed runs that ended on a limit ("budget").
+        """
+        sql = [LIST_RUNS]
+        params: list[Any] = [sweep_seq, int(nominal), after_index]
+        filters = {
+            "status": status,
+            "retrograde": None if retrograde is None else int(retrograde),
+            "terminated_by": terminated_by,
+            "incomplete": None if incomplete is None else int(incomplete),
+        }
+        for name, value in filters.items():
+            if value is not None:
+                sql.append(f"AND {RUN_FILTERS[name]} = ?")
+                params.append(value)
+        sql.append("ORDER BY r.idx LIMIT ?")
+        params.append(limit)
+        with self._read() as conn:
+            return [_run_dict(r) for r in conn.execute(" ".join(sql), params)]
+
+    def get_run(self, run_id: str) -> dict | None:
+        """A run with its resolved scenario, summary and error, or None."""
+        row = self._conn().execute(GET_RUN, (run_id,)).fetchone()
+        return None if row is None else _run_dict(row, scenario=True)
+
+    def result_rows(self, sweep_seq: int) -> list[dict]:
+        """Every stored result of a sweep (tests and exports): run id, attempt, worker, summary."""
+        return [
+            {"run_id": r[0], "attempt": r[1], "worker_id": r[2], "summary": _load(r[3])}
+            for r in self._conn().execute(RESULT_ROWS, (sweep_seq,))
+        ]
+
+    # ----- histories ----------------------------------------------------------------------
+
+    def get_history_blob(self, run_id: str) -> bytes | None:
+        row = self._conn().execute(GET_HISTORY_BLOB, (run_id,)).fetchone()
+        return None if row is None else bytes(row[0])
+
+    @contextmanager
+    def open_history(self, run_id: str) -> Iterator[sqlite3.Blob | None]:
+        """A run's history blob as a read-only file-like handle (incremental blob I/O), or None.
+
+        For readers that need a part of a large history (a plot of one channel): read in
+        pieces, the blob is never in memory whole. The handle reads one snapshot (deletes
+        by other connections do not disturb it) and must be used inside the `with`.
+        """
+        conn = self._conn()
+        row = conn.execute(HISTORY_ROW, (run_id,)).fetchone()
+        try:
+            handle = None if row is None else conn.blobopen("histories", "blob", row[0], readonly=True)
+        except sqlite3.OperationalError:  # deleted between the two statements
+            handle = None
+        try:
+            yield handle
+        finally:
+            if handle is not None:
+                handle.close()
+
+    # ----- plots --------------------------------------------------------------------------
+
+    def plot_runs(
+        self,
+        sweep_seq: int,
+        *,
+        nominal: bool,
+        levels: dict[int, int] | None = None,
+        retrograde: bool | None = None,
+        limit: int = 200,
+        history: bool = True,
+    ) -> list[dict]:
+        """Succeeded runs of a sweep for plotting, in index order: id, index, factors, levels,
+        summary, retrograde, incomplete, terminated_by; with `history`, only runs that have one.
+
+        No blob comes with them: a plot fetches each run's history with `get_history_blob`
+        as it draws it, so that one decoded history at a time is in memory, not 200.
+        `levels` maps factor positions to level indices; a nominal run whose level is -1
+        (its baseline serves every level of that factor) matches any level.
+        """
+        sql = [PLOT_RUNS, HAS_HISTORY if history else ""]
+        params: list[Any] = [sweep_seq, int(nominal)]
+        for pos, level in (levels or {}).items():
+            sql.append(NOMINAL_AT_LEVEL if nominal else AT_LEVEL)
+            params += [f"$[{pos}]", level]
+        if retrograde is not None and not nominal:
+            sql.append("AND res.retrograde = ?")
+            params.append(int(retrograde))
+        sql.append("ORDER BY r.idx LIMIT ?")
+        params.append(limit)
+        with self._read() as conn:
+            return [
+                {
+                    "id": row[0],
+                    "index": row[1],
+                    "factors": _load(row[2]),
+                    "levels": _load(row[3]),
+                    "summary": _load(row[4]),
+                    "retrograde": bool(row[5]),
+                    "incomplete": bool(row[6]),
+                    "terminated_by": row[7],
+                }
+                for row in conn.execute(" ".join(p for p in sql if p), params)
+            ]
+
+    # ----- tallies ------------------------------------------------------------------------
+
+    def tally(self, sweep_seq: int, by: list[int]) -> dict:
+        """TallyCounts overall, by each factor position in `by`, across the first two, and stats.
+
+        Levels come back as level indices (the caller maps them to labels). Each statistic
+        is over the runs where its quantity occurs, incomplete ones included (what their
+        simulated part showed), and says how many of those runs were incomplete.
+        """
+        with self._read() as conn:
+            total = TallyCounts(*conn.execute(TALLY_TOTAL, (sweep_seq,)).fetchone())
+            marginals = {}
+            for pos in by:
+                marginals[pos] = {
+                    row[0]: TallyCounts(*row[1:])
+                    for row in conn.execute(TALLY_BY_LEVEL, (f"$[{pos}]", sweep_seq))
+                }
+            cross = None
+            if len(by) >= 2:
+                cross = {
+                    (row[0], row[1]): TallyCounts(*row[2:])
+                    for row in conn.execute(TALLY_BY_TWO_LEVELS, (f"$[{by[0]}]", f"$[{by[1]}]", sweep_seq))
+                }
+            stats = {}
+            for name in STAT_FIELDS:
+                row = conn.execute(TALLY_STAT.format(name=name), (sweep_seq,)).fetchone()
+                unit = conn.execute(TALLY_UNIT, (f'$.units."{name}"', sweep_seq)).fetchone()
+                stats[name] = {
+                    "runs": row[3],
+                    "incomplete": row[4],
+                    "min": row[0],
+                    "median": row[2],
+                    "max": row[1],
+                    "unit": unit[0] if unit else None,
+                }
+        return {"total": total, "marginals": marginals, "cross": cross, "stats": stats}

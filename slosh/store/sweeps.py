@@ -1,0 +1,264 @@
+"""Sweeps: creating one with all its runs, reading and listing them, cancelling, deleting.
+
+A sweep is one row of `sweeps` and its runs are rows of `runs`, all inserted in one
+transaction, so a sweep is never seen half-made. Deleting a sweep row deletes its runs,
+and theirs their results and histories (ON DELETE CASCADE with foreign_keys=ON); the
+space then goes back to the file system (`Database.reclaim_space`). A sweep is finished
+(`finished_at`) once none of its runs is active: `finish_sweeps`, in every write that
+may end a sweep's last active run (here and in queue.py).
+"""
+
+from __future__ import annotations
+
+import sqlite3
+from dataclasses import dataclass
+
+from .database import Database
+from .schema import SQL_ACTIVE, RunStatus, _dump, _load, sql_marks, utcnow
+
+# The sweep created earlier under an idempotency key, and the hash of its request.
+FIND_BY_IDEMPOTENCY_KEY = "SELECT id, request_hash FROM sweeps WHERE idempotency_key = ?"
+# A new sweep (its runs follow, INSERT_RUN).
+INSERT_SWEEP = """
+    INSERT INTO sweeps (id, name, request, factors, store_history, history, engine,
+        idempotency_key, request_hash, created_at)
+    VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"""
+# One run of a new sweep, queued.
+INSERT_RUN = f"""
+    INSERT INTO runs (id, sweep_seq, nominal, idx, factors, levels, scenario, status)
+    VALUES (?, ?, ?, ?, ?, ?, ?, '{RunStatus.QUEUED}')"""
+# A sweep by its id.
+GET_SWEEP = "SELECT * FROM sweeps WHERE id = ?"
+# A page of sweeps, newest first: those before a sequence number.
+LIST_SWEEPS = "SELECT * FROM sweeps WHERE seq < ? ORDER BY seq DESC LIMIT ?"
+ABOVE_EVERY_SEQ = 2**62  # `before_seq` of the first page: above every sweep's seq
+# The runs of the sweeps in ({marks}), counted by sweep, nominal or not, and status.
+COUNT_RUNS = """
+    SELECT sweep_seq, nominal, status, COUNT(*) AS n FROM runs WHERE sweep_seq IN ({marks})
+    GROUP BY sweep_seq, nominal, status"""
+# The results of the sweeps in ({marks}) that ended early, counted by sweep, nominal or
+# not, and how they ended (in that order, so that the counts read the same every time).
+COUNT_ENDED_EARLY = """
+    SELECT r.sweep_seq, r.nominal, res.terminated_by, COUNT(*) FROM results res
+    JOIN runs r ON r.seq = res.run_seq WHERE res.incomplete = 1 AND r.sweep_seq IN ({marks})
+    GROUP BY r.sweep_seq, r.nominal, res.terminated_by ORDER BY res.terminated_by"""
+# Mark a sweep cancelled (a run given back to the queue later is cancelled, not queued).
+CANCEL_SWEEP = "UPDATE sweeps SET cancelled = 1 WHERE seq = ?"
+# Cancel the active runs of a sweep, dropping their leases.
+CANCEL_ACTIVE_RUNS = f"""
+    UPDATE runs SET status = '{RunStatus.CANCELLED}', finished_at = ?, worker_id = NULL,
+        lease_expires = NULL, executing = 0
+    WHERE sweep_seq = ? AND status IN ({SQL_ACTIVE})"""
+# Stamp every unfinished sweep that has no active run left as finished now.
+FINISH_SWEEPS = f"""
+    UPDATE sweeps SET finished_at = ? WHERE finished_at IS NULL AND NOT EXISTS
+        (SELECT 1 FROM runs WHERE runs.sweep_seq = sweeps.seq AND runs.status IN ({SQL_ACTIVE}))"""
+# Delete a sweep with its runs, results and histories (ON DELETE CASCADE).
+DELETE_SWEEP = "DELETE FROM sweeps WHERE seq = ?"
+# Delete the sweeps that finished before a timestamp, with all they hold (retention).
+DELETE_FINISHED_BEFORE = "DELETE FROM sweeps WHERE finished_at IS NOT NULL AND finished_at < ?"
+
+
+class ConflictError(Exception):
+    """A state conflict (409), e.g. deleting a sweep that still runs."""
+
+
+class IdempotencyMismatchError(Exception):
+    """An Idempotency-Key reused with another request body (422)."""
+
+
+@dataclass
+class NewRun:
+    """A run to insert (from grid expansion)."""
+
+    index: int
+    nominal: bool
+    factors: dict
+    levels: list[int]
+    scenario: dict
+
+
+def finish_sweeps(conn: sqlite3.Connection, now: str) -> None:
+    """Stamp the sweeps whose last active run has just ended (in the caller's write)."""
+    conn.execute(FINISH_SWEEPS, (now,))
+
+
+def history_spec(store_history: int, history: str | None) -> dict | None:
+    """A sweep's history spec from its row: None stores none, {} all (NULL: all, as before v3)."""
+    if not store_history:
+        return None
+    return _load(history) if history else {}
+
+
+def _sweep_row(conn: sqlite3.Connection, sweep_id: str) -> sqlite3.Row | None:
+    return conn.execute(GET_SWEEP, (sweep_id,)).fetchone()
+
+
+def _counts(conn: sqlite3.Connection, seqs: list[int]) -> dict[int, dict[str, dict[str, int]]]:
+    """Per sweep, grid ("runs") and nominal runs counted by status (every status, 0 if none)."""
+    states = [status.value for status in RunStatus]
+    out = {s: {"runs": dict.fromkeys(states, 0), "nominal": dict.fromkeys(states, 0)} for s in seqs}
+    if not seqs:
+        return out
+    for row in conn.execute(COUNT_RUNS.format(marks=sql_marks(len(seqs))), seqs):
+        out[row["sweep_seq"]]["nominal" if row["nominal"] else "runs"][row["status"]] = row["n"]
+    return out
+
+
+def _ended_early(conn: sqlite3.Connection, seqs: list[int]) -> dict[int, dict[str, dict[str, int]]]:
+    """Per sweep, grid ("runs") and nominal runs that ended early, counted by `terminated_by`."""
+    out: dict[int, dict[str, dict[str, int]]] = {s: {"runs": {}, "nominal": {}} for s in seqs}
+    if not seqs:
+        return out
+    for row in conn.execute(COUNT_ENDED_EARLY.format(marks=sql_marks(len(seqs))), seqs):
+        out[row[0]]["nominal" if row[1] else "runs"][row[2]] = row[3]
+    return out
+
+
+def _sweep_dict(
+    row: sqlite3.Row, counts: dict[str, dict[str, int]], ended_early: dict[str, dict[str, int]]
+) -> dict:
+    return {
+        "seq": row["seq"],
+        "id": row["id"],
+        "name": row["name"],
+        "cancelled": bool(row["cancelled"]),
+        "engine": row["engine"],
+        "store_history": bool(row["store_history"]),
+        "history": history_spec(row["store_history"], row["history"]),
+        "factors": _load(row["factors"]),
+        "request": _load(row["request"]),
+        "created_at": row["created_at"],
+        "started_at": row["started_at"],
+        "finished_at": row["finished_at"],
+        "counts": counts,
+        "ended_early": ended_early,
+    }
+
+
+class SweepQueries(Database):
+    """Sweeps and their lifecycle, on the Database's connections and transactions."""
+
+    def create_sweep(
+        self,
+        *,
+        sweep_id: str,
+        name: str | None,
+        request: dict,
+        factors: list[dict],
+        store_history: bool,
+        engine: str,
+        runs: list[NewRun],
+        idempotency_key: str | None = None,
+        request_hash: str | None = None,
+        history: dict | None = None,
+    ) -> tuple[str, bool]:
+        """Insert a sweep and all its runs in one transaction; (sweep id, created).
+
+        `history` is the spec of what to store of each history (slosh.sweeps.history)
+        when `store_history`; None or {} store all of it.
+
+        With an idempotency key already used for the same request hash, the original
+        sweep id is returned and nothing is inserted; with another hash,
+        IdempotencyMismatchError.
+        """
+        now = utcnow()
+        with self._write() as conn:
+            if idempotency_key is not None:
+                row = conn.execute(FIND_BY_IDEMPOTENCY_KEY, (idempotency_key,)).fetchone()
+                if row is not None:
+                    if row["request_hash"] != request_hash:
+                        raise IdempotencyMismatchError(idempotency_key)
+                    return row["id"], False
+            cur = conn.execute(
+                INSERT_SWEEP,
+                (
+                    sweep_id,
+                    name,
+                    _dump(request),
+                    _dump(factors),
+                    int(store_history),
+                    _dump(history) if store_history and history else None,
+                    engine,
+                    idempotency_key,
+                    request_hash,
+                    now,
+                ),
+            )
+            sweep_seq = cur.lastrowid
+            conn.executemany(
+                INSERT_RUN,
+                (
+                    (
+                        f"{sweep_id}-{'n' if r.nominal else ''}{r.index}",
+                        sweep_seq,
+                        int(r.nominal),
+                        r.index,
+                        _dump(r.factors),
+                        _dump(r.levels),
+                        _dump(r.scenario),
+                    )
+                    for r in runs
+                ),
+            )
+        return sweep_id, True
+
+    def get_sweep(self, sweep_id: str) -> dict | None:
+        """The sweep row plus run counts by state and the runs that ended early, or None."""
+        with self._read() as conn:
+            row = _sweep_row(conn, sweep_id)
+            if row is None:
+                return None
+            seq = row["seq"]
+            return _sweep_dict(row, _counts(conn, [seq])[seq], _ended_early(conn, [seq])[seq])
+
+    def list_sweeps(self, *, before_seq: int | None, limit: int) -> list[dict]:
+        """Newest first, keyset-paged on the sweep sequence number."""
+        with self._read() as conn:
+            rows = conn.execute(
+                LIST_SWEEPS, (ABOVE_EVERY_SEQ if before_seq is None else before_seq, limit)
+            ).fetchall()
+            seqs = [r["seq"] for r in rows]
+            counts, early = _counts(conn, seqs), _ended_early(conn, seqs)
+            return [_sweep_dict(r, counts[r["seq"]], early[r["seq"]]) for r in rows]
+
+    def cancel_sweep(self, sweep_id: str) -> bool:
+        """Cancel every queued and running run of a sweep at once; False if unknown.
+
+        A running run's worker sees it go at its next check (`lost_runs`, about a second)
+        and stops computing it; a result it stores after that is dropped by the fence.
+        """
+        now = utcnow()
+        with self._write() as conn:
+            row = _sweep_row(conn, sweep_id)
+            if row is None:
+                return False
+            conn.execute(CANCEL_SWEEP, (row["seq"],))
+            conn.execute(CANCEL_ACTIVE_RUNS, (now, row["seq"]))
+            finish_sweeps(conn, now)
+        return True
+
+    def delete_sweep(self, sweep_id: str) -> bool:
+        """Delete a sweep with its runs, results and histories at once, then give the space
+        back (`reclaim_space`); False if unknown.
+
+        Queued and running runs go with it: a worker computing one finds its run row gone at
+        its next check (`lost_runs`) and stops; a result it stores later is dropped by the
+        completion fence, which needs the row.
+        """
+        with self._write() as conn:
+            row = _sweep_row(conn, sweep_id)
+            if row is None:
+                return False
+            conn.execute(DELETE_SWEEP, (row["seq"],))
+        self.reclaim_space()
+        return True
+
+    def delete_finished_before(self, cutoff: str) -> int:
+        """Delete the sweeps that finished before `cutoff` (a `utcnow()` timestamp) with all
+        they hold, then give the space back; how many were deleted (retention)."""
+        with self._write() as conn:
+            deleted = conn.execute(DELETE_FINISHED_BEFORE, (cutoff,)).rowcount
+        if deleted:
+            self.reclaim_space()
+        return deleted
