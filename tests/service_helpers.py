@@ -65,6 +65,18 @@ def _slosh() -> list[str]:
     return [sys.executable, "-m", "slosh.cli"]
 
 
+def warm_engine_cache() -> None:
+    """Compile the fast engine once, here, before any worker process starts.
+
+    On a fresh checkout numba's on-disk cache is empty and every worker would compile
+    the engine itself (20-30 s each, all at once on a small machine); compiled here
+    first, the workers load it from the cache in a fraction of a second.
+    """
+    from slosh.engine import warm_up
+
+    warm_up()
+
+
 class Service:
     """A `slosh serve` subprocess on its own port and database file."""
 
@@ -83,18 +95,23 @@ class Service:
         self.url = f"http://127.0.0.1:{self.port}"
 
     def start(self) -> Service:
+        """Start it and wait until the API answers and every worker has registered."""
+        workers = int(self.env["SLOSH_WORKERS"])
+        if workers:
+            warm_engine_cache()
         self.proc = subprocess.Popen([*_slosh(), "serve"], env=self.env, cwd=ROOT, start_new_session=True)
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 120
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
                 raise RuntimeError(f"slosh serve exited with {self.proc.returncode}")
             try:
-                if httpx.get(f"{self.url}/v1/health", timeout=1).status_code == 200:
+                health = httpx.get(f"{self.url}/v1/health", timeout=1)
+                if health.status_code == 200 and health.json()["workers"] >= workers:
                     return self
             except httpx.HTTPError:
                 pass
             time.sleep(0.1)
-        raise RuntimeError("slosh serve did not come up")
+        raise RuntimeError("slosh serve did not come up with its workers")
 
     def client(self, **headers: str) -> httpx.Client:
         return httpx.Client(base_url=self.url, timeout=30, headers=headers)
@@ -115,6 +132,7 @@ class Workers:
     """A `slosh worker` subprocess (a supervisor of N worker processes)."""
 
     def __init__(self, db: Path, workers: int, **env: str) -> None:
+        warm_engine_cache()
         self.env = {**_clean_env(), **FAST, "SLOSH_DB": str(db), "SLOSH_WORKERS": str(workers), **env}
         self.proc = subprocess.Popen([*_slosh(), "worker"], env=self.env, cwd=ROOT, start_new_session=True)
 
