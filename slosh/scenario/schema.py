@@ -202,11 +202,15 @@ MIN_RTOL = 1e-13
 MAX_RTOL = 1e-8
 # The most accepted steps one run may take (solver.max_steps): its default, and the
 # largest value accepted. At the fast engine's 1-8 microseconds a step, the default is
-# minutes of compute; the service's compute budget (SLOSH_RUN_TIMEOUT_SECONDS) bounds
-# the time as well. A scenario whose duration needs more steps than this at its
+# 2 to 13 minutes of compute; the service's compute budget (SLOSH_RUN_TIMEOUT_SECONDS,
+# 10 minutes by default) bounds the time independently: whichever comes first. A scenario whose duration needs more steps than this at its
 # solver.max_step (duration / max_step) is refused.
 DEFAULT_MAX_STEPS = 100_000_000
 MAX_MAX_STEPS = 1_000_000_000
+# The most output samples one run may have (duration / output.interval + 1): the engine
+# computes and holds every one of them before a history is reduced or dropped (about
+# 800 bytes each at its peak), so this bounds a worker's memory whatever the sweep stores.
+MAX_OUTPUT_SAMPLES = 1_000_000
 
 
 def _rtol_in_range(value: float) -> float:
@@ -302,6 +306,20 @@ class Scenario(_Strict):
                 f"{self.gravity.mu:g} > 0, |spacecraft.position| = {math.hypot(*position):.3g} makes "
                 "mu/|r|^3 infinite; start the bus away from the origin or set gravity.mu to 0",
                 position,
+            )
+        return self
+
+    @model_validator(mode="after")
+    def _bounded_output(self) -> Scenario:
+        """duration / output.interval + 1 samples, each computed and held by the engine."""
+        samples = self.duration / self.output.interval + 1
+        if not samples <= MAX_OUTPUT_SAMPLES:  # also catches an overflow to inf
+            raise _error(
+                ("output", "interval"),
+                f"output.interval = {self.output.interval:g} s over duration {self.duration:g} s gives "
+                f"{samples:.4g} samples; a run may have at most {MAX_OUTPUT_SAMPLES} (the engine "
+                "computes every one before the history is stored or dropped): raise output.interval",
+                self.output.interval,
             )
         return self
 

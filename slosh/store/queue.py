@@ -37,8 +37,7 @@ SWEEP_CANCELLED = "(SELECT cancelled FROM sweeps WHERE sweeps.seq = runs.sweep_s
 BACK_ON_QUEUE = f"CASE WHEN {SWEEP_CANCELLED} THEN '{RunStatus.CANCELLED}' ELSE '{RunStatus.QUEUED}' END"
 # The error a run is left with when its worker died or hung while computing it.
 LOST_ERROR = (
-    "'attempt ' || attempt || ': worker ' || COALESCE(worker_id, '?')"
-    " || ' died or stopped renewing its lease while computing this run'"
+    "'worker ' || COALESCE(worker_id, '?') || ' died or stopped renewing its lease while computing this run'"
 )
 
 # ----- workers ----------------------------------------------------------------------------
@@ -128,7 +127,8 @@ FAIL_RUN = f"""
     WHERE {LEASE_HELD}"""
 # Give a held run back to the queue without counting the try (parameters: the lease).
 RELEASE_RUN = f"""
-    UPDATE runs SET worker_id = NULL, lease_expires = NULL, executing = 0, status = {BACK_ON_QUEUE}
+    UPDATE runs SET worker_id = NULL, lease_expires = NULL, executing = 0, started_at = NULL,
+        status = {BACK_ON_QUEUE}
     WHERE {LEASE_HELD}"""
 
 

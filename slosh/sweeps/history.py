@@ -19,6 +19,8 @@ sample is kept, event samples included. `None` (mode "summary") stores no histor
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 # The engine's history channels and their number of columns (slosh.engine._results
@@ -71,6 +73,8 @@ def mode_of(spec: dict | None) -> str | dict:
 def whole_multiple(interval: float, base: float) -> bool:
     """Is `interval` k * `base` for a whole k >= 1 (to ON_GRID_RTOL)?"""
     ratio = interval / base
+    if not math.isfinite(ratio):  # an interval so large the ratio overflows: on no grid
+        return False
     k = round(ratio)
     return k >= 1 and abs(ratio - k) <= ON_GRID_RTOL * ratio
 

@@ -51,6 +51,9 @@ from slosh.sweeps.history import reduce_history
 
 log = logging.getLogger("slosh.worker")
 
+# The signal the kernel sends this process when its supervisor dies (_die_with_parent).
+PARENT_DEATH_SIGNAL = signal.SIGUSR1
+
 # How often the heartbeat thread checks that the held runs are still this worker's (a
 # read; the leases themselves are renewed every heartbeat_seconds): the bound on how
 # long a cancelled or deleted run keeps computing.
@@ -77,10 +80,16 @@ def _finite(value: Any) -> Any:
 
 
 def _die_with_parent() -> None:
-    """Linux: get SIGTERM when the supervising process dies (even by SIGKILL)."""
+    """Linux: get PARENT_DEATH_SIGNAL when the supervising process dies (even by SIGKILL).
+
+    The kernel sends it when the *thread* that started this process exits, which in
+    `slosh serve` (a supervisor thread) happens at an orderly shutdown too, while the
+    parent lives on: so it is not SIGTERM (that would count as a second SIGTERM and skip
+    the grace), and its handler acts only if the parent is really gone.
+    """
     try:
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+        libc.prctl(1, PARENT_DEATH_SIGNAL)  # PR_SET_PDEATHSIG
     except OSError:
         pass
 
@@ -120,6 +129,32 @@ def compute(claim: Claim, interrupt: Any) -> Outcome:
         h = result.history
         blob = encode(*reduce_history(h.t, h.channels, h.units, h.events, claim.history))
     return Outcome(summary=_finite(result.summary), blob=blob)
+
+
+class _ThreadClock:
+    """The CPU time of the thread a function runs in, readable from another thread.
+
+    The compute budget counts the run's own computation, not the time it waited for a
+    core: a run near its budget then fails or not whatever the load and the number of
+    workers. Where a thread's CPU clock cannot be read, it falls back to elapsed time.
+    """
+
+    def __init__(self) -> None:
+        self._clock: int | None = None
+        self._start = time.monotonic()
+
+    def run(self, function: Any, *args: Any) -> Any:
+        try:
+            self._clock = time.pthread_getcpuclockid(threading.get_ident())
+            self._start = time.clock_gettime(self._clock)
+        except (AttributeError, OSError):
+            self._clock = None
+        return function(*args)
+
+    def seconds(self) -> float:
+        if self._clock is None:
+            return time.monotonic() - self._start
+        return time.clock_gettime(self._clock) - self._start
 
 
 class Worker:
@@ -166,6 +201,11 @@ class Worker:
     def install_signals(self) -> None:
         signal.signal(signal.SIGTERM, self._on_term)
         signal.signal(signal.SIGINT, self._on_term)
+        signal.signal(PARENT_DEATH_SIGNAL, self._on_parent_death)
+
+    def _on_parent_death(self, signum: int, frame: object) -> None:
+        if self._parent_gone():  # else the thread that started us ended, not the parent
+            self._on_term(signum, frame)
 
     # ----- heartbeats -------------------------------------------------------------------
 
@@ -186,19 +226,22 @@ class Worker:
             except Exception:
                 log.exception("worker %s: heartbeat failed", self.id)
                 continue
+            attempts = dict(held)
             for run_seq, why in lost.items():
-                self._lose(run_seq, why)
+                self._lose(run_seq, attempts[run_seq], why)
 
-    def _lose(self, run_seq: int, why: str) -> None:
-        """A held run is no longer ours: forget it, and stop computing it if it is the current one."""
+    def _lose(self, run_seq: int, attempt: int, why: str) -> None:
+        """A held (run, attempt) is no longer ours: forget it, and stop computing it if it is the
+        current one. A newer claim of the same run (this worker took it back meanwhile) is kept."""
         with self._lock:
-            claim = self._held.pop(run_seq, None)
+            claim = self._held.get(run_seq)
+            if claim is None or claim.attempt != attempt:
+                return
+            del self._held[run_seq]
             computing = self._computing
-        if claim is None:
-            return
         level = logging.WARNING if why == "taken over" else logging.INFO
         log.log(level, "worker %s: run #%s was %s; it will not be stored", self.id, run_seq, why)
-        if computing is not None and computing[0].run_seq == run_seq:
+        if computing is not None and computing[0] is claim:
             computing[1].request(why)
 
     def _holds(self, claim: Claim) -> bool:
@@ -276,16 +319,18 @@ class Worker:
         interrupt = Interrupt()
         with self._lock:
             self._computing = (claim, interrupt)
-        started = time.monotonic()
+        clock = _ThreadClock()
         try:
-            future = self._pool.submit(compute, claim, interrupt)
+            future = self._pool.submit(clock.run, compute, claim, interrupt)
             while True:
                 try:
                     outcome = future.result(timeout=_WATCH_SECONDS)
                     break
                 except concurrent.futures.TimeoutError:
                     pass
-                self._watch(interrupt, started)
+                self._watch(interrupt, clock)
+                if self._pending and time.monotonic() - self._pending_since > self.settings.flush_seconds:
+                    self.flush()  # the results before this long run do not wait for its end
         finally:
             with self._lock:
                 self._computing = None
@@ -297,10 +342,10 @@ class Worker:
             outcome.terminated_by = BUDGET
         return outcome
 
-    def _watch(self, interrupt: Any, started: float) -> None:
+    def _watch(self, interrupt: Any, clock: _ThreadClock) -> None:
         """The computing run's limits: compute budget, shutdown deadline, the supervisor's life."""
         now = time.monotonic()
-        if now - started > self.settings.run_timeout_seconds:
+        if clock.seconds() > self.settings.run_timeout_seconds:
             interrupt.request(TIMEOUT)
         if self._parent_gone():
             self._release_at = now

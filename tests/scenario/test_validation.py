@@ -10,7 +10,8 @@ import pytest
 from pydantic import ValidationError
 
 from slosh.presets import get_preset
-from slosh.scenario import DEFAULT_RTOL, MAX_RTOL, MIN_RTOL, Scenario
+from slosh.scenario import DEFAULT_MAX_STEPS, DEFAULT_RTOL, MAX_RTOL, MIN_RTOL, Scenario
+from slosh.scenario.schema import MAX_OUTPUT_SAMPLES
 
 
 def base() -> dict:
@@ -194,3 +195,32 @@ def test_the_json_schema_carries_the_rtol_bounds():
     rtol = Scenario.model_json_schema()["$defs"]["Solver"]["properties"]["rtol"]
     (number,) = [branch for branch in rtol["anyOf"] if branch.get("type") == "number"]
     assert (number["minimum"], number["maximum"]) == (MIN_RTOL, MAX_RTOL)
+
+
+def test_a_run_that_cannot_fit_its_step_budget_is_refused_with_the_count():
+    data = base()
+    data["duration"] = 1.0e9  # 1e10 steps at the default max_step of 0.1 s
+    data["output"] = {"interval": 1.0e6}
+    with pytest.raises(ValidationError) as info:
+        Scenario.model_validate(data)
+    [error] = info.value.errors()
+    assert error["loc"] == ("solver", "max_steps")
+    assert "1e+10 steps" in error["msg"] and "100000000" in error["msg"]
+    data["solver"] = {"max_step": 10.0}  # 1e8 steps: exactly the default budget
+    assert Scenario.model_validate(data).solver.max_steps == DEFAULT_MAX_STEPS
+    data["solver"] = {"max_step": 10.0, "max_steps": 99_999_999}
+    with pytest.raises(ValidationError, match="max_steps"):
+        Scenario.model_validate(data)
+
+
+@pytest.mark.parametrize("interval", [6.0e-4, 5e-324])
+def test_more_output_samples_than_a_run_may_hold_are_refused(interval):
+    """600 s / interval + 1 samples above MAX_OUTPUT_SAMPLES (an overflow to inf included)."""
+    data = base()
+    data["output"] = {"interval": interval}
+    with pytest.raises(ValidationError) as info:
+        Scenario.model_validate(data)
+    [error] = info.value.errors()
+    assert error["loc"] == ("output", "interval") and str(MAX_OUTPUT_SAMPLES) in error["msg"]
+    data["output"] = {"interval": 600.0 / (MAX_OUTPUT_SAMPLES - 1)}  # exactly the cap
+    assert Scenario.model_validate(data)

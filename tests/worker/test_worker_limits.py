@@ -23,7 +23,7 @@ from slosh.presets import get_preset
 from tests.service_helpers import Service, Workers, all_runs, db_rows, short_scenario, small_grid, wait_for
 from tests.worker.test_worker_faults import alive, sweep_body, wait_until
 
-LEASE = {"SLOSH_LEASE_SECONDS": "1.0", "SLOSH_HEARTBEAT_SECONDS": "0.2"}
+LEASE = {"SLOSH_LEASE_SECONDS": "0.5", "SLOSH_HEARTBEAT_SECONDS": "0.1"}
 
 
 def apollo(duration: float, max_step: float = 0.1, interval: float = 1.0) -> dict:
@@ -39,6 +39,14 @@ RUNAWAY = apollo(1.0e7, interval=1.0e6)
 TWO_RUNS = {"factors": [{"name": "C_f", "path": "tanks.0.friction_coefficient", "values": [100, 200]}]}
 
 
+def long_rigid_bus() -> dict:
+    """A rigid bus (no particle, so no contact events): after the thrusters stop, one segment
+    of 6 million steps, seconds in the engine without a return to Python (1.3-2 us a step)."""
+    scenario = apollo(600.0, max_step=0.0001)
+    scenario["tanks"] = []
+    return scenario
+
+
 def seconds(start: str, end: str) -> float:
     return (datetime.fromisoformat(end) - datetime.fromisoformat(start)).total_seconds()
 
@@ -47,6 +55,15 @@ def cpu_seconds(pid: int) -> float:
     with open(f"/proc/{pid}/stat") as stat:
         fields = stat.read().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def assert_idle_within(pids: list[int], seconds: float) -> None:
+    """After `seconds`, none of these processes uses a CPU over the next second."""
+    time.sleep(seconds)
+    before = [cpu_seconds(p) for p in pids]
+    time.sleep(1.0)
+    used = [cpu_seconds(p) - b for p, b in zip(pids, before, strict=True)]
+    assert all(u < 0.2 for u in used), used  # neither CPU is busy any more
 
 
 def worker_pids(db) -> list[int]:
@@ -68,17 +85,13 @@ def test_a_run_lasting_many_leases_succeeds_at_its_first_attempt(tmp_path):
     svc = Service(db, workers=2, **LEASE).start()
     try:
         with svc.client() as c:
-            # A rigid bus (no particle, so no contact events): one segment of 6 million steps
-            # after the thrusters stop, several seconds in the engine without a return to
-            # Python, against a lease of 1 s.
-            scenario = apollo(600.0, max_step=0.0001)
-            scenario["tanks"] = []
+            scenario = long_rigid_bus()
             body = {"scenario": scenario, "include_nominal": False, "history": "none"}
             sid = c.post("/v1/sweeps", json=body).json()["id"]
             assert wait_for(c, sid, timeout=120)["status"] == "succeeded"
             [run] = all_runs(c, sid)
             assert run["attempts"] == 1 and run["error"] is None
-            assert seconds(run["started_at"], run["finished_at"]) > 3 * 1.0  # it outlasted 3 leases
+            assert seconds(run["started_at"], run["finished_at"]) > 3 * 0.5  # it outlasted 3 leases
     finally:
         svc.stop()
 
@@ -117,9 +130,11 @@ def test_runs_over_their_limits_fail_with_budget_and_are_not_retried(tmp_path):
         svc.stop()
 
 
-def test_cancel_stops_runaway_runs_and_frees_both_cpus(tmp_path):
+def test_cancel_and_delete_stop_runaway_runs_and_free_both_cpus(tmp_path):
+    """With the default 5-s heartbeat: the workers' 0.5-s check of their runs sees the loss."""
     db = tmp_path / "slosh.db"
-    svc = Service(db, workers=2, SLOSH_CLAIM_BATCH="1").start()
+    svc = Service(db, workers=2, SLOSH_CLAIM_BATCH="1", SLOSH_HEARTBEAT_SECONDS="5", SLOSH_LEASE_SECONDS="30")
+    svc.start()
     try:
         with svc.client() as c:
             body = {"scenario": RUNAWAY, "grid": TWO_RUNS, "include_nominal": False}
@@ -128,11 +143,11 @@ def test_cancel_stops_runaway_runs_and_frees_both_cpus(tmp_path):
             pids = worker_pids(db)
             assert c.post(f"/v1/sweeps/{sid}/cancel").status_code == 200
             assert wait_for(c, sid, timeout=5)["status"] == "cancelled"
-            time.sleep(2.0)  # the workers notice within about a second
-            before = [cpu_seconds(p) for p in pids]
-            time.sleep(1.0)
-            used = [cpu_seconds(p) - b for p, b in zip(pids, before, strict=True)]
-            assert all(u < 0.2 for u in used), used  # neither CPU is busy any more
+            assert_idle_within(pids, 2.0)
+            other = c.post("/v1/sweeps", json=body).json()["id"]
+            wait_until(lambda: len(executing(db)) == 2, 60, "two more runaway runs computing")
+            assert c.delete(f"/v1/sweeps/{other}").status_code == 204
+            assert_idle_within(pids, 2.0)
             small = {"scenario": short_scenario(), "include_nominal": False}
             other = c.post("/v1/sweeps", json=small).json()["id"]
             assert wait_for(c, other, timeout=20)["status"] == "succeeded"
@@ -191,6 +206,17 @@ def test_sigkill_of_serve_leaves_no_worker_alive_mid_run(tmp_path):
     assert rows == [("queued", 0, 0), ("queued", 0, 0)], (sid, rows)
 
 
+def test_sigterm_of_serve_lets_the_current_run_finish_within_the_grace(tmp_path):
+    """The run finishes and is stored: the end of serve's supervisor thread is not a second signal."""
+    db = tmp_path / "slosh.db"
+    svc = Service(db, workers=1, SLOSH_SHUTDOWN_GRACE_SECONDS="60").start()
+    with svc.client() as c:
+        sid = c.post("/v1/sweeps", json={"scenario": long_rigid_bus(), "include_nominal": False}).json()["id"]
+    wait_until(lambda: executing(db), 60, "the run computing")
+    assert svc.stop() == 0
+    assert db_rows(db, "SELECT status, tries FROM runs") == [("succeeded", 1)], sid
+
+
 def test_sigterm_stops_a_worker_mid_run_within_its_grace(tmp_path):
     db = tmp_path / "slosh.db"
     api = Service(db, workers=0).start()
@@ -204,5 +230,37 @@ def test_sigterm_stops_a_worker_mid_run_within_its_grace(tmp_path):
             assert time.monotonic() - started < 2 + 5
             rows = db_rows(db, "SELECT status, tries, executing, worker_id FROM runs")
             assert rows == [("queued", 0, 0, None)]  # released, not charged
+    finally:
+        api.stop()
+
+
+def test_a_finished_result_is_stored_while_a_long_run_of_its_batch_computes(tmp_path):
+    """SLOSH_FLUSH_SECONDS bounds how long a result waits in its worker, long runs or not."""
+    db = tmp_path / "slosh.db"
+    api = Service(db, workers=0).start()
+    try:
+        with api.client() as c:
+            grid = {
+                "factors": [
+                    {
+                        "name": "case",
+                        "levels": [
+                            {"label": "short", "set": {"duration": 10.0}},
+                            {"label": "long", "set": {"duration": 1.0e7, "output.interval": 1.0e6}},
+                        ],
+                    }
+                ]
+            }
+            body = {"scenario": apollo(600.0), "grid": grid, "include_nominal": False}
+            sid = c.post("/v1/sweeps", json=body).json()["id"]
+            workers = Workers(db, 1, SLOSH_CLAIM_BATCH="2", SLOSH_FLUSH_SECONDS="0.5")
+            try:
+                wait_until(lambda: executing(db, f"{sid}-1"), 60, "the long run computing")
+                short = wait_until(
+                    lambda: c.get(f"/v1/runs/{sid}-0").json()["status"] == "succeeded", 5, "the short result"
+                )
+                assert short and executing(db, f"{sid}-1")  # stored while the long one still computes
+            finally:
+                workers.stop()
     finally:
         api.stop()
