@@ -32,7 +32,9 @@ class Settings(BaseSettings):
     max_history_points: int = Field(default=200000, ge=1, description="Largest history response (values).")
     lease_seconds: float = Field(default=30.0, gt=0, description="How long a claim lives without heartbeat.")
     heartbeat_seconds: float = Field(default=5.0, gt=0, description="Interval between lease renewals.")
-    max_attempts: int = Field(default=3, ge=1, description="Claims of a run before it fails for good.")
+    max_attempts: int = Field(
+        default=3, ge=1, description="Deaths of its worker while computing a run at which the run fails."
+    )
     poll_seconds: float = Field(default=0.25, gt=0, description="Idle worker polling interval.")
     shutdown_grace_seconds: float = Field(
         default=20.0,
@@ -52,7 +54,7 @@ class Settings(BaseSettings):
     run_timeout_seconds: float = Field(
         default=600.0,
         gt=0,
-        description="Compute budget of one run: past it the run is stopped and fails (terminated_by budget).",
+        description="Compute budget (CPU seconds) of one run: past it the run stops and fails (budget).",
     )
     max_sweep_bytes: int = Field(
         default=8_000_000_000,

@@ -203,8 +203,9 @@ MAX_RTOL = 1e-8
 # The most accepted steps one run may take (solver.max_steps): its default, and the
 # largest value accepted. At the fast engine's 1-8 microseconds a step, the default is
 # 2 to 13 minutes of compute; the service's compute budget (SLOSH_RUN_TIMEOUT_SECONDS,
-# 10 minutes by default) bounds the time independently: whichever comes first. A scenario whose duration needs more steps than this at its
-# solver.max_step (duration / max_step) is refused.
+# 10 minutes by default) bounds the time independently: whichever comes first. A
+# scenario whose duration needs more steps than this at its solver.max_step
+# (duration / max_step) is refused.
 DEFAULT_MAX_STEPS = 100_000_000
 MAX_MAX_STEPS = 1_000_000_000
 # The most output samples one run may have (duration / output.interval + 1): the engine
