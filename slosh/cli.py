@@ -75,7 +75,7 @@ def _worker(args: argparse.Namespace) -> int:
     supervisor = Supervisor(settings)
 
     def stop(signum: int, frame: object) -> None:
-        supervisor.stopping.set()
+        supervisor.request_stop()
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)

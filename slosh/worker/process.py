@@ -167,11 +167,15 @@ class Worker:
         self.id = worker_id or f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
         self.parent_pid = parent_pid
         self.store = Store(settings.db)
-        self.stopping = threading.Event()
+        # The times of the stop signals, appended by the signal handler and read by the main
+        # thread. A handler does nothing but this append (atomic): one that takes a lock
+        # (threading.Event.set does) deadlocks when a second signal arrives while the first
+        # holds it, and one that reads and then writes state can be interrupted between the
+        # two by the next signal's handler, which runs nested inside it.
+        self._signals: list[float] = []
         self._held: dict[int, Claim] = {}  # run_seq -> claim, every claim until it is let go
         self._lock = threading.Lock()
         self._computing: tuple[Claim, Any] | None = None  # (claim, its Interrupt)
-        self._release_at: float | None = None  # monotonic time the current run is released at
         self._pending: list[tuple[Claim, dict, bytes | None]] = []
         self._pending_since = 0.0
         self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="compute")
@@ -185,18 +189,28 @@ class Worker:
     def _on_term(self, signum: int, frame: object) -> None:
         if self._warming:  # nothing claimed yet: leave now rather than after the compilation
             raise SystemExit(0)
-        now = time.monotonic()
-        if self.stopping.is_set() or self.settings.shutdown_grace_seconds <= 0 or self._parent_gone():
-            self._release_at = now
-        else:
-            log.info(
-                "worker %s: signal %s, finishing the current run (grace %.0f s)",
-                self.id,
-                signum,
-                self.settings.shutdown_grace_seconds,
-            )
-            self._release_at = now + self.settings.shutdown_grace_seconds
-        self.stopping.set()
+        self._signals.append(time.monotonic())
+
+    def _stop_now(self) -> None:
+        """As a second signal does: release the current run at once."""
+        self._signals.extend((time.monotonic(), time.monotonic()))
+
+    @property
+    def stopping(self) -> bool:
+        """A stop was asked for: take no more work."""
+        return bool(self._signals)
+
+    def _release_at(self) -> float | None:
+        """When the current run is stopped and released: the first signal's time plus the
+        grace, the second signal's time, or None while no stop was asked for."""
+        signals = list(self._signals)
+        if not signals:
+            return None
+        if len(signals) > 1:
+            return signals[1]
+        if self.settings.shutdown_grace_seconds <= 0 or self._parent_gone():
+            return signals[0]
+        return signals[0] + self.settings.shutdown_grace_seconds
 
     def install_signals(self) -> None:
         signal.signal(signal.SIGTERM, self._on_term)
@@ -267,12 +281,12 @@ class Worker:
         beat.start()
         log.info("worker %s started on %s", self.id, self.settings.db)
         try:
-            while not self.stopping.is_set():
+            while not self.stopping:
                 if self._parent_gone():
                     log.warning("worker %s: supervisor is gone, stopping", self.id)
                     break
                 if not self.store.has_work():
-                    self.stopping.wait(self.settings.poll_seconds)
+                    time.sleep(self.settings.poll_seconds)  # a stop is seen within one poll
                     continue
                 claims = self.store.claim(
                     self.id,
@@ -284,6 +298,7 @@ class Worker:
                     self._held.update((c.run_seq, c) for c in claims)
                 self.process_batch(claims)
         finally:
+            log.info("worker %s: stopping", self.id)
             self.flush()
             with self._lock:
                 left = list(self._held.values())
@@ -299,7 +314,7 @@ class Worker:
         """Compute a batch of claims in order; results are written together (one transaction per flush)."""
         previous: Claim | None = None
         for n, claim in enumerate(claims):
-            if self.stopping.is_set():
+            if self.stopping:
                 for rest in claims[n:]:
                     self._let_go(rest, release=True)
                 break
@@ -348,9 +363,9 @@ class Worker:
         if clock.seconds() > self.settings.run_timeout_seconds:
             interrupt.request(TIMEOUT)
         if self._parent_gone():
-            self._release_at = now
-            self.stopping.set()
-        if self._release_at is not None and now >= self._release_at:
+            self._stop_now()
+        release_at = self._release_at()
+        if release_at is not None and now >= release_at:
             interrupt.request(SHUTDOWN)
 
     def _settle(self, claim: Claim, outcome: Outcome) -> None:

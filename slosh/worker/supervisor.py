@@ -38,6 +38,7 @@ class Supervisor:
         self.procs: list[subprocess.Popen] = []
         self.stopping = threading.Event()
         self.restarts = 0
+        self._stop_requested = False
         self._started: dict[int, float] = {}
 
     def _spawn(self) -> subprocess.Popen:
@@ -64,10 +65,14 @@ class Supervisor:
                 self.restarts += 1
                 self.procs[i] = self._spawn()
 
+    def request_stop(self) -> None:
+        """Ask `run()` to return (within its interval): safe in a signal handler, it takes no lock."""
+        self._stop_requested = True
+
     def run(self, interval: float = 0.5) -> None:
-        """Start the workers and keep them alive until `stop()`."""
+        """Start the workers and keep them alive until `stop()` or `request_stop()`."""
         self.start()
-        while not self.stopping.wait(interval):
+        while not self._stop_requested and not self.stopping.wait(interval):
             self.check()
 
     def stop(self, timeout: float | None = None) -> None:

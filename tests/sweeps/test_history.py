@@ -113,6 +113,8 @@ def test_interval_rule():
     )
     assert interval_error({"interval": 0.25}, runs[:1]) is not None  # finer than the run's own grid
     assert interval_error({"interval": 0.3}, [{"output": {"interval": 0.1}}]) is None  # 3 x 0.1 in floats
+    # an interval whose ratio to the run's grid overflows is on no grid (it was a 500)
+    assert "history.interval 1e+308" in interval_error({"interval": 1e308}, [{"output": {"interval": 0.5}}])
 
 
 def test_modes_and_specs():

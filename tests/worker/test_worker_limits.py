@@ -16,6 +16,8 @@ from __future__ import annotations
 import copy
 import os
 import signal
+import subprocess
+import sys
 import time
 from datetime import datetime
 
@@ -262,5 +264,34 @@ def test_a_finished_result_is_stored_while_a_long_run_of_its_batch_computes(tmp_
                 assert short and executing(db, f"{sid}-1")  # stored while the long one still computes
             finally:
                 workers.stop()
+    finally:
+        api.stop()
+
+
+def test_repeated_signals_mid_run_stop_the_worker_at_once(tmp_path):
+    """A second signal releases at once, however many follow (signals sent within a
+    microsecond merge into one; these come 2 ms apart, so several handlers run)."""
+    db = tmp_path / "slosh.db"
+    api = Service(db, workers=0).start()
+    try:
+        with api.client() as c:
+            c.post("/v1/sweeps", json={"scenario": RUNAWAY, "include_nominal": False})
+        env = {k: v for k, v in os.environ.items() if not k.startswith("SLOSH_")}
+        env.update(SLOSH_DB=str(db), SLOSH_LOG_LEVEL="warning", SLOSH_SHUTDOWN_GRACE_SECONDS="60")
+        worker = subprocess.Popen([sys.executable, "-m", "slosh.worker"], env=env)
+        try:
+            wait_until(lambda: executing(db), 60, "the run computing")
+            for _ in range(50):
+                if worker.poll() is not None:
+                    break
+                os.kill(worker.pid, signal.SIGTERM)
+                time.sleep(0.002)
+            # gone in seconds, not after the 60-s grace: the second signal released its run
+            # (-SIGTERM: a signal that came after Python restored the default handlers at exit)
+            assert worker.wait(10) in (0, -signal.SIGTERM)
+        finally:
+            if worker.poll() is None:
+                worker.kill()
+        assert db_rows(db, "SELECT status, tries, executing FROM runs") == [("queued", 0, 0)]
     finally:
         api.stop()
