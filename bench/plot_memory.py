@@ -21,16 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-CHANNELS = {  # the engine's channels and widths (slosh.sweeps.history.HISTORY_CHANNELS)
-    "separation_distance": 1,
-    "separation_speed": 1,
-    "cos_theta": 1,
-    "hill_r": 3,
-    "omega": 3,
-    "particle_s": 3,
-    "contact": 1,
-    "energy": 1,
-}
+from slosh.sweeps.history import HISTORY_CHANNELS as CHANNELS
 
 
 def build(db: str, runs: int, samples: int) -> None:

@@ -50,6 +50,38 @@ def small_grid(cf: list[float] | None = None, fills: int = 2) -> dict:
     }
 
 
+class InProcess:
+    """Requests to an app in this process through httpx's ASGI transport, one event loop per
+    request; an unexpected error comes back as the app's 500 answer, not as an exception."""
+
+    def __init__(self, app, db: Path | None = None) -> None:
+        self.app, self.db = app, db
+
+    def request(self, method: str, url: str, **kwargs) -> httpx.Response:
+        import asyncio
+
+        async def call() -> httpx.Response:
+            transport = httpx.ASGITransport(app=self.app, raise_app_exceptions=False)
+            async with httpx.AsyncClient(transport=transport, base_url="http://test") as client:
+                return await client.request(method, url, **kwargs)
+
+        return asyncio.run(call())
+
+    def get(self, url: str, **kwargs) -> httpx.Response:
+        return self.request("GET", url, **kwargs)
+
+    def post(self, url: str, **kwargs) -> httpx.Response:
+        return self.request("POST", url, **kwargs)
+
+    def stored(self) -> tuple[int, int]:
+        """(sweeps, runs) rows in the database."""
+        assert self.db is not None
+        return (
+            db_rows(self.db, "SELECT count(*) FROM sweeps")[0][0],
+            db_rows(self.db, "SELECT count(*) FROM runs")[0][0],
+        )
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

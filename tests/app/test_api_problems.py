@@ -11,7 +11,7 @@ import pytest
 from slosh.app import create_app
 from slosh.scenario import MAX_RTOL
 from slosh.settings import Settings
-from tests.service_helpers import short_scenario
+from tests.service_helpers import InProcess, short_scenario
 
 
 def test_unexpected_error_is_a_logged_500_problem(tmp_path, caplog):
@@ -46,34 +46,13 @@ def test_openapi_documents_problems(tmp_path):
 # ----- physics a grid cell makes invalid: 422 naming the field, nothing stored ---------------
 
 
-class _InProcess:
-    """Requests to the app through httpx's ASGI transport, one event loop per request."""
-
-    def __init__(self, app) -> None:
-        self.app = app
-
-    def request(self, method: str, url: str, **kwargs) -> httpx.Response:
-        async def call() -> httpx.Response:
-            transport = httpx.ASGITransport(app=self.app)
-            async with httpx.AsyncClient(transport=transport, base_url="http://test") as client:
-                return await client.request(method, url, **kwargs)
-
-        return asyncio.run(call())
-
-    def get(self, url: str, **kwargs) -> httpx.Response:
-        return self.request("GET", url, **kwargs)
-
-    def post(self, url: str, **kwargs) -> httpx.Response:
-        return self.request("POST", url, **kwargs)
-
-
 @pytest.fixture
-def local(tmp_path) -> _InProcess:
+def local(tmp_path) -> InProcess:
     """The app in-process on a fresh SQLite file, no workers and no key."""
-    return _InProcess(create_app(Settings(db=str(tmp_path / "slosh.db"), workers=0)))
+    return InProcess(create_app(Settings(db=str(tmp_path / "slosh.db"), workers=0)))
 
 
-def _one_valid_sweep(client: _InProcess) -> str:
+def _one_valid_sweep(client: InProcess) -> str:
     r = client.post("/v1/sweeps", json={"scenario": short_scenario(), "include_nominal": False})
     assert r.status_code == 202, r.text
     return r.json()["id"]

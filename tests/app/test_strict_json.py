@@ -7,7 +7,6 @@ the grid models, page tokens, and JSON out of the app with a NaN in stored data.
 
 from __future__ import annotations
 
-import asyncio
 import base64
 import json
 import math
@@ -26,38 +25,13 @@ from slosh.app.routers import dashboard, events, health, plots, presets, runs, s
 from slosh.app.routers.events import _event
 from slosh.settings import Settings
 from slosh.sweeps import SweepRequest
-from tests.service_helpers import db_rows, short_scenario, small_grid
+from tests.service_helpers import InProcess, db_rows, short_scenario, small_grid
 
 PROBLEM = "application/problem+json"
 JSON = {"Content-Type": "application/json"}
 
 
-class Local:
-    """Requests to the app through httpx's ASGI transport (one event loop per request)."""
-
-    def __init__(self, app, db) -> None:
-        self.app, self.db = app, db
-
-    def request(self, method: str, url: str, **kwargs) -> httpx.Response:
-        async def call() -> httpx.Response:
-            transport = httpx.ASGITransport(app=self.app, raise_app_exceptions=False)
-            async with httpx.AsyncClient(transport=transport, base_url="http://test") as client:
-                return await client.request(method, url, **kwargs)
-
-        return asyncio.run(call())
-
-    def get(self, url: str, **kwargs) -> httpx.Response:
-        return self.request("GET", url, **kwargs)
-
-    def post(self, url: str, **kwargs) -> httpx.Response:
-        return self.request("POST", url, **kwargs)
-
-    def stored(self) -> tuple[int, int]:
-        """(sweeps, runs) rows in the database."""
-        return (
-            db_rows(self.db, "SELECT count(*) FROM sweeps")[0][0],
-            db_rows(self.db, "SELECT count(*) FROM runs")[0][0],
-        )
+Local = InProcess  # the app in this process, with its database file
 
 
 @pytest.fixture
