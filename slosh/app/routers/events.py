@@ -6,25 +6,19 @@ import json
 import time
 from typing import Annotated
 
-from fastapi import APIRouter, Header, Query, Request
+from fastapi import Header, Query, Request
 from fastapi.responses import StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
 from slosh.store import RunStatus
 
 from .. import finite_json, service
-from ..deps import ReadKey, StoreDep
+from ..deps import StoreDep
 from ..lifecycle import Shutdown
 from ..problems import problem_responses
-from ..strict_json import StrictRoute
+from . import data_router
 
-router = APIRouter(
-    prefix="/v1/sweeps",
-    tags=["sweeps"],
-    dependencies=[ReadKey],  # the key on reads too under SLOSH_PROTECT_READS
-    responses=problem_responses(401),
-    route_class=StrictRoute,
-)
+router = data_router(prefix="/v1/sweeps", tags=["sweeps"])
 TERMINAL = RunStatus.FINISHED
 
 

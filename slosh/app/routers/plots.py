@@ -4,21 +4,16 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, Query, Request, Response
+from fastapi import Query, Request, Response
 
 from slosh import plots
 
 from .. import plotting
-from ..deps import ReadKey, SettingsDep, StoreDep
+from ..deps import SettingsDep, StoreDep
 from ..problems import problem_responses
-from ..strict_json import StrictRoute
+from . import data_router
 
-router = APIRouter(
-    tags=["plots"],
-    dependencies=[ReadKey],  # the key on reads too under SLOSH_PROTECT_READS
-    responses=problem_responses(401),
-    route_class=StrictRoute,
-)
+router = data_router(tags=["plots"])
 IMAGES = {200: {"content": {"image/png": {}, "image/svg+xml": {}}, "description": "The figure."}}
 Format = Annotated[Literal["png", "svg"] | None, Query(description="png (default) or svg.")]
 End = Annotated[float | None, Query(gt=0, allow_inf_nan=False, description="Plot up to this time.")]

@@ -2,24 +2,15 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter
-
 from slosh.presets import get_preset, preset_names
 from slosh.sweeps import Grid
 from slosh.sweeps.grid import count_runs
 
-from ..deps import ReadKey
 from ..problems import ApiError, problem_responses
 from ..schemas import PresetList, PresetOut
-from ..strict_json import StrictRoute
+from . import data_router
 
-router = APIRouter(
-    prefix="/v1/presets",
-    tags=["presets"],
-    dependencies=[ReadKey],  # the key on reads too under SLOSH_PROTECT_READS
-    responses=problem_responses(401),
-    route_class=StrictRoute,
-)
+router = data_router(prefix="/v1/presets", tags=["presets"])
 
 
 @router.get("", response_model=PresetList, responses=problem_responses())

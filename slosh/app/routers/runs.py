@@ -4,21 +4,15 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Query, Request, Response
+from fastapi import Query, Request, Response
 
 from .. import service
-from ..deps import ReadKey, SettingsDep, StoreDep, etag_json
+from ..deps import SettingsDep, StoreDep, etag_json
 from ..problems import ApiError, problem_responses
 from ..schemas import HistoryOut, RunDetail
-from ..strict_json import StrictRoute
+from . import data_router
 
-router = APIRouter(
-    prefix="/v1/runs",
-    tags=["runs"],
-    dependencies=[ReadKey],  # the key on reads too under SLOSH_PROTECT_READS
-    responses=problem_responses(401),
-    route_class=StrictRoute,
-)
+router = data_router(prefix="/v1/runs", tags=["runs"])
 
 
 @router.get(

@@ -4,25 +4,19 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, Header, Query, Request, Response
+from fastapi import Header, Query, Request, Response
 
 from slosh.store import TERMINATIONS, RunStatus
 from slosh.sweeps import SweepRequest
 
 from .. import service
-from ..deps import ApiKey, Page, PageDep, ReadKey, SettingsDep, StoreDep, etag_json
+from ..deps import ApiKey, Page, PageDep, SettingsDep, StoreDep, etag_json
 from ..finite_json import FiniteJSONResponse
 from ..problems import ApiError, problem_responses
 from ..schemas import RunPage, SweepOut, SweepPage, TallyOut
-from ..strict_json import StrictRoute
+from . import data_router
 
-router = APIRouter(
-    prefix="/v1/sweeps",
-    tags=["sweeps"],
-    dependencies=[ReadKey],  # the key on reads too under SLOSH_PROTECT_READS
-    responses=problem_responses(401),
-    route_class=StrictRoute,
-)
+router = data_router(prefix="/v1/sweeps", tags=["sweeps"])
 NOT_MODIFIED = {304: {"description": "Not modified (If-None-Match matched the ETag)"}}
 Termination = Literal[TERMINATIONS]  # the known `terminated_by` values (slosh.store); others are a 422
 
