@@ -82,6 +82,20 @@ class InProcess:
         )
 
 
+def sse_events(lines):
+    """Whole server-sent events ({"id", "event", "data"}) from a line iterator, until it ends;
+    comments and `retry:` lines are skipped."""
+    event: dict = {}
+    for line in lines:
+        if not line:
+            if "event" in event:
+                yield event
+            event = {}
+        elif not line.startswith(":"):
+            key, _, value = line.partition(":")
+            event[key] = value.strip()
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

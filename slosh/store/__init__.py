@@ -15,7 +15,7 @@ from .database import Database
 from .queue import Claim, QueueOperations
 from .reports import ReportQueries, TallyCounts
 from .schema import COMPLETE_ENDINGS, SCHEMA_VERSION, TERMINATIONS, RunStatus, ending
-from .sweeps import ConflictError, IdempotencyMismatchError, NewRun, SweepQueries
+from .sweeps import IdempotencyMismatchError, NewRun, SweepQueries
 
 
 class Store(SweepQueries, QueueOperations, ReportQueries, Database):
@@ -28,7 +28,6 @@ __all__ = [
     "SCHEMA_VERSION",
     "TERMINATIONS",
     "Claim",
-    "ConflictError",
     "IdempotencyMismatchError",
     "NewRun",
     "RunStatus",

@@ -59,10 +59,6 @@ DELETE_SWEEP = "DELETE FROM sweeps WHERE seq = ?"
 DELETE_FINISHED_BEFORE = "DELETE FROM sweeps WHERE finished_at IS NOT NULL AND finished_at < ?"
 
 
-class ConflictError(Exception):
-    """A state conflict (409), e.g. deleting a sweep that still runs."""
-
-
 class IdempotencyMismatchError(Exception):
     """An Idempotency-Key reused with another request body (422)."""
 

@@ -12,7 +12,7 @@ import pytest
 
 from tests.app.conftest import API_KEY
 from tests.app.test_api_contract import assert_problem
-from tests.service_helpers import Service, finished_sweep, short_scenario, small_grid
+from tests.service_helpers import Service, finished_sweep, short_scenario, small_grid, sse_events
 
 SWEEP_PLOTS = [
     "separation_distance",
@@ -147,20 +147,11 @@ def test_run_plots(anon, run_id, name):
 
 
 def _events(client: httpx.Client, sweep_id: str, **headers: str) -> list[dict]:
-    out, event = [], {}
     with client.stream("GET", f"/v1/sweeps/{sweep_id}/events", headers=headers, timeout=60) as stream:
         assert stream.status_code == 200
         assert stream.headers["content-type"].startswith("text/event-stream")
         assert stream.headers["x-content-type-options"] == "nosniff"
-        for line in stream.iter_lines():
-            if not line:
-                if "event" in event:
-                    out.append(event)
-                event = {}
-            elif ":" in line and not line.startswith(":"):
-                key, _, value = line.partition(":")
-                event[key] = value.strip()
-    return out
+        return list(sse_events(stream.iter_lines()))
 
 
 def test_events_stream_follows_a_sweep_to_its_end(service, client):
@@ -201,16 +192,9 @@ def _succeeded(sweep: dict) -> int:
 
 def _next_event(lines) -> dict:
     """The next whole event of an SSE line iterator (comments and `retry:` skipped)."""
-    event: dict = {}
-    for line in lines:
-        if not line:
-            if "event" in event:
-                return event
-            event = {}
-        elif not line.startswith(":"):
-            key, _, value = line.partition(":")
-            event[key] = value.strip()
-    raise AssertionError(f"the stream ended before an event came: {event}")
+    event = next(sse_events(lines), None)
+    assert event is not None, "the stream ended before an event came"
+    return event
 
 
 def test_events_resume_on_a_sweep_that_is_not_finished(tmp_path):

@@ -13,28 +13,17 @@ import signal
 import socket
 import subprocess
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
 import pytest
 
-from tests.service_helpers import Service, short_scenario, small_grid
+from tests.service_helpers import Service, short_scenario, small_grid, sse_events
 
 MARGIN = 5.0  # what "exits within grace + 5 s" allows beyond the grace period
 
 
-def _events(lines: Iterator[str]) -> Iterator[dict]:
-    """Whole SSE events from a line iterator, until the stream ends."""
-    event: dict = {}
-    for line in lines:
-        if not line:
-            if "event" in event:
-                yield event
-            event = {}
-        elif not line.startswith(":"):
-            key, _, value = line.partition(":")
-            event[key] = value.strip()
+_events = sse_events
 
 
 def _group_alive(pgid: int) -> list[int]:
