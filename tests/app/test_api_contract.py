@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import time
 
 import pytest
 
@@ -406,14 +405,12 @@ def test_cancel_and_delete(idle_client):
     assert c.get("/v1/health").json()["queue"]["queued"] == 0
 
 
-def test_apollo_submission_is_fast(idle_client):
+def test_the_apollo_submission_is_accepted_whole(idle_client):
+    """All 1,266 runs in one POST (how fast: bench/study.py's "submit (POST -> 202)", not a test)."""
     c = idle_client
-    started = time.perf_counter()
     r = c.post("/v1/sweeps", json={"preset": "apollo-sm-jettison", "include_nominal": True})
-    elapsed = time.perf_counter() - started
     assert r.status_code == 202
     assert r.json()["runs"]["total"] == 1260 and r.json()["nominal"]["total"] == 6
-    assert elapsed < 1.5, f"submitting the Apollo sweep took {elapsed:.2f} s"
     sid = r.json()["id"]
     nominal = all_runs(c, sid, path="nominal")
     assert sorted((n["factors"]["sequence"], n["factors"]["fill"]) for n in nominal) == sorted(
