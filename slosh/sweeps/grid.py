@@ -57,7 +57,9 @@ class Expansion:
 
 
 def _check_path(doc: Any, parts: list[str | int]) -> str | None:
-    """None if `parts` names an existing element of `doc`, else why not."""
+    """None if `parts` names an existing element of `doc` that a factor may set, else why not."""
+    if (why := paths.fixed(parts)) is not None:
+        return f"path {'.'.join(str(p) for p in parts)!r}: {why}"
     node = doc
     for depth, part in enumerate(parts):
         where = ".".join(str(p) for p in parts[: depth + 1])

@@ -10,6 +10,17 @@ def parts(path: str) -> list[str | int]:
     return [int(p) if p.lstrip("-").isdigit() else p for p in path.split(".")]
 
 
+# Scenario keys no factor or dispersed variable may set: the unit system gives every other
+# number its meaning, so varying it within a sweep would make its runs' numbers (1,000 lbm
+# or 1,000 kg) and their tallied statistics (ft beside m) mean different things.
+FIXED_KEYS = {"units": "the unit system is one for the whole sweep; submit one sweep per unit system"}
+
+
+def fixed(keys: list[str | int]) -> str | None:
+    """Why no factor or variable may set the element at `keys`, or None if one may."""
+    return FIXED_KEYS.get(keys[0]) if keys and isinstance(keys[0], str) else None
+
+
 def get(doc: Any, keys: list[str | int]) -> Any:
     """The element at `keys` (KeyError, IndexError or TypeError if there is none)."""
     for key in keys:

@@ -86,6 +86,8 @@ def _check_paths(doc: dict, variables: list[Variable]) -> list:
     parts = []
     for k, variable in enumerate(variables):
         p = paths.parts(variable.path)
+        if (why := paths.fixed(p)) is not None:
+            raise _error(_loc(k, "path"), f"variable {variable.name!r}: path {variable.path!r}: {why}")
         try:
             paths.get(doc, p)
         except (KeyError, IndexError, TypeError):

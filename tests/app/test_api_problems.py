@@ -98,3 +98,37 @@ def test_a_scenario_that_breaks_the_physics_is_422_naming_the_field(local, secti
     assert r.status_code == 422, r.text
     assert loc in [e["loc"] for e in r.json()["errors"]]
     assert local.get("/v1/sweeps").json()["sweeps"] == []
+
+
+@pytest.mark.parametrize(
+    "part",
+    [
+        {"grid": {"factors": [{"name": "u", "path": "units", "values": ["english", "si"]}]}},
+        {
+            "dispersions": {
+                "seed": 1,
+                "samples": 2,
+                "variables": [
+                    {
+                        "name": "u",
+                        "path": "units",
+                        "distribution": {"kind": "choice", "values": ["english", "si"]},
+                    }
+                ],
+            }
+        },
+    ],
+    ids=["grid", "dispersions"],
+)
+def test_the_unit_system_cannot_vary_within_a_sweep(local, part):
+    """1,000 lbm in one run and 1,000 kg in the next, tallied together: refused, nothing stored."""
+    r = local.post("/v1/sweeps", json={"scenario": short_scenario(), **part})
+    assert r.status_code == 422, r.text
+    (error,) = r.json()["errors"]
+    where = (
+        ["body", "grid", "factors", 0, "path"]
+        if "grid" in part
+        else ["body", "dispersions", "variables", 0, "path"]
+    )
+    assert error["loc"] == where and "one sweep per unit system" in error["msg"], error
+    assert local.get("/v1/sweeps").json()["sweeps"] == []
