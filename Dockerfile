@@ -9,9 +9,15 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1
 
 WORKDIR /opt/slosh
+# Every dependency at the exact version and hash of the lock (made by pip-compile from
+# pyproject.toml; README, "Docker", says how to regenerate it), so that an image rebuilt
+# later computes the same numbers; then the package alone, its dependencies already there.
+COPY requirements.lock ./
+RUN pip install --require-hashes -r requirements.lock
 COPY pyproject.toml README.md* ./
 COPY slosh ./slosh
-RUN pip install . \
+RUN pip install --no-deps . \
+    && pip check \
     && useradd --create-home --uid 10001 --shell /usr/sbin/nologin slosh \
     && mkdir -p /data \
     && chown slosh:slosh /data

@@ -10,16 +10,43 @@ from pathlib import Path
 from slosh.scenario import DEFAULT_ENGINE, ENGINE_NAMES
 
 
+def _known_preset(name: str) -> bool:
+    """Whether `name` is a preset; if not, says so on stderr, naming the known ones."""
+    from slosh.presets import preset_names
+
+    if name in preset_names():
+        return True
+    print(f"unknown preset {name!r}; known: {preset_names()}", file=sys.stderr)
+    return False
+
+
+def _ready_fast_engine() -> None:
+    """Compile the fast engine (or load it from numba's cache) before the run, not inside it,
+    so that the summary's wall_time is the run's own; say on stderr what it took."""
+    from slosh.engine import fast_engine_compilations, fast_engine_state, warm_up
+
+    state = fast_engine_state()
+    if state == "warm":
+        return
+    if state == "cold":
+        print("compiling the fast engine (first use; numba caches it for later runs)...", file=sys.stderr)
+    elif state == "unknown":
+        print("preparing the fast engine (compiled unless numba's cache has it)...", file=sys.stderr)
+    compilations = fast_engine_compilations()
+    seconds = warm_up()
+    how = "compiled" if fast_engine_compilations() > compilations else "loaded from numba's cache"
+    print(f"fast engine {how} in {seconds:.1f} s (not part of the run's wall_time)", file=sys.stderr)
+
+
 def _run(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
 
     from slosh.engine import simulate
-    from slosh.presets import get_preset, preset_names
+    from slosh.presets import get_preset
     from slosh.scenario import Scenario
 
     if args.preset:
-        if args.preset not in preset_names():
-            print(f"unknown preset {args.preset!r}; known: {preset_names()}", file=sys.stderr)
+        if not _known_preset(args.preset):
             return 2
         data = get_preset(args.preset)["scenario"]
     else:
@@ -30,10 +57,60 @@ def _run(args: argparse.Namespace) -> int:
         for e in error.errors():
             print(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}", file=sys.stderr)
         return 2
+    if args.engine == "fast":
+        _ready_fast_engine()
     result = simulate(scenario, history=args.history is not None, engine=args.engine)
     if args.history is not None:
         Path(args.history).write_text(result.history.to_csv())
     print(json.dumps(result.summary, indent=2))
+    return 0
+
+
+def _preset_list(args: argparse.Namespace) -> int:
+    """`slosh preset list`: each preset's name, run count (as GET /v1/presets counts) and title."""
+    from slosh.presets import get_preset, preset_names
+    from slosh.sweeps import Grid
+    from slosh.sweeps.grid import count_runs
+
+    rows = []
+    for name in preset_names():
+        preset = get_preset(name)
+        samples = (preset["dispersions"] or {}).get("samples", 1)
+        runs = count_runs(Grid.model_validate(preset["grid"])) * samples
+        rows.append({"name": name, "title": preset["title"], "runs": runs})
+    if args.json:
+        print(json.dumps({"presets": rows}, indent=2))
+        return 0
+    width = max(len(r["name"]) for r in rows)
+    for r in rows:
+        print(f"{r['name']:<{width}}  {r['runs']:>6} runs  {r['title']}")
+    return 0
+
+
+def _preset_show(args: argparse.Namespace) -> int:
+    """`slosh preset show NAME`: the preset's scenario as GET /v1/presets/{name} serves it (a file
+    for `slosh run`), or with --part request the sweep request that POST /v1/sweeps takes."""
+    from slosh.presets import get_preset
+    from slosh.scenario import Scenario
+    from slosh.sweeps import SweepRequest
+
+    if not _known_preset(args.name):
+        return 2
+    preset = get_preset(args.name)
+    if args.part == "scenario":
+        document = preset["scenario"]
+        Scenario.model_validate(document)  # a preset that does not validate is our bug: a traceback
+    else:
+        document = {"name": args.name, "scenario": preset["scenario"], "grid": preset["grid"]}
+        if preset["dispersions"] is not None:
+            document["dispersions"] = preset["dispersions"]
+        SweepRequest.model_validate(document)
+    text = json.dumps(document, indent=2) + "\n"
+    if args.output in (None, "-"):
+        sys.stdout.write(text)
+    else:
+        Path(args.output).write_text(text)
+        print(f"wrote preset {args.name}'s {args.part} to {args.output}", file=sys.stderr)
     return 0
 
 
@@ -110,6 +187,24 @@ def build_parser() -> argparse.ArgumentParser:
         "--engine", default=DEFAULT_ENGINE, choices=ENGINE_NAMES, help=f"integrator ({DEFAULT_ENGINE})"
     )
     run.set_defaults(handler=_run)
+
+    preset = commands.add_parser("preset", help="the presets (named studies): list them, write one out")
+    preset_commands = preset.add_subparsers(dest="preset_command", required=True)
+    preset_list = preset_commands.add_parser("list", help="name, runs and title of each preset")
+    preset_list.add_argument("--json", action="store_true", help="as GET /v1/presets gives them")
+    preset_list.set_defaults(handler=_preset_list)
+    preset_show = preset_commands.add_parser(
+        "show", help="a preset's scenario as JSON (a file for `slosh run`), or its whole sweep request"
+    )
+    preset_show.add_argument("name", help="preset name, e.g. apollo-sm-jettison")
+    preset_show.add_argument(
+        "--part",
+        choices=["scenario", "request"],
+        default="scenario",
+        help="scenario: the base scenario (default); request: the sweep request for slosh submit",
+    )
+    preset_show.add_argument("-o", "--output", metavar="FILE", help="file to write (default, or -: stdout)")
+    preset_show.set_defaults(handler=_preset_show)
 
     serve = commands.add_parser("serve", help="the sweep service: HTTP API plus embedded worker processes")
     serve.add_argument("--host", help="listen address (SLOSH_HOST, default 127.0.0.1)")

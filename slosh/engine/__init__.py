@@ -7,7 +7,8 @@ Public surface:
   raises `RunInterruptedError`. A run that takes its scenario's `solver.max_steps` raises
   `StepLimitError`. Both are `RunHaltedError` (`_limits`)
 - `nominal_scenario(scenario)`: the no-slosh baseline of a scenario (from slosh.scenario)
-- `warm_up()`: compile (or load from numba's cache) the fast engine, once per process
+- `warm_up()`: compile (or load from numba's cache) the fast engine, once per process;
+  `fast_engine_state()` says beforehand which it will do, `fast_engine_compilations()` afterwards
 - `ENGINES`, `ENGINE_VERSION`, `HISTORY_CHANNELS`, `SUMMARY_FIELDS`
 - `COMPLETE_ENDINGS`: the `terminated_by` values of a run that reached its end (others: `incomplete`)
 
@@ -23,6 +24,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from numba.core.registry import CPUDispatcher
 
 from slosh.scenario import DEFAULT_ENGINE, DEFAULT_RTOL, ENGINE_NAMES, Scenario, nominal_scenario
 
@@ -51,6 +53,8 @@ __all__ = [
     "RunInterruptedError",
     "RunResult",
     "StepLimitError",
+    "fast_engine_compilations",
+    "fast_engine_state",
     "nominal_scenario",
     "simulate",
     "warm_up",
@@ -141,7 +145,55 @@ def warm_up() -> float:
     kern.resting_rebound_speed(y, model.params, model.segments[0].controls, 1e-6)
     kern.impact(y, model.params, 0.5)
     kern.project_to_wall(y, model.params)
+    kern.place_at_level(y, model.params, -1e-12)  # the driver's free-start margin
     # the observers' values at root states (a tiny run above may have no observer root)
     _fast._observe_all(np.ascontiguousarray(y[None, :]), model.params, model.segments[0].controls, 0)
     _WARM = True
     return time.perf_counter() - started
+
+
+def _fast_entry_points() -> list:
+    """The fast engine's compiled functions that Python calls: numba caches each of them
+    whole (the functions they call compiled in), so they are what its cache must hold."""
+    return [_fast._integrate, _fast._observe_all, *vars(_fast.KERNELS).values()]
+
+
+def _cached_for_this_machine(dispatcher) -> bool:
+    """Whether numba's on-disk cache holds a compilation of `dispatcher` that this process can
+    load: the index is fresh (same source file, same numba) and one of its keys is for this
+    CPU and this bytecode (numba's own key, `_index_key`)."""
+    cache = dispatcher._cache
+    codegen = dispatcher.targetctx.codegen()
+    return any(cache._index_key(key[0], codegen) == key for key in cache._cache_file._load_index())
+
+
+def fast_engine_state() -> str:
+    """What `warm_up()` would do now, without doing it.
+
+    - "warm": nothing, it ran in this process;
+    - "cached": load the fast engine from numba's on-disk cache (about a second);
+    - "cold": compile it (tens of seconds), which numba then caches for later processes:
+      no usable cache entry for one of its entry points, or the cache is off (`_fast._CACHE`);
+    - "unknown": numba's cache could not be read (its private layout may have changed).
+
+    "cold" is certain; "cached" is numba's own lookup key matched, so a compile may still
+    follow in rare cases (a cache file that fails to load): `fast_engine_compilations()`
+    tells afterwards.
+    """
+    if _WARM:
+        return "warm"
+    if not _fast._CACHE:
+        return "cold"
+    try:
+        cached = all(_cached_for_this_machine(d) for d in _fast_entry_points())
+    except Exception:  # numba internals: never let a guess break a run
+        return "unknown"
+    return "cached" if cached else "cold"
+
+
+def fast_engine_compilations() -> int:
+    """How many compilations of the fast engine's functions numba has made in this process,
+    as against loads from its cache (a load counts none): a `warm_up()` that raised it compiled."""
+    dispatchers = [d for d in vars(_fast).values() if isinstance(d, CPUDispatcher)]
+    dispatchers += _fast_entry_points()
+    return sum(sum(d.stats.cache_misses.values()) for d in {id(d): d for d in dispatchers}.values())
