@@ -8,6 +8,8 @@ made it and rerun on the same versions. Cheap: computed once per process.
 from __future__ import annotations
 
 import platform
+import shutil
+import subprocess
 import sys
 from functools import cache
 from importlib import metadata
@@ -50,6 +52,31 @@ def git_commit() -> str | None:
     return None
 
 
+# What computes the numbers: an edit elsewhere (docs, tests) does not make a result dirty.
+SOURCES = ("slosh", "pyproject.toml")
+
+
+def git_dirty(root: Path | None = None) -> bool | None:
+    """Whether the checkout's package sources differ from its commit (uncommitted edits,
+    staged or not): then the commit alone does not reproduce the numbers. None when not
+    in a checkout or when git cannot say (not installed, or it fails). `root`: the
+    checkout (default the one the package runs from)."""
+    root = root or Path(slosh.__file__).resolve().parent.parent
+    git = shutil.which("git")
+    if git is None or not (root / ".git").exists():
+        return None
+    try:
+        done = subprocess.run(
+            [git, "-C", str(root), "status", "--porcelain", "--untracked-files=no", "--", *SOURCES],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return bool(done.stdout.strip()) if done.returncode == 0 else None
+
+
 def cpu_model() -> str:
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -62,12 +89,21 @@ def cpu_model() -> str:
 
 @cache
 def environment() -> dict:
-    """The package version, git commit, Python and library versions, and CPU model."""
+    """The package version, git commit (and whether the sources differ from it), Python
+    and library versions, and CPU model."""
+    commit = git_commit()
     return {
         "slosh": slosh.__version__,
-        "git_commit": git_commit(),
+        "git_commit": commit,
+        "git_dirty": git_dirty() if commit is not None else None,
         "python": platform.python_version(),
         **{name: _version(name) for name in LIBRARIES},
         "platform": f"{sys.platform}-{platform.machine()}",
         "cpu": cpu_model(),
     }
+
+
+def run_provenance(engine: str, rtol: float | None, max_step: float) -> dict:
+    """What a run summary records of what computed it: the environment, and the engine with
+    its tolerance and the scenario's `max_step`."""
+    return {**environment(), "engine": engine, "rtol": rtol, "max_step": max_step}

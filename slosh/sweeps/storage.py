@@ -5,8 +5,10 @@ its runs is computed, so the size must follow from the scenarios and the history
 
 Per run: the resolved scenario's JSON (stored in the run's row), a fixed allowance for
 the run's row, its result row and summary (measured on the Apollo study: 2.76 kB beyond
-the scenario), and, unless the history mode is "summary", the history's samples x the
-values stored per sample (`t` plus every column of the kept channels) x 8 bytes:
+the scenario), the summary's `provenance` (its JSON as this process would write it: the
+versions and CPU model of the machine that computes it differ by a few bytes at most),
+and, unless the history mode is "summary", the history's samples x the values stored per
+sample (`t` plus every column of the kept channels) x 8 bytes:
 
 - samples: duration / interval + 2 (the grid from t = 0 and the run's final sample),
   with the spec's interval if it has one, else the run's `output.interval`;
@@ -29,6 +31,8 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Iterable
+
+from slosh.provenance import run_provenance
 
 from .history import HISTORY_CHANNELS, stored_channels
 
@@ -53,9 +57,14 @@ def history_samples(scenario: dict, spec: dict | None) -> int:
     return samples if interval is not None else samples + EVENT_SAMPLES
 
 
+def provenance_bytes() -> int:
+    """The bytes of one summary's `provenance` (slosh.provenance.run_provenance)."""
+    return len(json.dumps(run_provenance("reference", 1e-10, 0.1)))
+
+
 def run_bytes(scenario: dict, spec: dict | None) -> int:
     """Estimated bytes one run stores: its rows, its summary and its history under `spec`."""
-    total = len(json.dumps(scenario)) + RUN_ROW_BYTES
+    total = len(json.dumps(scenario)) + RUN_ROW_BYTES + provenance_bytes()
     values = history_values(spec, has_particle=bool(scenario.get("tanks")))
     if values:
         total += HISTORY_ROW_BYTES + history_samples(scenario, spec) * values * VALUE_BYTES

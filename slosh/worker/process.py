@@ -47,7 +47,7 @@ import uuid
 from dataclasses import dataclass
 from typing import Any
 
-from slosh.provenance import environment
+from slosh.provenance import run_provenance
 from slosh.settings import Settings
 from slosh.store import Claim, Store
 from slosh.store.blobs import encode
@@ -162,12 +162,7 @@ def compute(claim: Claim, interrupt: Any) -> Outcome:
         h = result.history
         blob = encode(*reduce_history(h.t, h.channels, h.units, h.events, claim.history))
     summary = _finite(result.summary)
-    summary["provenance"] = {
-        **environment(),
-        "engine": claim.engine,
-        "rtol": summary.get("rtol"),
-        "max_step": scenario.solver.max_step,
-    }
+    summary["provenance"] = run_provenance(claim.engine, summary.get("rtol"), scenario.solver.max_step)
     return Outcome(summary=summary, blob=blob)
 
 

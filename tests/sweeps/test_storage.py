@@ -58,7 +58,12 @@ def test_values_per_sample_follow_the_channels_and_the_particle():
     assert storage.history_values(None, has_particle=True) == 0
     nominal = _base(1.0)
     nominal["tanks"] = []  # a nominal run: its rows, 602 + 50 samples of 11 values, 50 events
-    rows = len(json.dumps(nominal)) + storage.RUN_ROW_BYTES + storage.HISTORY_ROW_BYTES
+    rows = (
+        len(json.dumps(nominal))
+        + storage.RUN_ROW_BYTES
+        + storage.provenance_bytes()
+        + storage.HISTORY_ROW_BYTES
+    )
     assert storage.run_bytes(nominal, {}) == rows + (602 + 50) * 11 * 8 + 50 * storage.EVENT_JSON_BYTES
 
 
@@ -84,7 +89,7 @@ def test_the_estimate_bounds_an_encoded_history():
     units = {name: "ft" for name in channels}
     event = {"kind": "contact", "impulse": 20.61932068118581, "normal_speed": 0.648414112816551}
     events = [{"t": float(x), **event, "energy_loss": float(x) / 7, "bounce": False} for x in instants]
-    rows = len(json.dumps(scenario)) + storage.RUN_ROW_BYTES
+    rows = len(json.dumps(scenario)) + storage.RUN_ROW_BYTES + storage.provenance_bytes()
     for spec in ({}, {"interval": 0.01}, {"interval": 0.5}, SPEC, {"channels": ["omega"]}):
         blob = encode(*reduce_history(t, channels, units, events, spec))
         assert len(blob) < storage.run_bytes(scenario, spec) - rows
