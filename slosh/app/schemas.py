@@ -1,4 +1,7 @@
-"""Response models: what the OpenAPI document promises (docs/service.md explains the fields)."""
+"""Response models: what the OpenAPI document promises (docs/service.md explains the fields).
+
+Every number says its unit ("Unit: ..."), from the one units table (slosh.scenario.units).
+"""
 
 from __future__ import annotations
 
@@ -6,11 +9,21 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, JsonValue
 
+from slosh.scenario.units import unit_name, with_unit, with_unit_phrase
 from slosh.store import RunStatus
 from slosh.sweeps.models import HistorySpec
 
 # A sweep's status is named as a run's (slosh.app.service.sweep_status).
 SweepStatus = RunStatus
+IntervalMethod = Literal["wilson", "clopper-pearson", "jeffreys"]
+
+
+def _count(description: str) -> Any:
+    return Field(description=with_unit("count", description))
+
+
+def _dimensionless(description: str) -> Any:
+    return Field(description=with_unit("dimensionless", description))
 
 
 class _Open(BaseModel):
@@ -18,56 +31,58 @@ class _Open(BaseModel):
 
 
 class RunCounts(BaseModel):
-    total: int
-    queued: int
-    running: int
-    succeeded: int
-    failed: int
-    cancelled: int
+    """Runs by state."""
+
+    total: int = _count("Runs in all.")
+    queued: int = _count("Runs waiting for a worker.")
+    running: int = _count("Runs being computed.")
+    succeeded: int = _count("Runs with a result.")
+    failed: int = _count("Runs that failed (an error or a limit).")
+    cancelled: int = _count("Runs cancelled before they finished.")
 
 
 class FactorOut(BaseModel):
-    name: str
-    kind: Literal["values", "levels"]
-    levels: list[JsonValue]
+    name: str = Field(description="The factor's name.")
+    kind: Literal["values", "levels"] = Field(description="Given as path and values, or as labelled levels.")
+    levels: list[JsonValue] = Field(description="Its values, or its levels' labels, in order.")
 
 
 class StopRuleOut(BaseModel):
     """A sweep's stop rule: its request's `stop_when`, and the prefix step (its grid cells)."""
 
-    interval_half_width: float
-    method: Literal["wilson", "clopper-pearson", "jeffreys"]
-    confidence: float
-    min_runs: int
-    step: int = Field(description="Prefix lengths checked are multiples of this: whole replicas of the grid.")
+    interval_half_width: float = _dimensionless("Target half width of the interval.")
+    method: IntervalMethod = Field(description="The interval's method.")
+    confidence: float = _dimensionless("The interval's confidence level.")
+    min_runs: int = _count("Never stop on fewer grid runs than this.")
+    step: int = _count("Prefix lengths checked are multiples of this: whole replicas of the grid.")
 
 
 class StopOut(BaseModel):
     """What the stop rule did (docs/service.md, "Convergence and stopping early")."""
 
-    rule: StopRuleOut
-    stopped_at: int | None = Field(
-        description="The prefix length (grid runs of index below it) the sweep stopped after; null "
+    rule: StopRuleOut = Field(description="The stop rule.")
+    stopped_at: int | None = _count(
+        "The prefix length (grid runs of index below it) the sweep stopped after; null "
         "while the rule has not been met."
     )
-    not_needed: int = Field(description="Grid runs beyond the stop, cancelled (their verify re-runs too).")
+    not_needed: int = _count("Grid runs beyond the stop, cancelled (their verify re-runs too).")
 
 
 class SweepOut(_Open):
-    id: str
-    name: str | None
-    status: SweepStatus
-    runs: RunCounts
-    nominal: RunCounts
+    id: str = Field(description="The sweep's id.")
+    name: str | None = Field(description="The request's name; null without.")
+    status: SweepStatus = Field(description="The sweep's state, named as a run's.")
+    runs: RunCounts = Field(description="The grid runs by state.")
+    nominal: RunCounts = Field(description="The no-slosh baselines by state.")
     verify: RunCounts = Field(description="The verification re-runs (request `verify`); all zero without.")
-    engine: str
+    engine: str = Field(description="The integrator its runs use.")
     history: Literal["full", "summary"] | HistorySpec = Field(
         description="What the sweep stores of each run's history: 'full', 'summary' (none) or the spec."
     )
-    factors: list[FactorOut]
-    created_at: str
-    started_at: str | None
-    finished_at: str | None
+    factors: list[FactorOut] = Field(description="The grid's factors, in order.")
+    created_at: str = Field(description="When it was accepted (ISO 8601, UTC).")
+    started_at: str | None = Field(description="When a worker first took one of its runs; null before.")
+    finished_at: str | None = Field(description="When none of its runs was left active; null before.")
     warnings: list[str] = Field(
         description="One line per way runs ended early, e.g. '4 runs ended early: event_limit'; "
         "empty when every finished run reached its duration or stop condition."
@@ -84,77 +99,85 @@ class SweepOut(_Open):
 
 
 class SweepPage(BaseModel):
-    sweeps: list[SweepOut]
-    next_page_token: str | None
+    sweeps: list[SweepOut] = Field(description="Newest first.")
+    next_page_token: str | None = Field(description="Pass as page_token for the next page; null on the last.")
 
 
 class RunOut(_Open):
-    id: str
-    index: int
-    nominal: bool
+    id: str = Field(description="The run's id.")
+    index: int = _dimensionless(
+        "Its place in the sweep's index order, from 0 (a verify run: its grid run's)."
+    )
+    nominal: bool = Field(description="A no-slosh baseline.")
     role: Literal["grid", "nominal", "verify"] = Field(
         description="A grid run, a no-slosh baseline, or the re-run of the grid run of the same index "
         "at tighter solver settings (request `verify`)."
     )
-    factors: dict[str, JsonValue]
+    factors: dict[str, JsonValue] = Field(description="Its level of each factor, by factor name.")
     sample: dict[str, JsonValue] | None = Field(
         description="The values drawn for this run by the request's `dispersions`, by variable name "
         "(a rotation as {angle_deg, axis}); null without dispersions."
     )
-    status: RunStatus
-    summary: dict[str, Any] | None
+    status: RunStatus = Field(description="The run's state.")
+    summary: dict[str, Any] | None = Field(
+        description="What the run returned, in the scenario's units (its `units` names each field's); "
+        "null without a result."
+    )
     terminated_by: str | None = Field(
         description="How the run ended: its summary's terminated_by, or 'budget' for a run stopped by a "
         "limit (SLOSH_RUN_TIMEOUT_SECONDS, solver.max_steps), which fails without a summary."
     )
-    error: str | None
-    attempts: int = Field(
-        description="Computations of this run that ended: its result or failure, plus one for each "
+    error: str | None = Field(description="Why it failed; null unless it did.")
+    attempts: int = _count(
+        "Computations of this run that ended: its result or failure, plus one for each "
         "time its worker died while computing it."
     )
     started_at: str | None = Field(description="When the computation that produced its outcome began.")
-    finished_at: str | None
+    finished_at: str | None = Field(description="When it finished (ISO 8601, UTC); null before.")
 
 
 class RunDetail(RunOut):
-    sweep_id: str
-    scenario: dict[str, Any]
-    has_history: bool
+    sweep_id: str = Field(description="The sweep it belongs to.")
+    scenario: dict[str, Any] = Field(description="The scenario it ran (validated).")
+    has_history: bool = Field(description="Its history is stored (GET .../history).")
 
 
 class RunPage(BaseModel):
-    runs: list[RunOut]
-    next_page_token: str | None
+    runs: list[RunOut] = Field(description="In index order.")
+    next_page_token: str | None = Field(description="Pass as page_token for the next page; null on the last.")
 
 
 class Counts(BaseModel):
     """How the succeeded runs of a tally cell came out; docs/service.md, "Runs that ended early"."""
 
-    runs: int = Field(description="Succeeded runs.")
-    retrograde: int = Field(description="Runs flagged retrograde, incomplete ones included.")
-    incomplete: int = Field(description="Runs that ended early (terminated_by not duration/stop_radius).")
-    not_retrograde: int = Field(
-        description="Complete runs not flagged retrograde; an incomplete unflagged run is unknown, not here."
+    runs: int = _count("Succeeded runs.")
+    retrograde: int = _count("Runs flagged retrograde, incomplete ones included.")
+    incomplete: int = _count("Runs that ended early (terminated_by not duration/stop_radius).")
+    not_retrograde: int = _count(
+        "Complete runs not flagged retrograde; an incomplete unflagged run is unknown, not here."
     )
     failed: int = Field(
         default=0,
-        description="Runs that failed (an error, or a limit: no result); in no other count, and unknown "
-        "in the interval.",
+        description=with_unit(
+            "count",
+            "Runs that failed (an error, or a limit: no result); in no other count, and unknown "
+            "in the interval.",
+        ),
     )
 
 
 class IntervalOut(BaseModel):
     """A confidence interval on the retrograde fraction (slosh.sweeps.intervals)."""
 
-    low: float
-    high: float
-    method: Literal["wilson", "clopper-pearson", "jeffreys"]
-    confidence: float
+    low: float = _dimensionless("Lower end.")
+    high: float = _dimensionless("Upper end.")
+    method: IntervalMethod = Field(description="How it was computed.")
+    confidence: float = _dimensionless("Its confidence level.")
 
 
 class QuotedCounts(Counts):
-    fraction: float | None = Field(
-        description="retrograde / (retrograde + not_retrograde): over the runs whose answer is known; "
+    fraction: float | None = _dimensionless(
+        "retrograde / (retrograde + not_retrograde): over the runs whose answer is known; "
         "null without such runs."
     )
     interval: IntervalOut | None = Field(
@@ -164,44 +187,54 @@ class QuotedCounts(Counts):
 
 
 class LevelTally(QuotedCounts):
-    level: JsonValue
+    level: JsonValue = Field(description="The factor's level (its value or label).")
 
 
 class CrossCell(QuotedCounts):
-    levels: list[JsonValue]
+    levels: list[JsonValue] = Field(description="The level of each of the cross table's factors.")
 
 
 class CrossTable(BaseModel):
-    factors: list[str]
-    cells: list[CrossCell]
+    factors: list[str] = Field(description="The two factors crossed.")
+    cells: list[CrossCell] = Field(description="One per pair of levels.")
+
+
+# A statistic is in its summary field's unit, which `unit` names.
+_STAT_UNIT = (
+    "`unit`, the summary field's unit in the scenario's units (slosh.scenario.units: e.g. "
+    f"{unit_name('length', 'english')} or {unit_name('length', 'si')}, {unit_name('time', 'si')}); "
+    f"dimensionless where `unit` is {unit_name('dimensionless', 'si')}"
+)
 
 
 class Stat(BaseModel):
-    runs: int = Field(description="Runs where the quantity occurs.")
-    incomplete: int = Field(description="Of those, runs that ended early (their value is of the part run).")
-    min: float | None
-    median: float | None
-    max: float | None
-    unit: str | None
+    runs: int = _count("Runs where the quantity occurs.")
+    incomplete: int = _count("Of those, runs that ended early (their value is of the part run).")
+    min: float | None = Field(description=with_unit_phrase(_STAT_UNIT, "Smallest value; null without runs."))
+    median: float | None = Field(description=with_unit_phrase(_STAT_UNIT, "Median; null without runs."))
+    max: float | None = Field(description=with_unit_phrase(_STAT_UNIT, "Largest value; null without runs."))
+    unit: str | None = Field(description="The unit's name, as the units table names it; null if none.")
 
 
 class VerificationOut(BaseModel):
     """The verification re-runs of a sweep (request `verify`), against their grid runs."""
 
-    runs: int = Field(description="Verify runs in the sweep.")
-    pending: int = Field(description="Of those, still queued or running.")
-    verified: int = Field(description="Pairs (grid run, its re-run) that both succeeded with a known answer.")
-    flag_changes: int = Field(description="Of those, pairs whose retrograde flags differ.")
-    fraction: float | None = Field(description="flag_changes / verified.")
-    interval: IntervalOut | None
+    runs: int = _count("Verify runs in the sweep.")
+    pending: int = _count("Of those, still queued or running.")
+    verified: int = _count("Pairs (grid run, its re-run) that both succeeded with a known answer.")
+    flag_changes: int = _count("Of those, pairs whose retrograde flags differ.")
+    fraction: float | None = _dimensionless("flag_changes / verified.")
+    interval: IntervalOut | None = Field(
+        description="Confidence interval on the fraction; null without pairs."
+    )
 
 
 class TallyOut(QuotedCounts):
     complete: bool = Field(description="False while grid runs are still queued or running.")
-    pending: int = Field(description="Grid runs still queued or running (not in any count yet).")
-    by: dict[str, list[LevelTally]]
-    cross: CrossTable | None
-    stats: dict[str, Stat]
+    pending: int = _count("Grid runs still queued or running (not in any count yet).")
+    by: dict[str, list[LevelTally]] = Field(description="Per factor, by name: the tally of each level.")
+    cross: CrossTable | None = Field(description="The cross table of the first two factors; null with fewer.")
+    stats: dict[str, Stat] = Field(description="Summary statistics of the succeeded runs, by summary field.")
     verify: VerificationOut | None = Field(
         description="How much of the answer is integration noise: null without `verify` in the request."
     )
@@ -209,48 +242,50 @@ class TallyOut(QuotedCounts):
 
 class SensitivityLevel(BaseModel):
     level: JsonValue = Field(description="The factor's level, or the choice variable's drawn value.")
-    runs: int = Field(description="Runs at this level whose answer is known.")
-    retrograde: int
+    runs: int = _count("Runs at this level whose answer is known.")
+    retrograde: int = _count("Of those, runs flagged retrograde.")
 
 
 class _SensitivityInput(BaseModel):
     input: str = Field(description="The factor's or the variable's name.")
-    source: Literal["factor", "variable"]
-    effect: float | None = Field(
-        description="0 (no association) to 1 (the input decides the answer); null when not computable."
+    source: Literal["factor", "variable"] = Field(description="A grid factor or a dispersed variable.")
+    effect: float | None = _dimensionless(
+        "0 (no association) to 1 (the input decides the answer); null when not computable."
     )
-    p_value: float | None = Field(description="Of the test; null when not computable.")
+    p_value: float | None = _dimensionless("Of the test; null when not computable.")
     valid: bool = Field(description="False when not computable or the test's approximation does not hold.")
     note: str | None = Field(description="Why the entry is not valid; null when it is.")
-    rank: int = Field(description="1 for the largest effect; ties by p-value, not computable last.")
+    rank: int = _dimensionless("1 for the largest effect; ties by p-value, not computable last.")
 
 
 class ChiSquareInput(_SensitivityInput):
-    test: Literal["chi-square"]
-    chi2: float | None
-    dof: int | None
-    cramers_v: float | None = Field(description="Cramér's V (the effect), from the uncorrected statistic.")
+    test: Literal["chi-square"] = Field(description="The test used.")
+    chi2: float | None = _dimensionless("The chi-square statistic; null when not computable.")
+    dof: int | None = _count("Its degrees of freedom; null when not computable.")
+    cramers_v: float | None = _dimensionless("Cramér's V (the effect), from the uncorrected statistic.")
     continuity_correction: bool = Field(description="Yates's correction applied to chi2 and p (2 x 2 table).")
     levels: list[SensitivityLevel] = Field(description="The levels with runs, in the factor's order.")
 
 
 class MannWhitneyInput(_SensitivityInput):
-    test: Literal["mann-whitney"]
-    u: float | None = Field(description="Mann-Whitney U of the retrograde runs' values.")
-    auc: float | None = Field(
-        description="U / (n_retrograde * n_not): the chance that a retrograde run's value exceeds "
+    test: Literal["mann-whitney"] = Field(description="The test used.")
+    u: float | None = _dimensionless("Mann-Whitney U of the retrograde runs' values.")
+    auc: float | None = _dimensionless(
+        "U / (n_retrograde * n_not): the chance that a retrograde run's value exceeds "
         "a not retrograde run's (ties count half)."
     )
-    n_retrograde: int
-    n_not: int
+    n_retrograde: int = _count("Retrograde runs compared.")
+    n_not: int = _count("Not retrograde runs compared.")
 
 
 class SensitivityOut(BaseModel):
-    runs: int = Field(description="Runs used: succeeded, and retrograde or complete.")
-    retrograde: int
-    unknown: int = Field(description="Runs left out: they ended early without coming back.")
+    runs: int = _count("Runs used: succeeded, and retrograde or complete.")
+    retrograde: int = _count("Of those, runs flagged retrograde.")
+    unknown: int = _count("Runs left out: they ended early without coming back.")
     complete: bool = Field(description="False while grid runs are still queued or running.")
-    inputs: list[Annotated[ChiSquareInput | MannWhitneyInput, Field(discriminator="test")]]
+    inputs: list[Annotated[ChiSquareInput | MannWhitneyInput, Field(discriminator="test")]] = Field(
+        description="Every factor and variable tested, by rank."
+    )
     notes: list[str] = Field(description="When the numbers are not a probability statement, and why.")
     selection: dict[str, JsonValue] = Field(
         default_factory=dict, description="The factor levels chosen by the query (empty: every grid run)."
@@ -260,69 +295,75 @@ class SensitivityOut(BaseModel):
 class ConvergencePoint(BaseModel):
     """The estimate over one index-ordered prefix of the grid runs."""
 
-    runs: int = Field(description="The prefix length: grid runs of index below it, whatever their state.")
-    counted: int = Field(description="Of those, succeeded and failed runs (what the counts count).")
-    retrograde: int
-    not_retrograde: int
-    unknown: int = Field(
-        description="Succeeded runs that ended early without the retrograde flag, and failed runs."
-    )
-    fraction: float | None = Field(description="retrograde / (retrograde + not_retrograde); null without.")
+    runs: int = _count("The prefix length: grid runs of index below it, whatever their state.")
+    counted: int = _count("Of those, succeeded and failed runs (what the counts count).")
+    retrograde: int = _count("Runs flagged retrograde.")
+    not_retrograde: int = _count("Complete runs not flagged retrograde.")
+    unknown: int = _count("Succeeded runs that ended early without the retrograde flag, and failed runs.")
+    fraction: float | None = _dimensionless("retrograde / (retrograde + not_retrograde); null without.")
     interval: IntervalOut | None = Field(
         description="Pooled over the cells, as the tally's; null without runs."
     )
-    widest_cell_half_width: float | None = Field(
-        description="The largest half width of the grid cells' own intervals (what stop_when judges); "
+    widest_cell_half_width: float | None = _dimensionless(
+        "The largest half width of the grid cells' own intervals (what stop_when judges); "
         "null while a cell has no counted run."
     )
 
 
 class ConvergenceOut(BaseModel):
-    method: Literal["wilson", "clopper-pearson", "jeffreys"]
-    confidence: float
-    step: int = Field(description="Prefix lengths are multiples of this (whole replicas of the grid).")
-    total: int = Field(description="The sweep's grid runs.")
-    finished_prefix: int = Field(
-        description="Grid runs below the first one still queued or running (or below the stop): the "
+    method: IntervalMethod = Field(description="The intervals' method.")
+    confidence: float = _dimensionless("The intervals' confidence level.")
+    step: int = _count("Prefix lengths are multiples of this (whole replicas of the grid).")
+    total: int = _count("The sweep's grid runs.")
+    finished_prefix: int = _count(
+        "Grid runs below the first one still queued or running (or below the stop): the "
         "runs the points cover."
     )
-    stop: StopOut | None
+    stop: StopOut | None = Field(description="The request's stop_when and what it did; null without one.")
     points: list[ConvergencePoint] = Field(
         description="At evenly spaced prefix lengths up to the finished prefix, the last always there."
     )
 
 
 class HistoryOut(BaseModel):
-    run_id: str
-    t: list[float | None]
-    channels: dict[str, list[JsonValue]]
-    units: dict[str, str]
-    events: list[dict[str, Any]]
+    run_id: str = Field(description="The run's id.")
+    t: list[float | None] = Field(description=with_unit("time", "Sample times."))
+    channels: dict[str, list[JsonValue]] = Field(
+        description="Each channel's samples (a row per time), by name, in the unit `units` names."
+    )
+    units: dict[str, str] = Field(
+        description="Each channel's unit, in the scenario's units, as the units table names it."
+    )
+    events: list[dict[str, Any]] = Field(
+        description="The events (contacts, separations, ...) with their times."
+    )
 
 
 class PresetSummary(BaseModel):
-    name: str
-    title: str
-    runs: int
+    name: str = Field(description="Its name, for a request's `preset`.")
+    title: str = Field(description="What it studies.")
+    runs: int = _count("Runs of its study: grid runs times Monte Carlo samples.")
 
 
 class PresetList(BaseModel):
-    presets: list[PresetSummary]
+    presets: list[PresetSummary] = Field(description="Every preset.")
 
 
 class PresetOut(BaseModel):
-    name: str
-    title: str
-    scenario: dict[str, Any]
-    grid: dict[str, Any]
+    name: str = Field(description="Its name, for a request's `preset`.")
+    title: str = Field(description="What it studies.")
+    scenario: dict[str, Any] = Field(description="Its base scenario.")
+    grid: dict[str, Any] = Field(description="Its grid (the request's `grid`).")
     dispersions: dict[str, Any] | None = Field(
         description="Its Monte Carlo dispersions (the request's `dispersions`), null for a grid study."
     )
 
 
 class Health(BaseModel):
-    status: Literal["ok"]
-    version: str
-    schema_version: int
-    workers: int
-    queue: dict[str, int]
+    status: Literal["ok"] = Field(description="Always 'ok' when it answers.")
+    version: str = Field(description="The package version.")
+    schema_version: int = _dimensionless("The store's schema version.")
+    workers: int = _count("Workers seen within the lease window (embedded or not).")
+    queue: dict[str, int] = Field(
+        description=with_unit("count", "Queued and running runs by state, over every sweep.")
+    )

@@ -13,9 +13,10 @@ from typing import Annotated
 
 import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic.fields import FieldInfo
 from pydantic_core import InitErrorDetails, PydanticCustomError, ValidationError
 
-from .units import UnitSystem, to_si_factor
+from .units import UnitSystem, to_si_factor, unit_name, with_unit
 
 # A direction cosine matrix is accepted when max |C^T C - I| and |det C - 1| are below
 # this; it is then re-orthonormalized (nearest rotation, via SVD). The Apollo DCM is
@@ -34,6 +35,31 @@ SURFACE_TOLERANCE = 1e-9
 
 Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 Matrix3 = Annotated[list[Vector3], Field(min_length=3, max_length=3)]
+
+# Bounds that validation implies but checks in its own way (with the error that says why):
+# they appear in the JSON schema (OpenAPI) only, so that a client or a generator of test
+# data sees them. A matrix within DCM_TOLERANCE of a rotation has columns of squared norm
+# at most 1 + DCM_TOLERANCE, so no entry of magnitude sqrt(1 + DCM_TOLERANCE) or more; a
+# point inside the unit ball (up to SURFACE_TOLERANCE) no coordinate of magnitude
+# sqrt(1 + SURFACE_TOLERANCE) or more. The validators' own arithmetic refuses the rounded
+# root itself and accepts the float below it (tests/app/test_openapi_units.py checks).
+DCM_ENTRY_BOUND = math.sqrt(1.0 + DCM_TOLERANCE)
+UNIT_BALL_BOUND = math.sqrt(1.0 + SURFACE_TOLERANCE)
+
+
+def _schema_bounds(bound: float) -> FieldInfo:
+    return Field(json_schema_extra={"exclusiveMinimum": -bound, "exclusiveMaximum": bound})
+
+
+Dcm = Annotated[
+    list[
+        Annotated[list[Annotated[float, _schema_bounds(DCM_ENTRY_BOUND)]], Field(min_length=3, max_length=3)]
+    ],
+    Field(min_length=3, max_length=3),
+]
+UnitBallPoint = Annotated[
+    list[Annotated[float, _schema_bounds(UNIT_BALL_BOUND)]], Field(min_length=3, max_length=3)
+]
 
 
 class _Strict(BaseModel):
@@ -81,16 +107,37 @@ def _is_rotation_to_round_off(c: np.ndarray) -> bool:
 
 
 class Gravity(_Strict):
-    mu: float = Field(ge=0.0, description="Gravitational parameter; 0 turns gravity off.")
+    """Point-mass gravity -mu r/|r|^3 of a body at the inertial origin."""
+
+    mu: float = Field(
+        ge=0.0,
+        description=with_unit("gravitational_parameter", "Gravitational parameter; 0 turns gravity off."),
+    )
 
 
 class Spacecraft(_Strict):
-    mass: float = Field(gt=0.0, description="Bus mass m_B (liquid excluded).")
-    inertia: Matrix3 = Field(description="Second moment of mass J about b, body axes.")
-    position: Vector3 = Field(description="Inertial position of b.")
-    velocity: Vector3 = Field(description="Inertial velocity of b.")
-    attitude: Matrix3 = Field(description="DCM C_bi from inertial to body components.")
-    angular_velocity: Vector3 = Field(default=[0.0, 0.0, 0.0], description="omega, body axes.")
+    """The bus (the rigid spacecraft without its liquid), at t = 0; b is its centre of mass."""
+
+    mass: float = Field(gt=0.0, description=with_unit("mass", "Bus mass m_B (liquid excluded)."))
+    inertia: Matrix3 = Field(
+        description=with_unit(
+            "inertia",
+            "Second moment of mass J about b, body axes: symmetric, positive definite, principal "
+            "moments obeying the triangle inequality.",
+        )
+    )
+    position: Vector3 = Field(description=with_unit("length", "Inertial position of b."))
+    velocity: Vector3 = Field(description=with_unit("velocity", "Inertial velocity of b."))
+    attitude: Dcm = Field(
+        description=with_unit(
+            "dimensionless",
+            f"DCM C_bi from inertial to body components: a rotation matrix within {DCM_TOLERANCE:g} "
+            "(re-orthonormalized).",
+        )
+    )
+    angular_velocity: Vector3 = Field(
+        default=[0.0, 0.0, 0.0], description=with_unit("angular_velocity", "omega, body axes.")
+    )
 
     @field_validator("inertia")
     @classmethod
@@ -116,13 +163,52 @@ class Spacecraft(_Strict):
         return _nearest_rotation(value, "attitude")
 
 
+def exactly_one_schema(*branches: tuple[tuple[str, ...], tuple[str, ...], dict[str, str]]) -> dict:
+    """JSON schema for "give exactly one of these ways": an anyOf of the ways (branches).
+
+    Each branch is (the fields it gives, the fields it leaves out, the JSON type of each
+    given one); null is the same as left out, as the models' validators take it. The
+    validator that checks the rule gives the error; this only lets a client (or a generator
+    of test data, schemathesis) see it.
+    """
+    return {
+        "anyOf": [
+            {
+                "required": list(given),
+                "properties": {
+                    **{name: {"type": types[name]} for name in given},
+                    **{name: {"type": "null"} for name in absent},
+                },
+            }
+            for given, absent, types in branches
+        ]
+    }
+
+
 class Particle(_Strict):
-    mass: float = Field(gt=0.0, description="Liquid mass m_P lumped in the particle.")
-    position: Vector3 | None = Field(default=None, description="s(0), tank coordinates.")
-    position_normalized: Vector3 | None = Field(
-        default=None, description="s(0) as fractions (f1 a1, f2 a2, f3 a2) of the semi-axes."
+    """The liquid lumped in one particle; give exactly one of position and position_normalized."""
+
+    model_config = ConfigDict(
+        json_schema_extra=exactly_one_schema(
+            (("position",), ("position_normalized",), {"position": "array"}),
+            (("position_normalized",), ("position",), {"position_normalized": "array"}),
+        )
     )
-    velocity: Vector3 = Field(default=[0.0, 0.0, 0.0], description="ds/dt(0) relative to the tank.")
+
+    mass: float = Field(gt=0.0, description=with_unit("mass", "Liquid mass m_P lumped in the particle."))
+    position: Vector3 | None = Field(
+        default=None, description=with_unit("length", "s(0), tank coordinates; inside the ellipsoid.")
+    )
+    position_normalized: UnitBallPoint | None = Field(
+        default=None,
+        description=with_unit(
+            "dimensionless",
+            "s(0) as fractions (f1 a1, f2 a2, f3 a2) of the semi-axes; inside the unit ball.",
+        ),
+    )
+    velocity: Vector3 = Field(
+        default=[0.0, 0.0, 0.0], description=with_unit("velocity", "ds/dt(0) relative to the tank.")
+    )
 
     @model_validator(mode="after")
     def _one_position(self) -> Particle:
@@ -136,18 +222,30 @@ class Particle(_Strict):
 
 
 class Tank(_Strict):
-    center: Vector3 = Field(description="r_cb: ellipsoid centre relative to b, body axes.")
-    orientation: Matrix3 = Field(
+    """A spheroidal tank fixed in the bus, with its particle."""
+
+    center: Vector3 = Field(
+        description=with_unit("length", "r_cb: ellipsoid centre relative to b, body axes.")
+    )
+    orientation: Dcm = Field(
         default=[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
-        description="C_tb: DCM from body to tank components.",
+        description=with_unit(
+            "dimensionless",
+            f"C_tb: DCM from body to tank components: a rotation matrix within {DCM_TOLERANCE:g} "
+            "(re-orthonormalized).",
+        ),
     )
     semi_axes: Annotated[list[Annotated[float, Field(gt=0.0)]], Field(min_length=2, max_length=2)] = Field(
-        description="[a1, a2]: semi-axis along tank x, and across."
+        description=with_unit("length", "[a1, a2]: semi-axis along tank x, and across.")
     )
-    friction_coefficient: float = Field(ge=0.0, description="Viscous friction C_f.")
-    restitution: float = Field(default=0.0, ge=0.0, le=1.0, description="Coefficient of restitution e.")
-    adhesion_force: float = Field(default=0.0, ge=0.0, description="Adhesion threshold f_adh.")
-    particle: Particle
+    friction_coefficient: float = Field(ge=0.0, description=with_unit("damping", "Viscous friction C_f."))
+    restitution: float = Field(
+        default=0.0, ge=0.0, le=1.0, description=with_unit("dimensionless", "Coefficient of restitution e.")
+    )
+    adhesion_force: float = Field(
+        default=0.0, ge=0.0, description=with_unit("force", "Adhesion threshold f_adh.")
+    )
+    particle: Particle = Field(description="The particle and where it starts.")
 
     @field_validator("orientation")
     @classmethod
@@ -186,25 +284,29 @@ class Tank(_Strict):
 
 
 class Thruster(_Strict):
-    name: str = Field(min_length=1)
-    force: Vector3 = Field(description="Force on the bus while firing, body axes.")
-    torque: Vector3 = Field(description="Torque about b while firing, body axes.")
+    name: str = Field(min_length=1, description="What the schedule calls it; unique in the scenario.")
+    force: Vector3 = Field(description=with_unit("force", "Force on the bus while firing, body axes."))
+    torque: Vector3 = Field(description=with_unit("torque", "Torque about b while firing, body axes."))
 
 
 class Firing(_Strict):
-    thruster: str = Field(description="Name of a thruster of this scenario.")
-    on: float = Field(ge=0.0)
-    off: float
+    """One thruster on from `on` to `off`."""
+
+    thruster: str = Field(
+        description="Name of a thruster of this scenario.", json_schema_extra={"minLength": 1}
+    )
+    on: float = Field(ge=0.0, description=with_unit("time", "When it starts firing."))
+    # off > on >= 0 (_ordered says so): the schema carries the part it can, off > 0.
+    off: float = Field(
+        description=with_unit("time", "When it stops firing; after `on`."),
+        json_schema_extra={"exclusiveMinimum": 0.0},
+    )
 
     @model_validator(mode="after")
     def _ordered(self) -> Firing:
         if not self.off > self.on:
             raise _error(("off",), f"off ({self.off:g}) must be after on ({self.on:g})", self.off)
         return self
-
-
-class Output(_Strict):
-    interval: float = Field(default=1.0, gt=0.0, description="Uniform history grid spacing.")
 
 
 # The integrators slosh.engine provides, and the relative tolerance each uses when a
@@ -235,6 +337,17 @@ MAX_MAX_STEPS = 1_000_000_000
 MAX_OUTPUT_SAMPLES = 1_000_000
 
 
+class Output(_Strict):
+    interval: float = Field(
+        default=1.0,
+        gt=0.0,
+        description=with_unit(
+            "time",
+            f"Uniform history grid spacing; duration / interval + 1 is at most {MAX_OUTPUT_SAMPLES}.",
+        ),
+    )
+
+
 def _rtol_in_range(value: float) -> float:
     if value > MAX_RTOL:
         raise ValueError(
@@ -261,42 +374,62 @@ Rtol = Annotated[
 class Solver(_Strict):
     rtol: Rtol | None = Field(
         default=None,
-        description=f"Relative tolerance of the integrator, {MIN_RTOL:g} to {MAX_RTOL:g}; "
-        f"default: the engine's own {DEFAULT_RTOL}.",
+        description=with_unit(
+            "dimensionless",
+            f"Relative tolerance of the integrator, {MIN_RTOL:g} to {MAX_RTOL:g}; "
+            f"default: the engine's own {DEFAULT_RTOL}.",
+        ),
     )
     max_step: float = Field(
         default=0.1,
         gt=0.0,
-        description="Largest step, s. Events are looked for at each step's ends and at interior "
-        "nodes at most 0.267 steps apart, so this bounds how brief an event can be and still "
-        "be sure to be found (26.7 ms at the default).",
+        description=with_unit(
+            "time",
+            "Largest step. Events are looked for at each step's ends and at interior "
+            "nodes at most 0.267 steps apart, so this bounds how brief an event can be and still "
+            "be sure to be found (26.7 ms at the default).",
+        ),
     )
     max_steps: int = Field(
         default=DEFAULT_MAX_STEPS,
         ge=1,
         le=MAX_MAX_STEPS,
-        description="Most accepted steps the run may take; past them it stops and fails "
-        "(terminated_by budget). The run needs at least duration / max_step of them.",
+        description=with_unit(
+            "count",
+            "Most accepted steps the run may take; past them it stops and fails "
+            "(terminated_by budget). The run needs at least duration / max_step of them.",
+        ),
     )
 
 
 class Stop(_Strict):
     radius_below: float | None = Field(
-        default=None, gt=0.0, description="End the run when |r_b| falls below this (e.g. entry interface)."
+        default=None,
+        gt=0.0,
+        description=with_unit("length", "End the run when |r_b| falls below this (e.g. entry interface)."),
     )
 
 
+_BASE_UNITS = {
+    system: ", ".join(unit_name(kind, system) for kind in ("mass", "length", "time", "force"))
+    for system in ("english", "si")
+}
+
+
 class Scenario(_Strict):
-    units: UnitSystem
-    duration: float = Field(gt=0.0)
-    gravity: Gravity
-    spacecraft: Spacecraft
+    units: UnitSystem = Field(
+        description="The unit system of every dimensional value of the scenario, and of what its runs "
+        f"report: 'english' ({_BASE_UNITS['english']}) or 'si' ({_BASE_UNITS['si']}); slosh.scenario.units."
+    )
+    duration: float = Field(gt=0.0, description=with_unit("time", "How long the run lasts from t = 0."))
+    gravity: Gravity = Field(description="Point-mass gravity of a body at the inertial origin.")
+    spacecraft: Spacecraft = Field(description="The bus at t = 0.")
     tanks: list[Tank] = Field(max_length=1, description="Zero tanks is a rigid bus (a nominal run).")
-    thrusters: list[Thruster] = Field(default_factory=list)
-    schedule: list[Firing] = Field(default_factory=list)
-    output: Output = Field(default_factory=Output)
-    solver: Solver = Field(default_factory=Solver)
-    stop: Stop = Field(default_factory=Stop)
+    thrusters: list[Thruster] = Field(default_factory=list, description="Thrusters fixed in the bus.")
+    schedule: list[Firing] = Field(default_factory=list, description="When each thruster fires.")
+    output: Output = Field(default_factory=Output, description="The history grid.")
+    solver: Solver = Field(default_factory=Solver, description="Integrator settings.")
+    stop: Stop = Field(default_factory=Stop, description="An event that ends the run before `duration`.")
 
     @field_validator("tanks", mode="before")
     @classmethod

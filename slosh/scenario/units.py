@@ -56,3 +56,48 @@ def unit_name(kind: str, system: UnitSystem) -> str:
     """The name of the unit of `kind` in `system`, as reported beside every output."""
     _, english, si = _TABLE[kind]
     return english if system == "english" else si
+
+
+# How the API documents units (every numeric field of the OpenAPI schema says its unit,
+# tests/app/test_openapi_units.py checks): a field's description ends "Unit: <phrase>.",
+# the phrase made here from the table. Besides the table's kinds, two that never convert:
+# a count of things, and an angle in degrees (a rotation dispersion's std_deg, a drawn
+# rotation's angle_deg), the same in either unit system.
+DIMENSIONLESS = "dimensionless"
+COUNT = "count"
+DEGREES = "deg"
+_UNCONVERTED: dict[str, str] = {"count": COUNT, "angle_degrees": DEGREES}
+
+DESCRIBED_KINDS = (*QUANTITY_KINDS, *_UNCONVERTED)
+
+# The words a unit phrase may name a unit by: every unit name of the table in either
+# system, and the unconverted ones.
+UNIT_WORDS = frozenset(
+    {name for kind in QUANTITY_KINDS if kind != "dimensionless" for name in _TABLE[kind][1:]}
+    | {DIMENSIONLESS, *_UNCONVERTED.values()}
+)
+
+
+def unit_phrase(kind: str) -> str:
+    """The unit of `kind` as a description says it: the scenario's unit where the systems differ.
+
+    "the scenario's length unit, ft (units 'english') or m (units 'si')"; "s"; "count".
+    """
+    if kind in _UNCONVERTED:
+        return _UNCONVERTED[kind]
+    if kind == "dimensionless":
+        return DIMENSIONLESS
+    _, english, si = _TABLE[kind]
+    if english == si:
+        return si
+    return f"the scenario's {kind.replace('_', ' ')} unit, {english} (units 'english') or {si} (units 'si')"
+
+
+def with_unit(kind: str, description: str = "") -> str:
+    """`description` followed by the unit clause of `kind`: "... Unit: <unit_phrase(kind)>."."""
+    return with_unit_phrase(unit_phrase(kind), description)
+
+
+def with_unit_phrase(phrase: str, description: str = "") -> str:
+    """`description` followed by "Unit: <phrase>.", for a unit that depends on more than a kind."""
+    return f"{description} Unit: {phrase}.".lstrip()

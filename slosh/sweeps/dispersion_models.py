@@ -6,9 +6,11 @@ in dispersions.py (sampling), stopping.py (the stop rule) and verification.py.
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, JsonValue, model_validator
+
+from slosh.scenario.units import with_unit, with_unit_phrase
 
 from .intervals import CONFIDENCES, DEFAULT_CONFIDENCE, DEFAULT_METHOD, METHODS
 
@@ -24,10 +26,23 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
+# The unit of a draw, and of the parameters that are on its scale: the scenario's unit of
+# the value it changes (slosh.scenario.units), or none when it multiplies that value.
+_DRAW_UNIT = (
+    "that of the scenario's value at the variable's path (mode 'set' or 'add'), dimensionless (mode 'scale')"
+)
+
+
+def _on_draw_scale(description: str) -> str:
+    return with_unit_phrase(_DRAW_UNIT, description)
+
+
 class Uniform(_Strict):
-    kind: Literal["uniform"]
-    low: float
-    high: float
+    """Uniform between low and high."""
+
+    kind: Literal["uniform"] = Field(description="The distribution's name.")
+    low: float = Field(description=_on_draw_scale("Lower end."))
+    high: float = Field(description=_on_draw_scale("Upper end; above `low`."))
 
     @model_validator(mode="after")
     def _ordered(self) -> Uniform:
@@ -37,19 +52,23 @@ class Uniform(_Strict):
 
 
 class Normal(_Strict):
-    kind: Literal["normal"]
-    mean: float
-    std: float = Field(gt=0.0)
+    """Normal (Gaussian) with this mean and standard deviation."""
+
+    kind: Literal["normal"] = Field(description="The distribution's name.")
+    mean: float = Field(description=_on_draw_scale("Mean."))
+    std: float = Field(gt=0.0, description=_on_draw_scale("Standard deviation."))
 
 
 class TruncNormal(_Strict):
     """A normal distribution restricted to [low, high] (scipy.stats.truncnorm)."""
 
-    kind: Literal["truncnorm"]
-    mean: float
-    std: float = Field(gt=0.0)
-    low: float
-    high: float
+    kind: Literal["truncnorm"] = Field(description="The distribution's name.")
+    mean: float = Field(description=_on_draw_scale("Mean of the normal before truncation."))
+    std: float = Field(gt=0.0, description=_on_draw_scale("Its standard deviation."))
+    low: float = Field(description=_on_draw_scale("Lower end."))
+    high: float = Field(
+        description=_on_draw_scale("Upper end; above `low`. [low, high] must come within 30 std of `mean`.")
+    )
 
     @model_validator(mode="after")
     def _ordered(self) -> TruncNormal:
@@ -64,17 +83,35 @@ class TruncNormal(_Strict):
 class LogNormal(_Strict):
     """exp(N(ln median, sigma^2)): positive, with its median and the std of its logarithm."""
 
-    kind: Literal["lognormal"]
-    median: float = Field(gt=0.0)
-    sigma: float = Field(gt=0.0, description="Standard deviation of the natural logarithm.")
+    kind: Literal["lognormal"] = Field(description="The distribution's name.")
+    median: float = Field(gt=0.0, description=_on_draw_scale("Median."))
+    sigma: float = Field(
+        gt=0.0, description=with_unit("dimensionless", "Standard deviation of the natural logarithm.")
+    )
 
 
 class Choice(_Strict):
     """One of `values`, with probabilities proportional to `weights` (default: equal)."""
 
-    kind: Literal["choice"]
-    values: list[JsonValue] = Field(min_length=1, max_length=10_000)
-    weights: list[Annotated[float, Field(ge=0.0)]] | None = None
+    kind: Literal["choice"] = Field(description="The distribution's name.")
+    values: list[JsonValue] = Field(
+        min_length=1,
+        max_length=10_000,
+        description="The values to choose from, in the unit of the scenario's value at the path.",
+    )
+    # One weight per value and one of them positive (_weights): the schema says the second.
+    weights: (
+        Annotated[
+            list[Annotated[float, Field(ge=0.0)]],
+            Field(json_schema_extra={"contains": {"type": "number", "exclusiveMinimum": 0.0}}),
+        ]
+        | None
+    ) = Field(
+        default=None,
+        description=with_unit(
+            "dimensionless", "Relative weights, one per value, at least one positive; default: equal."
+        ),
+    )
 
     @model_validator(mode="after")
     def _weights(self) -> Choice:
@@ -89,8 +126,10 @@ class Choice(_Strict):
 class Rotation(_Strict):
     """A small random rotation: rotation vector with independent N(0, std_deg) components."""
 
-    kind: Literal["rotation"]
-    std_deg: float = Field(gt=0.0, le=30.0, description="Std of each rotation-vector component, degrees.")
+    kind: Literal["rotation"] = Field(description="The distribution's name.")
+    std_deg: float = Field(
+        gt=0.0, le=30.0, description=with_unit("angle_degrees", "Std of each rotation-vector component.")
+    )
 
 
 class Ball(_Strict):
@@ -101,9 +140,19 @@ class Ball(_Strict):
     -1 its aft end.
     """
 
-    kind: Literal["ball"]
-    x_low: float = Field(default=-1.0, ge=-1.0, le=1.0)
-    x_high: float = Field(default=1.0, ge=-1.0, le=1.0)
+    kind: Literal["ball"] = Field(description="The distribution's name.")
+    x_low: float = Field(
+        default=-1.0,
+        ge=-1.0,
+        le=1.0,
+        description=with_unit("dimensionless", "Lower plane x = x_low, in the unit ball's coordinates."),
+    )
+    x_high: float = Field(
+        default=1.0,
+        ge=-1.0,
+        le=1.0,
+        description=with_unit("dimensionless", "Upper plane x = x_high; above x_low."),
+    )
 
     @model_validator(mode="after")
     def _ordered(self) -> Ball:
@@ -116,14 +165,43 @@ Distribution = Annotated[
     Uniform | Normal | TruncNormal | LogNormal | Choice | Rotation | Ball, Field(discriminator="kind")
 ]
 Mode = Literal["set", "add", "scale"]
+# Distributions that compose with the value at their path (and take no mode), and those
+# that set it (mode 'set' or none); the others take any mode.
+COMPOSING_KINDS = ("rotation",)
+SETTING_KINDS = ("choice", "ball")
+_KINDS = tuple(get_args(m.model_fields["kind"].annotation)[0] for m in get_args(get_args(Distribution)[0]))
+_SCALAR_KINDS = tuple(k for k in _KINDS if k not in COMPOSING_KINDS + SETTING_KINDS)
+
+
+def _kind_is(kinds: tuple[str, ...]) -> dict:
+    return {"required": ["kind"], "properties": {"kind": {"enum": list(kinds)}}}
+
+
+# What _mode checks, said in the JSON schema: which modes go with which distributions.
+_MODE_SCHEMA = {
+    "anyOf": [
+        {"properties": {"distribution": _kind_is(_SCALAR_KINDS)}},
+        {"properties": {"distribution": _kind_is(COMPOSING_KINDS), "mode": {"type": "null"}}},
+        {"properties": {"distribution": _kind_is(SETTING_KINDS), "mode": {"enum": ["set", None]}}},
+    ]
+}
 
 
 class Variable(_Strict):
     """One dispersed input: a dotted scenario path and the distribution of its value."""
 
-    name: str = Field(min_length=1, max_length=100, pattern=VARIABLE_NAME)
-    path: str = Field(min_length=1, max_length=500, description="Dotted path, indices as numbers.")
-    distribution: Distribution
+    model_config = ConfigDict(json_schema_extra=_MODE_SCHEMA)
+
+    name: str = Field(
+        min_length=1,
+        max_length=100,
+        pattern=VARIABLE_NAME,
+        description="Its key in every run's `sample` and in `sample.NAME` filters; unique.",
+    )
+    path: str = Field(
+        min_length=1, max_length=500, description="Dotted path into the scenario, indices as numbers."
+    )
+    distribution: Distribution = Field(description="What its draws follow.")
     mode: Mode | None = Field(
         default=None,
         description="How a draw x changes the scenario's value v: 'set' (v = x, the default), 'add' "
@@ -133,9 +211,9 @@ class Variable(_Strict):
     @model_validator(mode="after")
     def _mode(self) -> Variable:
         kind = self.distribution.kind
-        if kind == "rotation" and self.mode is not None:
+        if kind in COMPOSING_KINDS and self.mode is not None:
             raise ValueError("a rotation always composes with the value at its path: leave out mode")
-        if kind in ("choice", "ball") and self.mode not in (None, "set"):
+        if kind in SETTING_KINDS and self.mode not in (None, "set"):
             raise ValueError(f"a {kind} sets its value: mode must be 'set' or left out")
         return self
 
@@ -150,12 +228,20 @@ Design = Literal["random", "lhs", "sobol", "halton"]
 class Dispersions(_Strict):
     """`samples` draws of `variables` from the master `seed` (slosh.sweeps.dispersions)."""
 
-    seed: int = Field(ge=0, lt=2**63, description="Master seed: the same seed gives the same draws.")
-    samples: int = Field(ge=1, le=MAX_SAMPLES, description="Draws; with a grid, in every grid cell.")
+    seed: int = Field(
+        ge=0,
+        lt=2**63,
+        description=with_unit("dimensionless", "Master seed: the same seed gives the same draws."),
+    )
+    samples: int = Field(
+        ge=1, le=MAX_SAMPLES, description=with_unit("count", "Draws; with a grid, in every grid cell.")
+    )
     design: Design = Field(
         default="lhs", description="Independent draws, Latin hypercube, or scrambled Sobol/Halton points."
     )
-    variables: list[Variable] = Field(min_length=1, max_length=MAX_VARIABLES)
+    variables: list[Variable] = Field(
+        min_length=1, max_length=MAX_VARIABLES, description="The dispersed inputs; names unique."
+    )
 
     @model_validator(mode="after")
     def _unique(self) -> Dispersions:
@@ -169,11 +255,27 @@ class Dispersions(_Strict):
 class StopWhen(_Strict):
     """Stop the sweep after the shortest index-ordered prefix whose interval is narrow enough."""
 
-    interval_half_width: float = Field(gt=0.0, lt=0.5, description="Target half width of the interval.")
-    method: Literal[METHODS] = DEFAULT_METHOD  # type: ignore[valid-type]
-    confidence: float = Field(default=DEFAULT_CONFIDENCE, json_schema_extra={"enum": list(CONFIDENCES)})
+    interval_half_width: float = Field(
+        gt=0.0,
+        lt=0.5,
+        description=with_unit(
+            "dimensionless", "Target half width of the interval on the retrograde fraction."
+        ),
+    )
+    method: Literal[METHODS] = Field(  # type: ignore[valid-type]
+        default=DEFAULT_METHOD, description="The interval's method (slosh.sweeps.intervals)."
+    )
+    confidence: float = Field(
+        default=DEFAULT_CONFIDENCE,
+        json_schema_extra={"enum": list(CONFIDENCES)},
+        description=with_unit(
+            "dimensionless", f"The interval's confidence level, one of {list(CONFIDENCES)}."
+        ),
+    )
     min_runs: int = Field(
-        default=30, ge=1, description="Never stop on fewer grid runs than this (the interval needs some)."
+        default=30,
+        ge=1,
+        description=with_unit("count", "Never stop on fewer grid runs than this (the interval needs some)."),
     )
 
     @model_validator(mode="after")
@@ -186,11 +288,24 @@ class StopWhen(_Strict):
 class Verify(_Strict):
     """Re-run a seeded subset of the grid runs at tighter solver settings (verification.py)."""
 
-    fraction: float = Field(gt=0.0, le=1.0, description="Share of the grid runs to re-run.")
-    rtol_factor: float = Field(default=0.01, gt=0.0, lt=1.0, description="Their rtol: this times the run's.")
+    fraction: float = Field(
+        gt=0.0, le=1.0, description=with_unit("dimensionless", "Share of the grid runs to re-run.")
+    )
+    rtol_factor: float = Field(
+        default=0.01,
+        gt=0.0,
+        lt=1.0,
+        description=with_unit("dimensionless", "Their rtol: this times the run's."),
+    )
     max_step_factor: float = Field(
-        default=0.25, gt=0.0, le=1.0, description="Their solver.max_step: this times the run's."
+        default=0.25,
+        gt=0.0,
+        le=1.0,
+        description=with_unit("dimensionless", "Their solver.max_step: this times the run's."),
     )
     seed: int | None = Field(
-        default=None, ge=0, lt=2**63, description="Picks the subset; default: the dispersions' seed."
+        default=None,
+        ge=0,
+        lt=2**63,
+        description=with_unit("dimensionless", "Picks the subset; default: the dispersions' seed."),
     )

@@ -8,7 +8,10 @@ from typing import Annotated, Literal
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, JsonValue, field_validator, model_validator
 from pydantic_core import InitErrorDetails, PydanticCustomError, ValidationError
 
+from slosh.presets import PRESETS, preset_names
 from slosh.scenario import DEFAULT_ENGINE, ENGINE_NAMES, Scenario
+from slosh.scenario.schema import exactly_one_schema
+from slosh.scenario.units import with_unit
 
 from .dispersion_models import Dispersions, StopWhen, Verify
 from .history import CHANNEL_NAMES
@@ -45,23 +48,41 @@ def _finite(value: JsonValue) -> JsonValue:
 # A grid value: any JSON, every number in it finite (the error names the value's place).
 FiniteJson = Annotated[JsonValue, AfterValidator(_finite)]
 
+_VALUE_UNITS = "in the unit of the scenario's value at that path"
+
 
 class Level(_Strict):
     """One labelled level: several paths set together (linked levels)."""
 
-    label: str = Field(min_length=1, max_length=200)
-    set: dict[str, FiniteJson] = Field(min_length=1, description="Dotted path -> value.")
+    label: str = Field(min_length=1, max_length=200, description="The level's name; unique in its factor.")
+    set: dict[str, FiniteJson] = Field(
+        min_length=1, description=f"Dotted path -> value, each value {_VALUE_UNITS}."
+    )
 
 
 class Factor(_Strict):
     """Either one dotted `path` varied over `values`, or labelled `levels` that each set several paths."""
 
-    name: str = Field(min_length=1, max_length=100)
-    path: str | None = Field(
-        default=None, min_length=1, max_length=500, description="Dotted path, indices as numbers."
+    model_config = ConfigDict(
+        json_schema_extra=exactly_one_schema(
+            (("path", "values"), ("levels",), {"path": "string", "values": "array"}),
+            (("levels",), ("path", "values"), {"levels": "array"}),
+        )
     )
-    values: list[FiniteJson] | None = Field(default=None, min_length=1)
-    levels: list[Level] | None = Field(default=None, min_length=1)
+
+    name: str = Field(min_length=1, max_length=100, description="The factor's name; unique in the grid.")
+    path: str | None = Field(
+        default=None,
+        min_length=1,
+        max_length=500,
+        description="Dotted path into the scenario, indices as numbers; with `values`.",
+    )
+    values: list[FiniteJson] | None = Field(
+        default=None, min_length=1, description=f"The values at `path`, {_VALUE_UNITS}."
+    )
+    levels: list[Level] | None = Field(
+        default=None, min_length=1, description="Labelled levels instead of `path` and `values`."
+    )
 
     @model_validator(mode="after")
     def _one_kind(self) -> Factor:
@@ -86,7 +107,7 @@ class Factor(_Strict):
 class Grid(_Strict):
     """The full factorial of `factors` (no factors: one run)."""
 
-    factors: list[Factor] = Field(default_factory=list)
+    factors: list[Factor] = Field(default_factory=list, description="The factors; names unique.")
 
     @model_validator(mode="after")
     def _unique_names(self) -> Grid:
@@ -121,20 +142,62 @@ class HistorySpec(_Strict):
         default=None,
         gt=0,
         allow_inf_nan=False,
-        description="Store only the samples at multiples of this time, plus each run's final sample; "
-        "a whole multiple of every run's output.interval. Default: every sample.",
+        description=with_unit(
+            "time",
+            "Store only the samples at multiples of this time, plus each run's final sample; "
+            "a whole multiple of every run's output.interval. Default: every sample.",
+        ),
     )
 
 
 HistoryMode = Literal["full", "summary", "none"]
 
+# What _one_source and _monte_carlo_parts (and, for a preset, the service) check, said in
+# the JSON schema: exactly one of scenario and preset; and without dispersions (the
+# request's or its preset's) no stop_when, and a verify only with its own seed.
+_SWEEP_REQUEST_SCHEMA = {
+    "allOf": [
+        exactly_one_schema(
+            (("scenario",), ("preset",), {"scenario": "object"}),
+            (("preset",), ("scenario",), {"preset": "string"}),
+        ),
+        {
+            "anyOf": [
+                {"required": ["dispersions"], "properties": {"dispersions": {"type": "object"}}},
+                {
+                    "required": ["preset"],
+                    "properties": {
+                        "preset": {"enum": [n for n, p in PRESETS.items() if p.get("dispersions")]}
+                    },
+                },
+                {
+                    "properties": {
+                        "stop_when": {"type": "null"},
+                        "verify": {
+                            "anyOf": [
+                                {"type": "null"},
+                                {"required": ["seed"], "properties": {"seed": {"type": "integer"}}},
+                            ]
+                        },
+                    }
+                },
+            ]
+        },
+    ]
+}
+
 
 class SweepRequest(_Strict):
     """A base scenario (inline or a preset's) plus its grid and/or Monte Carlo dispersions."""
 
-    name: str | None = Field(default=None, max_length=200)
+    model_config = ConfigDict(json_schema_extra=_SWEEP_REQUEST_SCHEMA)
+
+    name: str | None = Field(default=None, max_length=200, description="A name to know the sweep by.")
     scenario: Scenario | None = Field(default=None, description="The base scenario; or give `preset`.")
-    preset: str | None = Field(default=None, description="A preset name, e.g. apollo-sm-jettison.")
+    # The service refuses a name not among the presets (422 naming body.preset).
+    preset: Annotated[str, Field(json_schema_extra={"enum": preset_names()})] | None = Field(
+        default=None, description="A preset name, e.g. apollo-sm-jettison; or give `scenario`."
+    )
     grid: Grid | None = Field(default=None, description="Omitted with a preset: the preset's own grid.")
     dispersions: Dispersions | None = Field(
         default=None,
