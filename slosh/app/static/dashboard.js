@@ -7,7 +7,8 @@ const TERMINAL = ["succeeded", "failed", "cancelled"];
 const SWEEP_PLOTS = ["separation_distance", "separation_speed", "cos_theta", "particle_x", "hill", "closest_approach"];
 const RUN_PLOTS = ["separation_distance", "separation_speed", "cos_theta", "particle_x", "hill"];
 const streams = new Map(); // sweep id -> {controller, lastId}: its open event stream
-let current = null; // the sweep shown on the right
+let current = null; // the id of the sweep shown on the right
+let shown = null; // that sweep's resource, as last heard of (its event stream keeps it fresh)
 let retryMs = 1000; // the event streams' reconnection delay (the server's `retry:` sets it)
 
 function apiKey() { return localStorage.getItem(KEY) || ""; }
@@ -19,33 +20,86 @@ function authHeaders(extra = {}) {
   return headers;
 }
 
+// "status: detail" of a failed answer: the `detail` of its problem document (RFC 9457), else
+// the status text.
+async function problemMessage(r) {
+  let detail = "";
+  try {
+    const body = JSON.parse(await r.text());
+    detail = body && (body.detail || body.title);
+  } catch (err) {
+    // not JSON (a proxy's HTML page, say): the status text below
+  }
+  return `${r.status}: ${detail || r.statusText || "request failed"}`;
+}
+
 async function api(path, options = {}) {
   const headers = authHeaders(Object.assign({ Accept: "application/json" }, options.headers || {}));
   if (options.body) headers["Content-Type"] = "application/json";
   const r = await fetch(path, Object.assign({}, options, { headers }));
+  if (!r.ok) throw new Error(await problemMessage(r));
   const text = await r.text();
-  const body = text ? JSON.parse(text) : null;
-  if (!r.ok) {
-    const detail = body && body.detail ? body.detail : r.statusText;
-    throw new Error(`${r.status}: ${detail}`);
-  }
-  return body;
+  return text ? JSON.parse(text) : null;
+}
+
+// `path?query` from the params that have a value (an empty string, null or undefined is left out,
+// so that no parameter is ever sent empty); just `path` when none has.
+function withQuery(path, params) {
+  const q = new URLSearchParams();
+  for (const [k, v] of Object.entries(params)) if (v !== "" && v !== null && v !== undefined) q.set(k, v);
+  const text = q.toString();
+  return text ? `${path}?${text}` : path;
 }
 
 function el(tag, attrs = {}, ...children) {
   const e = document.createElement(tag);
   for (const [k, v] of Object.entries(attrs)) {
+    if (v === null || v === undefined || v === false) continue;
     if (k === "class") e.className = v; else if (k.startsWith("on")) e.addEventListener(k.slice(2), v); else e.setAttribute(k, v);
   }
   for (const c of children) e.append(c instanceof Node ? c : document.createTextNode(String(c)));
   return e;
 }
 
-function fmt(v) {
-  if (v === null || v === undefined) return "—";
-  if (typeof v === "number") return Number.isInteger(v) ? String(v) : v.toPrecision(5);
+// ----- numbers for reading ----------------------------------------------------------------
+// A float is shown to SIGNIFICANT significant figures (an integer, a count or an index, as it
+// is), its full value in the cell's tooltip; a missing value is a dash (the API sends a NaN
+// or an infinity as null), never "null", "undefined" or "NaN".
+
+const SIGNIFICANT = 4;
+const MISSING = "—";
+
+function isMissing(v) { return v === null || v === undefined || (typeof v === "number" && !Number.isFinite(v)); }
+
+function roundNumber(v) {
+  if (Number.isInteger(v) && Math.abs(v) < 1e15) return String(v);
+  const size = Math.abs(v);
+  if (size !== 0 && (size < 1e-4 || size >= 1e6)) return v.toExponential(SIGNIFICANT - 1).replace(/\.?0+e/, "e");
+  return String(Number(v.toPrecision(SIGNIFICANT)));  // Number() drops the trailing zeros
+}
+
+// A value of any kind as text: rounded for reading, or in full (for the tooltip).
+function valueText(v, round) {
+  if (isMissing(v)) return MISSING;
+  if (typeof v === "number") return round ? roundNumber(v) : String(v);
+  if (Array.isArray(v)) return `[${v.map((x) => valueText(x, round)).join(", ")}]`;
+  if (typeof v === "object") return Object.entries(v).map(([k, x]) => `${k}: ${valueText(x, round)}`).join(", ");
   return String(v);
 }
+
+function fmt(v) { return valueText(v, true); }
+
+// The tooltip of a rounded value: its full text, or null when rounding changed nothing.
+function fullTitle(v) { const full = valueText(v, false); return full === fmt(v) ? null : full; }
+
+// A table cell (or header cell) showing `v` rounded, the full value in its title.
+function valueCell(v, attrs = {}, tag = "td") {
+  const cls = typeof v === "number" ? "num" : "";
+  return el(tag, Object.assign({ title: fullTitle(v) }, attrs, { class: [cls, attrs.class].filter(Boolean).join(" ") }), fmt(v));
+}
+
+// "name [unit]": a column header with its unit ("1", dimensionless, is left out).
+function withUnit(name, unit) { return unit && unit !== "1" ? `${name} [${unit}]` : name; }
 
 // ----- progress ---------------------------------------------------------------------------
 
@@ -157,19 +211,64 @@ function watch(sweep) {
 
 // ----- images ---------------------------------------------------------------------------
 // Plots are fetched with the key and shown from a blob: an <img src> request cannot send
-// the Authorization header that SLOSH_PROTECT_READS needs.
+// the Authorization header that SLOSH_PROTECT_READS needs. While one loads, the plot before
+// it is gone and its state line (`#<img id>-state`) says "loading…"; a failed one shows the
+// problem's detail there. Only the latest request of an image may fill it: asking for
+// another aborts the one in flight, and a late answer is dropped.
+
+const imageRequests = new Map(); // img id -> the AbortController of its request in flight
+
+function imageState(img) { return document.getElementById(`${img.id}-state`); }
+
+function setImageState(img, text, cls) {
+  const state = imageState(img);
+  state.textContent = text;
+  state.className = `plot-state ${cls}`;
+  state.hidden = !text;
+}
+
+// Empties the image (giving its blob back) and shows `text` (nothing when empty) in its place.
+function clearImage(img, text = "", cls = "muted") {
+  if (img.src.startsWith("blob:")) URL.revokeObjectURL(img.src);
+  img.removeAttribute("src");
+  img.hidden = true;
+  delete img.dataset.shown;
+  setImageState(img, text, cls);
+}
+
+function cancelImage(img) {
+  const controller = imageRequests.get(img.id);
+  if (controller) controller.abort();
+  imageRequests.delete(img.id);
+}
+
+// No plot here (say, a sweep still running): any request in flight is dropped.
+function hideImage(img, text = "") {
+  cancelImage(img);
+  clearImage(img, text);
+}
 
 async function showImage(img, url) {
-  img.dataset.url = url;
+  if (img.dataset.shown === url || (imageRequests.has(img.id) && img.dataset.wanted === url)) return; // already there
+  cancelImage(img);
+  const controller = new AbortController();
+  imageRequests.set(img.id, controller);
+  img.dataset.wanted = url;
+  const latest = () => imageRequests.get(img.id) === controller;
+  clearImage(img, "loading…", "loading");
   try {
-    const r = await fetch(url, { headers: authHeaders() });
-    if (!r.ok) throw new Error(`${r.status}`);
+    const r = await fetch(url, { headers: authHeaders(), signal: controller.signal });
+    if (!r.ok) throw new Error(await problemMessage(r));
     const blob = await r.blob();
-    if (img.dataset.url !== url) return; // another plot was asked for meanwhile
-    if (img.src.startsWith("blob:")) URL.revokeObjectURL(img.src);
+    if (!latest()) return; // another plot was asked for meanwhile
     img.src = URL.createObjectURL(blob);
+    img.dataset.shown = url;
+    img.hidden = false;
+    setImageState(img, "", "");
   } catch (err) {
-    if (img.dataset.url === url) img.alt = `plot unavailable (${err.message})`;
+    if (latest()) clearImage(img, `plot unavailable: ${err.message}`, "error");
+  } finally {
+    if (latest()) imageRequests.delete(img.id);
   }
 }
 
@@ -183,6 +282,7 @@ async function loadSweeps() {
 // ----- one sweep --------------------------------------------------------------------------
 
 function renderMeta(sweep) {
+  shown = sweep;
   $("#sweep-title").textContent = `${sweep.name || "sweep"} — ${sweep.status}`;
   $("#sweep-meta").replaceChildren(progress(sweep),
     ` engine ${sweep.engine} · ${sweep.runs.total} runs + ${sweep.nominal.total} nominal · id ${sweep.id}`);
@@ -199,16 +299,11 @@ function fractionText(c) { return c.fraction === null || c.fraction === undefine
 function intervalText(c) { return c.interval ? `[${c.interval.low.toFixed(3)}, ${c.interval.high.toFixed(3)}]` : "—"; }
 const METHOD_NAMES = { wilson: "Wilson", "clopper-pearson": "Clopper-Pearson", jeffreys: "Jeffreys" };
 
-function plotUrl(path, params) {
-  const q = new URLSearchParams();
-  for (const [k, v] of Object.entries(params)) if (v !== "" && v !== null && v !== undefined) q.set(k, v);
-  return `${path}?${q}`;
-}
-
 async function showSweep(id) {
   current = id;
   document.querySelectorAll("#sweeps tr").forEach((tr) => tr.classList.toggle("current", tr.dataset.id === id));
   const sweep = await api(`/v1/sweeps/${id}`);
+  if (current !== id) return; // another sweep was picked meanwhile
   $("#placeholder").hidden = true;
   $("#run-detail").hidden = true;
   $("#sweep-detail").hidden = false;
@@ -221,17 +316,27 @@ async function showSweep(id) {
     s.value = keep;
     s.dataset.sweep = id;
   }
-  const filters = $("#plot-filters");
-  filters.replaceChildren(...sweep.factors.map((f) => el("label", {}, f.name + " ",
-    el("select", { "data-factor": f.name, onchange: () => drawPlots(sweep) },
-      el("option", { value: "" }, "all"), ...f.levels.map((l) => el("option", { value: String(l) }, fmt(l)))))));
+  renderPlotFilters(sweep);
   await Promise.all([drawTally(sweep), drawPlots(sweep), drawRuns(sweep)]);
 }
+
+// A level selector per factor, kept as it was when the same sweep is shown again.
+function renderPlotFilters(sweep) {
+  const box = $("#plot-filters");
+  if (box.dataset.sweep === sweep.id) return;
+  box.dataset.sweep = sweep.id;
+  box.replaceChildren(...sweep.factors.map((f) => el("label", {}, f.name + " ",
+    el("select", { "data-factor": f.name, onchange: redrawPlots },
+      el("option", { value: "" }, "all"), ...f.levels.map((l) => el("option", { value: String(l), title: fullTitle(l) }, fmt(l)))))));
+}
+
+// ----- the tally ----------------------------------------------------------------------------
 
 async function drawTally(sweep) {
   const box = $("#tally");
   if (!TERMINAL.includes(sweep.status) && sweep.runs.succeeded === 0) {
     box.replaceChildren(el("p", { class: "muted" }, "no finished runs yet"));
+    hideImage($("#heatmap"));
     return;
   }
   const a = $("#tally-a").value, b = $("#tally-b").value;
@@ -239,6 +344,7 @@ async function drawTally(sweep) {
   const q = new URLSearchParams(); by.forEach((n) => q.append("by", n));
   q.set("method", $("#tally-method").value); q.set("confidence", $("#tally-confidence").value);
   const t = await api(`/v1/sweeps/${sweep.id}/tally?${q}`);
+  if (current !== sweep.id) return;
   const parts = [];
   if (t.complete === false) {
     parts.push(el("p", { id: "tally-partial", class: "warn" }, `Sweep not finished: ${t.pending} runs pending; counts are partial`));
@@ -251,67 +357,245 @@ async function drawTally(sweep) {
     parts.push(el("p", { id: "tally-incomplete", class: "warn" },
       `Incomplete (ended early): ${t.incomplete} of ${t.runs} runs; not retrograde (complete runs only): ${t.not_retrograde}`));
   }
-  for (const [name, rows] of Object.entries(t.by)) {
-    parts.push(el("table", { class: "marginal" },
-      el("thead", {}, el("tr", {}, el("th", {}, name), el("th", {}, "runs"), el("th", {}, "retrograde"), el("th", {}, "incomplete"),
-        el("th", {}, "fraction"), el("th", {}, "interval"))),
-      el("tbody", {}, ...rows.map((r) => el("tr", {}, el("td", {}, fmt(r.level)), el("td", {}, r.runs),
-        el("td", { class: r.retrograde ? "retro" : "" }, r.retrograde),
-        el("td", { class: r.incomplete ? "incomplete" : "" }, r.incomplete),
-        el("td", { class: "fraction" }, fractionText(r)), el("td", { class: "interval" }, intervalText(r)))))));
-  }
+  for (const [name, rows] of Object.entries(t.by)) parts.push(marginalTable(name, rows));
   if (t.cross) {
+    parts.push(crossTable(t.cross));
     const [fa, fb] = t.cross.factors;
-    const la = [...new Set(t.cross.cells.map((c) => JSON.stringify(c.levels[0])))];
-    const lb = [...new Set(t.cross.cells.map((c) => JSON.stringify(c.levels[1])))];
-    const cell = new Map(t.cross.cells.map((c) => [JSON.stringify(c.levels), c]));
-    parts.push(el("table", { class: "cross" },
-      el("thead", {}, el("tr", {}, el("th", {}, `${fa} \\ ${fb}`), ...lb.map((l) => el("th", {}, fmt(JSON.parse(l)))))),
-      el("tbody", {}, ...la.map((x) => el("tr", {}, el("th", {}, fmt(JSON.parse(x))), ...lb.map((y) => {
-        const c = cell.get(`[${x},${y}]`) || { runs: 0, retrograde: 0, incomplete: 0, fraction: null, interval: null };
-        return el("td", { class: (c.retrograde ? "retro" : "") + (c.incomplete ? " incomplete" : "") },
-          el("span", { class: "count" }, cellText(c)), el("span", { class: "quote" }, `${fractionText(c)} ${intervalText(c)}`));
-      }))))));
-    const done = TERMINAL.includes(sweep.status);
-    $("#heatmap").hidden = !done;  // the plot endpoints answer 409 until the sweep has finished
-    if (done) showImage($("#heatmap"), plotUrl(`/v1/sweeps/${sweep.id}/plots/retrograde_heatmap`, { x: fb, y: fa }));
+    if (TERMINAL.includes(sweep.status)) {
+      showImage($("#heatmap"), withQuery(`/v1/sweeps/${sweep.id}/plots/retrograde_heatmap`, { x: fb, y: fa }));
+    } else {
+      hideImage($("#heatmap"), "the heatmap: once the sweep has finished");  // the plot endpoints answer 409 until then
+    }
   } else {
-    $("#heatmap").hidden = true;
+    hideImage($("#heatmap"));
   }
-  const s = t.stats || {};
-  if (s.closest_approach) {
-    parts.push(el("p", { class: "muted" }, Object.entries(s).map(([k, v]) =>
-      `${k}: min ${fmt(v.min)} / median ${fmt(v.median)} / max ${fmt(v.max)} ${v.unit || ""} (${v.runs} runs)`).join(" · ")));
-  }
+  const stats = statsTable(t.stats || {});
+  if (stats) parts.push(stats);
   box.replaceChildren(...parts);
 }
 
-async function drawPlots(sweep) {
+function marginalTable(name, rows) {
+  return el("table", { class: "marginal" },
+    el("thead", {}, el("tr", {}, el("th", {}, name), el("th", {}, "runs"), el("th", {}, "retrograde"), el("th", {}, "incomplete"),
+      el("th", {}, "fraction"), el("th", {}, "interval"))),
+    el("tbody", {}, ...rows.map((r) => el("tr", {}, valueCell(r.level), el("td", {}, r.runs),
+      el("td", { class: r.retrograde ? "retro" : "" }, r.retrograde),
+      el("td", { class: r.incomplete ? "incomplete" : "" }, r.incomplete),
+      el("td", { class: "fraction" }, fractionText(r)), el("td", { class: "interval" }, intervalText(r))))));
+}
+
+function crossTable(cross) {
+  const [fa, fb] = cross.factors;
+  const la = [...new Set(cross.cells.map((c) => JSON.stringify(c.levels[0])))];
+  const lb = [...new Set(cross.cells.map((c) => JSON.stringify(c.levels[1])))];
+  const cell = new Map(cross.cells.map((c) => [JSON.stringify(c.levels), c]));
+  return el("table", { class: "cross" },
+    el("thead", {}, el("tr", {}, el("th", {}, `${fa} \\ ${fb}`), ...lb.map((l) => valueCell(JSON.parse(l), {}, "th")))),
+    el("tbody", {}, ...la.map((x) => el("tr", {}, valueCell(JSON.parse(x), {}, "th"), ...lb.map((y) => {
+      const c = cell.get(`[${x},${y}]`) || { runs: 0, retrograde: 0, incomplete: 0, fraction: null, interval: null };
+      return el("td", { class: (c.retrograde ? "retro" : "") + (c.incomplete ? " incomplete" : "") },
+        el("span", { class: "count" }, cellText(c)), el("span", { class: "quote" }, `${fractionText(c)} ${intervalText(c)}`));
+    })))));
+}
+
+// The summary statistics (closest approach, retrograde time, ...) over the succeeded runs:
+// a row each, the unit in its name; null when none occurs in any run.
+function statsTable(stats) {
+  const rows = Object.entries(stats).filter(([, v]) => v && v.runs);
+  if (!rows.length) return null;
+  return el("table", { class: "stats" },
+    el("thead", {}, el("tr", {}, el("th", {}, "over the succeeded runs"), el("th", {}, "min"), el("th", {}, "median"),
+      el("th", {}, "max"), el("th", {}, "runs"))),
+    el("tbody", {}, ...rows.map(([k, v]) => el("tr", {}, el("th", {}, withUnit(k, v.unit)),
+      valueCell(v.min), valueCell(v.median), valueCell(v.max), el("td", {}, v.runs)))));
+}
+
+// ----- plots --------------------------------------------------------------------------------
+// Drawn from the sweep as last heard of, at once: the plot before is cleared in the same
+// event as the pick, and picks are asked for in the order they were made.
+
+function redrawPlots() { if (shown) drawPlots(shown); }
+
+function drawPlots(sweep) {
   const img = $("#sweep-plot");
-  if (!TERMINAL.includes(sweep.status)) { img.hidden = true; return; }
-  img.hidden = false;
+  if (!TERMINAL.includes(sweep.status)) { hideImage(img, "plots: once the sweep has finished"); return; }
   const params = { retrograde: $("#plot-retro").value, max_runs: $("#plot-max").value };
   document.querySelectorAll("#plot-filters select").forEach((s) => { params[s.dataset.factor] = s.value; });
   if ($("#plot-name").value === "closest_approach") {
     delete params.max_runs;
     params.threshold = $("#plot-threshold").value;  // a distance in the scenario's length unit; "" leaves it out
   }
-  showImage(img, plotUrl(`/v1/sweeps/${sweep.id}/plots/${$("#plot-name").value}`, params));
+  showImage(img, withQuery(`/v1/sweeps/${sweep.id}/plots/${$("#plot-name").value}`, params));
 }
 
-async function drawRuns(sweep) {
-  const q = new URLSearchParams({ page_size: "100" });
-  if ($("#runs-retro").checked) q.set("retrograde", "true");
-  if ($("#runs-incomplete").checked) q.set("incomplete", "true");
-  const page = await api(`/v1/sweeps/${sweep.id}/runs?${q}`);
-  $("#runs tbody").replaceChildren(...page.runs.map((r) => el("tr", { class: "pick", onclick: () => showRun(r.id) },
+// ----- the runs table: paged, filtered, downloadable --------------------------------------
+// Pages are read with `page_token`s; `runsView.tokens` is the stack of the tokens of the pages
+// shown so far (null for the first), so Previous pops one. A change of sweep, filter or page
+// size starts again at page 1. Only a page asked for last is drawn.
+
+const runsView = { sweep: null, tokens: [null], next: null, seq: 0 };
+const RUN_COLUMNS = [["min_separation_speed", "min separation speed"], ["closest_approach", "closest approach"]];
+
+// The table's filters, as query parameters: sent to `/runs` and to every download. Only
+// parameters these endpoints declare (status, retrograde, terminated_by, incomplete): an
+// undeclared one is a 422.
+function runFilters() {
+  return {
+    status: $("#runs-status").value,
+    retrograde: $("#runs-retro").checked ? "true" : "",
+    incomplete: $("#runs-incomplete").checked ? "true" : "",
+  };
+}
+
+function drawRuns(sweep) {
+  if (!runsView.sweep || runsView.sweep.id !== sweep.id) runsView.tokens = [null];
+  runsView.sweep = sweep;
+  updateDownloads(sweep);
+  return loadRunsPage();
+}
+
+function restartRuns() {
+  if (!runsView.sweep) return;
+  runsView.tokens = [null];
+  updateDownloads(runsView.sweep);
+  loadRunsPage();
+}
+
+function nextRunsPage() {
+  if (!runsView.next) return;
+  runsView.tokens.push(runsView.next);
+  loadRunsPage();
+}
+
+function previousRunsPage() {
+  if (runsView.tokens.length < 2) return;
+  runsView.tokens.pop();
+  loadRunsPage();
+}
+
+async function loadRunsPage() {
+  const sweep = runsView.sweep;
+  const seq = ++runsView.seq;
+  const token = runsView.tokens[runsView.tokens.length - 1];
+  runsView.next = null;
+  renderPager(true);
+  const params = Object.assign(runFilters(), { page_size: $("#runs-page-size").value, page_token: token });
+  let page;
+  try {
+    page = await api(withQuery(`/v1/sweeps/${sweep.id}/runs`, params));
+  } catch (err) {
+    if (seq !== runsView.seq) return;
+    $("#runs tbody").replaceChildren(el("tr", {}, el("td", { class: "error", colspan: 99 }, `could not load the runs: ${err.message}`)));
+    renderPager(false, 0);
+    return;
+  }
+  if (seq !== runsView.seq) return; // another page was asked for meanwhile
+  runsView.next = page.next_page_token;
+  renderRuns(sweep, page.runs);
+  renderPager(false, page.runs.length);
+}
+
+function renderPager(busy, shown = 0) {
+  const k = runsView.tokens.length;
+  $("#runs").classList.toggle("busy", busy);
+  $("#runs-prev").disabled = busy || k < 2;
+  $("#runs-next").disabled = busy || !runsView.next;
+  $("#runs-page").textContent = `page ${k}`;
+  const first = (k - 1) * Number($("#runs-page-size").value) + 1;
+  $("#runs-rows").textContent = busy ? "loading…" : shown ? `rows ${first}–${first + shown - 1}${runsView.next ? "" : " (last page)"}` : "no runs match";
+}
+
+// The unit of summary field `name`, from the first run on the page that has a summary.
+function summaryUnit(runs, name) {
+  const run = runs.find((r) => r.summary && r.summary.units);
+  return run ? run.summary.units[name] : undefined;
+}
+
+function renderRuns(sweep, runs) {
+  const factors = sweep.factors.map((f) => f.name);
+  $("#runs thead").replaceChildren(el("tr", {}, el("th", {}, "#"), ...factors.map((f) => el("th", {}, f)),
+    el("th", {}, "status"), el("th", {}, "retrograde"), el("th", {}, "ended"),
+    ...RUN_COLUMNS.map(([name, label]) => el("th", {}, withUnit(label, summaryUnit(runs, name))))));
+  if (!runs.length) {
+    $("#runs tbody").replaceChildren(el("tr", {}, el("td", { class: "muted", colspan: 99 }, "no runs match these filters")));
+    return;
+  }
+  $("#runs tbody").replaceChildren(...runs.map((r) => runRow(r, factors)));
+}
+
+function runRow(r, factors) {
+  const s = r.summary;
+  return el("tr", { class: "pick", "data-index": r.index, onclick: () => showRun(r.id) },
     el("td", {}, r.index),
-    el("td", {}, Object.entries(r.factors).map(([k, v]) => `${k}=${fmt(v)}`).join(", ")),
-    el("td", {}, r.status),
-    el("td", { class: r.summary && r.summary.retrograde ? "retro" : "" }, r.summary ? String(r.summary.retrograde) : "—"),
-    el("td", { class: r.summary && r.summary.incomplete ? "incomplete" : "" },
-      r.summary ? (r.summary.incomplete ? `early: ${r.summary.terminated_by}` : r.summary.terminated_by || "duration") : "—"),
-    el("td", {}, r.summary ? fmt(r.summary.closest_approach) : "—"))));
+    ...factors.map((f) => valueCell(r.factors[f])),
+    el("td", { title: r.error }, r.status),
+    el("td", { class: s && s.retrograde ? "retro" : "" }, s ? String(s.retrograde) : MISSING),
+    el("td", { class: s && s.incomplete ? "incomplete" : "" }, endedText(r)),
+    ...RUN_COLUMNS.map(([name]) => valueCell(s ? s[name] : null)));
+}
+
+function endedText(r) {
+  const s = r.summary;
+  if (!s) return r.terminated_by || MISSING;
+  return s.incomplete ? `early: ${s.terminated_by}` : s.terminated_by || "duration";
+}
+
+// ----- downloads ------------------------------------------------------------------------------
+// Each link's href is the export with the table's filters (so it can be copied, or opened
+// where reads are open). A click fetches it with the key, as everything else here is fetched
+// (SLOSH_PROTECT_READS needs it on reads; a link cannot send a header), saves it from a blob
+// under the server's file name, and shows a refusal's detail (a 413 for too many history
+// values, say) instead of saving the problem document as the file.
+
+const DOWNLOADS = [
+  ["#dl-runs-csv", "runs.csv"], ["#dl-runs-parquet", "runs.parquet"],
+  ["#dl-histories-nc", "histories.nc"], ["#dl-histories-parquet", "histories.parquet"],
+];
+
+function updateDownloads(sweep) {
+  for (const [sel, file] of DOWNLOADS) {
+    const a = $(sel);
+    a.href = withQuery(`/v1/sweeps/${sweep.id}/${file}`, runFilters());
+    a.download = `${sweep.id}-${file}`;  // the server's name too (Content-Disposition)
+  }
+  $("#dl-histories").hidden = sweep.history === "summary";  // such a sweep stores no histories
+}
+
+function attachmentName(r) {
+  const m = /filename="([^"]+)"/.exec(r.headers.get("Content-Disposition") || "");
+  return m ? m[1] : null;
+}
+
+function saveBlob(blob, name) {
+  const url = URL.createObjectURL(blob);
+  const a = el("a", { href: url, download: name, hidden: true });
+  document.body.append(a);
+  a.click();
+  a.remove();
+  setTimeout(() => URL.revokeObjectURL(url), 60_000);
+}
+
+function sizeText(bytes) {
+  return bytes < 1024 ? `${bytes} B` : bytes < 1024 ** 2 ? `${fmt(bytes / 1024)} KiB` : `${fmt(bytes / 1024 ** 2)} MiB`;
+}
+
+async function download(e) {
+  e.preventDefault();
+  const a = e.currentTarget;
+  const state = $("#download-state");
+  state.className = "muted";
+  state.textContent = `preparing ${a.download}…`;
+  try {
+    const r = await fetch(a.href, { headers: authHeaders() });
+    if (!r.ok) throw new Error(await problemMessage(r));
+    const blob = await r.blob();
+    const name = attachmentName(r) || a.download;
+    saveBlob(blob, name);
+    state.textContent = `saved ${name} (${sizeText(blob.size)})`;
+  } catch (err) {
+    state.className = "error";
+    state.textContent = `download failed: ${err.message}`;
+  }
 }
 
 // ----- one run ----------------------------------------------------------------------------
@@ -325,7 +609,7 @@ async function showRun(id) {
   drawRunPlot();
   const units = (run.summary && run.summary.units) || {};
   $("#run-summary tbody").replaceChildren(...Object.entries(run.summary || {}).filter(([k]) => k !== "units")
-    .map(([k, v]) => el("tr", {}, el("th", {}, k), el("td", {}, typeof v === "object" ? JSON.stringify(v) : fmt(v) + (units[k] ? " " + units[k] : "")))));
+    .map(([k, v]) => el("tr", {}, el("th", {}, withUnit(k, units[k])), valueCell(v))));
 }
 
 function drawRunPlot() {
@@ -386,10 +670,12 @@ async function init() {
   $("#back").addEventListener("click", () => current && showSweep(current));
   $("#plot-name").replaceChildren(...SWEEP_PLOTS.map((n) => el("option", {}, n)));
   $("#run-plot-name").replaceChildren(...RUN_PLOTS.map((n) => el("option", {}, n)));
-  const redraw = () => current && api(`/v1/sweeps/${current}`).then(drawPlots);
-  ["#plot-name", "#plot-retro", "#plot-max", "#plot-threshold"].forEach((s) => $(s).addEventListener("change", redraw));
-  ["#tally-a", "#tally-b", "#tally-method", "#tally-confidence"].forEach((s) => $(s).addEventListener("change", () => current && api(`/v1/sweeps/${current}`).then(drawTally)));
-  ["#runs-retro", "#runs-incomplete"].forEach((s) => $(s).addEventListener("change", () => current && api(`/v1/sweeps/${current}`).then(drawRuns)));
+  ["#plot-name", "#plot-retro", "#plot-max", "#plot-threshold"].forEach((s) => $(s).addEventListener("change", redrawPlots));
+  ["#tally-a", "#tally-b", "#tally-method", "#tally-confidence"].forEach((s) => $(s).addEventListener("change", () => shown && drawTally(shown)));
+  ["#runs-retro", "#runs-incomplete", "#runs-status", "#runs-page-size"].forEach((s) => $(s).addEventListener("change", restartRuns));
+  $("#runs-prev").addEventListener("click", previousRunsPage);
+  $("#runs-next").addEventListener("click", nextRunsPage);
+  DOWNLOADS.forEach(([sel]) => $(sel).addEventListener("click", download));
   $("#run-plot-name").addEventListener("change", drawRunPlot);
   await loadData();
 }
