@@ -1,4 +1,5 @@
-"""Every FastAPI dependency in one place: settings, store, API key, paging, ETags."""
+"""Every FastAPI dependency in one place: settings, store, API key, paging, ETags, the
+query-parameter check and the run filters."""
 
 from __future__ import annotations
 
@@ -10,11 +11,15 @@ from dataclasses import dataclass
 from typing import Annotated, Any, Literal
 
 from fastapi import Depends, Query, Request
+from fastapi.dependencies.models import Dependant
 from fastapi.responses import Response
+from fastapi.routing import APIRoute
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from pydantic import BaseModel
 
+from slosh.scenario.units import with_unit
 from slosh.settings import Settings
-from slosh.store import Store
+from slosh.store import TERMINATIONS, RunStatus, Store
 from slosh.sweeps import intervals
 
 from . import finite_json
@@ -37,6 +42,15 @@ def get_store(request: Request) -> Store:
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 StoreDep = Annotated[Store, Depends(get_store)]
+
+
+def get_submitted_json(request: Request) -> Any:
+    """The request body as the client sent it, parsed (strict_json.StrictRequest), before
+    validation filled in defaults: what a sweep keeps as its `request`."""
+    return getattr(request.state, "submitted_json", None)
+
+
+SubmittedJson = Annotated[Any, Depends(get_submitted_json)]
 
 
 def require_api_key(
@@ -106,7 +120,9 @@ class Page:
 
     def __init__(
         self,
-        page_size: Annotated[int, Query(ge=1, le=1000, description="Items per page.")] = 100,
+        page_size: Annotated[
+            int, Query(ge=1, le=1000, description=with_unit("count", "Items per page."))
+        ] = 100,
         page_token: Annotated[
             str | None,
             Query(description="From `next_page_token`; anything else is a 400 naming page_token."),
@@ -123,11 +139,15 @@ class Page:
 PageDep = Annotated[Page, Depends(Page)]
 
 
-def etag_json(request: Request, payload: Any, status_code: int = 200) -> Response:
+def etag_json(request: Request, payload: Any, model: type[BaseModel], status_code: int = 200) -> Response:
     """JSON with an ETag over its bytes; 304 when If-None-Match already has it.
 
+    The payload is validated by `model` (the route's response_model) first, as FastAPI does
+    for the routes that return data: what is sent is what the OpenAPI document promises,
+    with nothing added (exclude_unset: a field the payload leaves out stays out).
     Non-finite floats are written as null (finite_json.py): a stored NaN never makes a read a 500.
     """
+    payload = model.model_validate(payload).model_dump(mode="json", exclude_unset=True)
     body = finite_json.dumps(payload).encode()
     tag = 'W/"' + hashlib.sha256(body).hexdigest()[:32] + '"'
     wanted = request.headers.get("if-none-match")
@@ -159,6 +179,7 @@ def interval_choice(
         float,
         Query(
             allow_inf_nan=False,
+            json_schema_extra={"enum": list(intervals.CONFIDENCES)},
             description=f"Confidence level of every `interval`, one of {list(intervals.CONFIDENCES)}.",
         ),
     ] = intervals.DEFAULT_CONFIDENCE,
@@ -171,3 +192,121 @@ def interval_choice(
 
 
 IntervalDep = Annotated[IntervalChoice, Depends(interval_choice)]
+
+
+# ----- query parameters: none is ever silently ignored --------------------------------------
+#
+# A route's query parameters are those its signature and dependencies declare, plus, where
+# it depends on `factor_levels`, the sweep's factor names (`?fill=3&sequence=original`) and,
+# where it depends on `sample_terms`, the `sample.NAME<op>VALUE` terms. Anything else is a
+# 422 naming it: a misspelt filter must never answer as if it were not there.
+
+
+@dataclass(frozen=True)
+class QueryShape:
+    """What the query of one route may hold."""
+
+    declared: frozenset[str]
+    factor_levels: bool  # names not declared are factor levels, checked against the sweep
+    sample_terms: bool  # `sample.` terms are drawn-value filters, parsed from the raw query
+
+
+def _walk(dependant: Dependant):
+    yield dependant
+    for sub in dependant.dependencies:
+        yield from _walk(sub)
+
+
+def query_shape(route: APIRoute) -> QueryShape:
+    """The query parameters `route` takes, from its dependency tree (a handful of nodes)."""
+    parts = list(_walk(route.dependant))
+    calls = {d.call for d in parts}
+    declared = frozenset(p.alias for d in parts for p in d.query_params)
+    return QueryShape(declared, factor_levels in calls, sample_terms in calls)
+
+
+def _shape(request: Request) -> QueryShape:
+    route = request.scope.get("route")
+    return query_shape(route) if isinstance(route, APIRoute) else QueryShape(frozenset(), True, True)
+
+
+def reject_unknown_query(request: Request) -> None:
+    """A 422 naming the first query parameter an operation of the API does not take (every
+    route has this; pages outside the OpenAPI document, the dashboard's and /docs, are let be)."""
+    route = request.scope.get("route")
+    if not isinstance(route, APIRoute) or not route.include_in_schema:
+        return
+    shape = query_shape(route)
+    for key in request.query_params:
+        if key in shape.declared:
+            continue
+        if key.startswith("sample."):
+            if shape.sample_terms:
+                continue
+        elif shape.factor_levels:
+            continue
+        takes = sorted(shape.declared)
+        if shape.factor_levels:
+            takes.append("the sweep's factor names")
+        if shape.sample_terms:
+            takes.append("sample.NAME<op>VALUE")
+        msg = f"unknown query parameter {key!r}; this endpoint takes: {', '.join(takes) or 'none'}"
+        raise ApiError(422, msg, slug="validation", errors=[{"loc": ["query", key], "msg": msg}])
+
+
+def factor_levels(request: Request) -> list[tuple[str, str]]:
+    """The query's factor-level terms: every (name, value) the route does not declare, bar the
+    `sample.` terms. slosh.app.service.level_selection checks them against the sweep."""
+    declared = _shape(request).declared
+    pairs = request.query_params.multi_items()
+    return [(k, v) for k, v in pairs if k not in declared and not k.startswith("sample.")]
+
+
+FactorLevels = Annotated[list[tuple[str, str]], Depends(factor_levels)]
+
+
+def sample_terms(request: Request) -> str:
+    """The raw query, for its `sample.NAME<op>VALUE` terms (slosh.app.service.sample_filters
+    parses them once the sweep's variables are known; `<` and `>` do not split as `=` does)."""
+    return request.url.query
+
+
+SampleTerms = Annotated[str, Depends(sample_terms)]
+
+
+# ----- run filters (runs, their exports, tallies) ---------------------------------------------
+
+Termination = Literal[TERMINATIONS]  # the known `terminated_by` values (slosh.store); others are a 422
+
+
+@dataclass(frozen=True)
+class RunFilterTerms:
+    """The run filters of a query as written; slosh.app.service.resolve_filters turns them
+    into the store's filters once the sweep's factors and variables are known."""
+
+    status: RunStatus | None
+    retrograde: bool | None
+    terminated_by: str | None
+    incomplete: bool | None
+    levels: list[tuple[str, str]]
+    query: str  # the raw query, for its `sample.NAME<op>VALUE` terms
+
+
+def run_filters(
+    levels: FactorLevels,
+    query: SampleTerms,
+    status: Annotated[RunStatus | None, Query()] = None,
+    retrograde: Annotated[bool | None, Query(description="Only runs whose summary says so.")] = None,
+    terminated_by: Annotated[
+        Termination | None, Query(description="Only runs that ended this way (summary `terminated_by`).")
+    ] = None,
+    incomplete: Annotated[
+        bool | None, Query(description="Only runs that ended early (true) or reached their end (false).")
+    ] = None,
+) -> RunFilterTerms:
+    """The run filters of `GET .../runs`, its exports and the tally: these four, factor levels
+    (`?fill=3&sequence=original`) and drawn values (`sample.C_f>=300`)."""
+    return RunFilterTerms(status, retrograde, terminated_by, incomplete, levels, query)
+
+
+RunFilters = Annotated[RunFilterTerms, Depends(run_filters)]

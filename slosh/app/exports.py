@@ -31,6 +31,52 @@ PARQUET_MEDIA_TYPE = "application/vnd.apache.parquet"
 BASE_COLUMNS = ("run_id", "index", "nominal", "status", "terminated_by")
 
 
+def _media_ranges(accept: str) -> list[tuple[str, float]]:
+    """The (media range, q) pairs of an Accept header; a malformed q counts as 0."""
+    out = []
+    for part in accept.split(","):
+        media, *params = (p.strip() for p in part.split(";"))
+        q = 1.0
+        for param in params:
+            key, _, value = param.partition("=")
+            if key.strip().lower() == "q":
+                try:
+                    q = float(value)
+                except ValueError:
+                    q = 0.0
+        if media:
+            out.append((media.lower(), q))
+    return out
+
+
+def _preference(media_type: str, ranges: list[tuple[str, float]]) -> tuple[float, int]:
+    """(q, specificity) of the most specific range that matches `media_type` (RFC 9110,
+    12.5.1): 2 for the type itself, 1 for `type/*`, 0 for `*/*`; (0, -1) for none."""
+    kind = media_type.split("/")[0]
+    best = (0.0, -1)
+    for media, q in ranges:
+        rank = 2 if media == media_type else 1 if media == f"{kind}/*" else 0 if media == "*/*" else -1
+        if rank > best[1]:
+            best = (q, rank)
+    return best
+
+
+def negotiated(accept: str) -> str | None:
+    """The table format `Accept` asks of `GET .../runs` (CSV_MEDIA_TYPE or PARQUET_MEDIA_TYPE),
+    or None for the JSON page: a table only where its q is above JSON's, or equal and
+    named more specifically (`text/csv, */*;q=0.8` is CSV; `text/csv, application/json` JSON)."""
+    if not accept.strip():
+        return None
+    ranges = _media_ranges(accept)
+    json_pref = _preference("application/json", ranges)
+    best, chosen = json_pref, None
+    for media_type in (CSV_MEDIA_TYPE, PARQUET_MEDIA_TYPE):
+        pref = _preference(media_type, ranges)
+        if pref[0] > 0 and pref > best:
+            best, chosen = pref, media_type
+    return chosen
+
+
 @dataclass(frozen=True)
 class Column:
     name: str
@@ -57,16 +103,41 @@ def _scalar(value: Any) -> Any:
     return json.dumps(value) if isinstance(value, list | dict) else value
 
 
+BASE = (
+    Column("run_id", None, "str", lambda r: r["id"]),
+    Column("index", None, "int", lambda r: r["index"]),
+    Column("nominal", None, "bool", lambda r: r["nominal"]),
+    Column("status", None, "str", lambda r: r["status"]),
+    Column("terminated_by", None, "str", lambda r: r["terminated_by"]),
+)
+
+
 def columns(row: dict, first_summary: dict | None) -> list[Column]:
     """The columns of a sweep's table, from its row and one stored summary (None: none yet)."""
-    out = [
-        Column("run_id", None, "str", lambda r: r["id"]),
-        Column("index", None, "int", lambda r: r["index"]),
-        Column("nominal", None, "bool", lambda r: r["nominal"]),
-        Column("status", None, "str", lambda r: r["status"]),
-        Column("terminated_by", None, "str", lambda r: r["terminated_by"]),
-    ]
-    inputs: list[tuple[str, Column]] = []  # ("factor" or "sample", column) of the sweep's inputs
+    summary = summary_columns(first_summary)
+    return [*BASE, *input_columns(row, {c.name for c in (*BASE, *summary)}), *summary]
+
+
+def summary_columns(first_summary: dict | None) -> list[Column]:
+    """A column per scalar summary field, in the engine's order, with its unit."""
+    if first_summary is None:
+        return []
+    out = []
+    units = first_summary.get("units", {})
+    for key, value in first_summary.items():
+        if key in ("units", "terminated_by") or isinstance(value, list | dict):
+            continue
+        kind = "float" if value is None else _kind(value)  # a null here is a number elsewhere
+        out.append(Column(key, units.get(key), kind, lambda r, k=key: (r["summary"] or {}).get(k)))
+    return out
+
+
+def input_columns(row: dict, taken: set[str]) -> list[Column]:
+    """The columns of a sweep's inputs: every grid factor (its label, or its value), then every
+    dispersed variable (a rotation as NAME_angle_deg and NAME_axis_1..3, a ball point as
+    NAME_x, NAME_y, NAME_z). An input named like a column of `taken` (a factor `rtol`, a
+    variable `index`) is prefixed with what it is ("factor.rtol"), so no two share a name."""
+    inputs: list[tuple[str, Column]] = []  # ("factor" or "sample", column)
     for factor in row["factors"]:
         kinds = {_kind(v) for v in factor["levels"]}
         kind = "float" if kinds <= {"int", "float"} else kinds.pop() if len(kinds) == 1 else "str"
@@ -90,22 +161,13 @@ def columns(row: dict, first_summary: dict | None) -> list[Column]:
             col_kind = "str" if kind == "choice" else "float"
             drawn.append(Column(name, None, col_kind, lambda r, n=name, c=col_kind: _sample(r, n, c)))
         inputs += [("sample", c) for c in drawn]
-    summary: list[Column] = []
-    if first_summary is not None:
-        units = first_summary.get("units", {})
-        for key, value in first_summary.items():
-            if key in ("units", "terminated_by") or isinstance(value, list | dict):
-                continue
-            kind = "float" if value is None else _kind(value)  # a null here is a number elsewhere
-            summary.append(Column(key, units.get(key), kind, lambda r, k=key: (r["summary"] or {}).get(k)))
-    # An input named like another column (a factor `rtol`, a variable `index`) is prefixed
-    # with what it is ("factor.rtol"), so that no two columns share a name.
-    taken = {c.name for c in out} | {c.name for c in summary}
+    out = []
+    taken = set(taken)
     for source, column in inputs:
         name = column.name if column.name not in taken else f"{source}.{column.name}"
         taken.add(name)
         out.append(Column(name, column.unit, column.kind, column.value))
-    return out + summary
+    return out
 
 
 def _sample(r: dict, name: str, kind: str) -> Any:

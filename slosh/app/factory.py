@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import logging
 
-from fastapi import FastAPI
+from fastapi import Depends, FastAPI
 from fastapi.openapi.utils import get_openapi
 from fastapi.staticfiles import StaticFiles
 
@@ -12,7 +12,8 @@ import slosh
 from slosh.settings import Settings
 from slosh.store import Store
 
-from . import api_docs, problems, retention, security
+from . import api_docs, openapi_links, problems, retention, security
+from .deps import reject_unknown_query
 from .lifecycle import Shutdown
 from .routers import dashboard, events, health, plots, presets, runs, sweeps
 
@@ -28,6 +29,7 @@ def create_app(settings: Settings | None = None, store: Store | None = None) -> 
         lifespan=retention.lifespan,  # SLOSH_RETENTION_DAYS: old finished sweeps deleted
         docs_url=None,  # api_docs serves /docs from the package (FastAPI's loads a CDN)
         redoc_url=None,
+        dependencies=[Depends(reject_unknown_query)],  # no query parameter is silently ignored
     )
     app.state.settings = settings
     app.state.store = store or Store(settings.db)
@@ -49,6 +51,7 @@ def create_app(settings: Settings | None = None, store: Store | None = None) -> 
             )
             defs = schema["components"]["schemas"]["Problem"].pop("$defs", {})
             schema["components"]["schemas"].update(defs)
+            openapi_links.add_links(schema)
             app.openapi_schema = schema
         return app.openapi_schema
 

@@ -6,8 +6,10 @@ run's grid must be the start of one common grid (runs that ended earlier are pad
 with NaN). A run's events and their samples are in its own history (`/v1/runs/{id}/history`).
 Vector channels get a `component` dimension (1..3) in
 NetCDF and `name_1..3` columns in Parquet. Channel units are attributes (NetCDF) or
-field metadata (Parquet). Coordinates along `run`: `run_id`, `index`, `nominal` and every
-grid factor. The size is estimated first and refused above `SLOSH_MAX_EXPORT_VALUES`
+field metadata (Parquet). Coordinates along `run` (NetCDF): `run_id`, `index`, `nominal`,
+every grid factor and every drawn value, named as the columns of the runs table
+(exports.py); the long Parquet table has `run_id` and `index` to join that table on.
+The size is estimated first and refused above `SLOSH_MAX_EXPORT_VALUES`
 (a 413 giving the estimate).
 """
 
@@ -23,7 +25,7 @@ from slosh.store import Store
 from slosh.store.blobs import StoredHistory, decode
 from slosh.sweeps.history import on_grid
 
-from .exports import Drain, pages
+from .exports import BASE, Drain, first_summary, input_columns, pages, summary_columns
 from .problems import ApiError
 
 NETCDF_MEDIA_TYPE = "application/x-netcdf"
@@ -143,18 +145,18 @@ def netcdf(store: Store, row: dict, filters: dict, window: Window, limit: int) -
         "index": ("run", [r["index"] for r in runs]),
         "nominal": ("run", np.array([r["nominal"] for r in runs], dtype=np.int8)),
     }
-    taken = {"run", "time", "index", "nominal", *data}
-    for factor in row["factors"]:  # a nominal run lacks the factors its baseline spans: NaN or ""
-        values = [r["factors"].get(factor["name"]) for r in runs]
-        name = factor["name"] if factor["name"] not in taken else f"factor.{factor['name']}"
-        if all(v is None or (isinstance(v, int | float) and not isinstance(v, bool)) for v in values):
-            coords[name] = (
-                "run",
-                np.array([np.nan if v is None else v for v in values], dtype=float),
-            )
+    # Every input along `run`: a nominal run lacks the factors its baseline spans and every
+    # drawn value, written as NaN (a number) or "" (text).
+    table = {c.name for c in (*BASE, *summary_columns(first_summary(store, row)))}  # named as there
+    for column in input_columns(row, {"run", "time", *data, *table}):
+        values = [column.value(r) for r in runs]
+        attrs = {"units": column.unit} if column.unit else {}
+        if column.kind in ("int", "float") or all(v is None for v in values):
+            array = np.array([np.nan if v is None else v for v in values], dtype=float)
         else:
             text = ["" if v is None else v if isinstance(v, str) else json.dumps(v) for v in values]
-            coords[name] = ("run", text)
+            array = np.array(text)
+        coords[column.name] = xr.Variable("run", array, attrs=attrs)
     return xr.Dataset(data, coords=coords, attrs={"sweep_id": row["id"]}).to_netcdf(engine="scipy")
 
 

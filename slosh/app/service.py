@@ -26,6 +26,7 @@ from slosh.sweeps import history as history_modes
 from slosh.sweeps.dispersion_models import Dispersions
 from slosh.sweeps.verification import verify_runs
 
+from .deps import RunFilterTerms
 from .problems import ApiError
 
 STATES = tuple(RunStatus)
@@ -120,9 +121,19 @@ def _request_hash(request: SweepRequest) -> str:
 
 
 def submit_sweep(
-    store: Store, settings: Settings, request: SweepRequest, idempotency_key: str | None
+    store: Store,
+    settings: Settings,
+    request: SweepRequest,
+    idempotency_key: str | None,
+    *,
+    submitted: Any = None,
 ) -> tuple[dict, bool]:
-    """Expand, validate and insert a sweep with all its runs; (sweep resource, created)."""
+    """Expand, validate and insert a sweep with all its runs; (sweep resource, created).
+
+    The sweep keeps `submitted`, the request as the client wrote it (default: the validated
+    one), so that posting it again is posting the same thing, whatever defaults a later
+    version fills in differently.
+    """
     digest = _request_hash(request)
     dispersions = request.dispersions
     if request.preset is not None:
@@ -178,7 +189,7 @@ def submit_sweep(
         sweep_id, created = store.create_sweep(
             sweep_id=uuid.uuid4().hex,
             name=request.name,
-            request=request.model_dump(mode="json"),
+            request=submitted if submitted is not None else request.model_dump(mode="json"),
             factors=expansion.factors,
             store_history=spec is not None,
             history=spec,
@@ -257,11 +268,14 @@ def tally(
     row: dict,
     by: list[str],
     *,
+    levels: dict[int, int] | None = None,
+    sample: list[tuple[str, str, Any]] = (),
     method: str = intervals.DEFAULT_METHOD,
     confidence: float = intervals.DEFAULT_CONFIDENCE,
 ) -> dict:
-    """Marginals for every `by` factor, the cross table of the first two, and summary statistics;
-    every count with its fraction and interval (slosh.sweeps.intervals)."""
+    """Marginals for every `by` factor, the cross table of the first two, and summary statistics,
+    over the grid runs at `levels` whose drawn values pass `sample` (default all); every count
+    with its fraction and interval (slosh.sweeps.intervals)."""
     factors = row["factors"]
     names = [f["name"] for f in factors]
     positions = []
@@ -275,7 +289,7 @@ def tally(
             )
         if names.index(name) not in positions:
             positions.append(names.index(name))
-    raw = store.tally(row["seq"], positions)
+    raw = store.tally(row["seq"], positions, levels=levels, sample=sample)
 
     def _cell(counts: TallyCounts | None) -> dict:
         return _tally_cell(counts, method, confidence)
@@ -295,12 +309,10 @@ def tally(
             for j, lb in enumerate(factors[b]["levels"])
         ]
         cross = {"factors": [names[a], names[b]], "cells": cells}
-    grid_counts = row["counts"]["runs"]
-    pending = grid_counts[RunStatus.QUEUED] + grid_counts[RunStatus.RUNNING]
     return {
         **_cell(raw["total"]),
-        "complete": pending == 0,
-        "pending": pending,
+        "complete": raw["pending"] == 0,
+        "pending": raw["pending"],
         "by": out_by,
         "cross": cross,
         "stats": raw["stats"],
@@ -425,6 +437,19 @@ def sample_filters(query: str, variables: list[dict]) -> list[tuple[str, str, An
         suffix = {"rotation": ".angle_deg", "ball": "[0]"}.get(kinds[name], "")
         out.append((f'$."{name}"{suffix}', op, value))
     return out
+
+
+def resolve_filters(terms: RunFilterTerms, row: dict) -> dict:
+    """The store's run filters (Store.list_runs) for the terms of a query on this sweep: a 422
+    naming the parameter for an unknown factor, level or drawn variable."""
+    return {
+        "status": terms.status,
+        "retrograde": terms.retrograde,
+        "terminated_by": terms.terminated_by,
+        "incomplete": terms.incomplete,
+        "levels": level_selection(row, terms.levels),
+        "sample": sample_filters(terms.query, row["variables"]),
+    }
 
 
 def level_selection(row: dict, query: list[tuple[str, str]]) -> dict[int, int]:

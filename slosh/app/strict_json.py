@@ -148,11 +148,13 @@ def check_content_type(request: Request) -> None:
 
 
 class StrictRequest(Request):
-    """A request whose `json()` is the strict parse, done once and kept."""
+    """A request whose `json()` is the strict parse, done once and kept (also as
+    `state.submitted_json`: the body as the client wrote it, before any validation)."""
 
     async def json(self) -> Any:
         if not hasattr(self, "_json"):
             self._json = parse(await self.body())
+            self.state.submitted_json = self._json
         return self._json
 
 

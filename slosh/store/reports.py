@@ -9,7 +9,7 @@ per run, read whole (`get_history_blob`) or in pieces (`open_history`).
 from __future__ import annotations
 
 import sqlite3
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any, NamedTuple
 
@@ -113,25 +113,31 @@ TALLY_COUNTS = f"""
     COALESCE(SUM(res.incomplete), 0),
     COALESCE(SUM(res.incomplete = 0 AND COALESCE(res.retrograde, 0) = 0), 0),
     COALESCE(SUM(r.status = '{RunStatus.FAILED}'), 0)"""
+# Every tally query below takes {subset}: the AT_LEVEL and SAMPLE_COMPARISONS clauses (SQL
+# constants, their values parameters) of the runs asked for, after the sweep parameter.
 # The counts over all those runs.
-TALLY_TOTAL = "SELECT " + TALLY_COUNTS + TALLIED_GRID_RUNS
+TALLY_TOTAL = "SELECT " + TALLY_COUNTS + TALLIED_GRID_RUNS + " {subset}"
 # The counts by the level of one factor (parameters: "$[pos]", sweep).
 TALLY_BY_LEVEL = (
-    "SELECT json_extract(r.levels, ?) AS lv, " + TALLY_COUNTS + TALLIED_GRID_RUNS + " GROUP BY lv"
+    "SELECT json_extract(r.levels, ?) AS lv, " + TALLY_COUNTS + TALLIED_GRID_RUNS + " {subset} GROUP BY lv"
 )
 # The counts by the levels of two factors (parameters: "$[a]", "$[b]", sweep).
 TALLY_BY_TWO_LEVELS = (
     "SELECT json_extract(r.levels, ?) AS a, json_extract(r.levels, ?) AS b, "
     + TALLY_COUNTS
     + TALLIED_GRID_RUNS
-    + " GROUP BY a, b"
+    + " {subset} GROUP BY a, b"
 )
+# The grid runs still to run (queued or running; parameter: sweep).
+TALLY_PENDING = f"""
+    SELECT COUNT(*) FROM runs r WHERE r.sweep_seq = ? AND r.nominal = 0
+        AND r.status IN ('{RunStatus.QUEUED}', '{RunStatus.RUNNING}') {{subset}}"""
 # Min, max, median, count and incomplete count of the summary column {name} (one of
 # STAT_FIELDS, a constant) over the runs where it occurs (parameter: sweep).
 TALLY_STAT = (
     "WITH v AS (SELECT res.{name} AS x, res.incomplete AS inc"
     + SUCCEEDED_GRID_RESULTS
-    + """ AND res.{name} IS NOT NULL),
+    + """ AND res.{name} IS NOT NULL {subset}),
     o AS (SELECT x, inc, ROW_NUMBER() OVER (ORDER BY x) AS rn, COUNT(*) OVER () AS n FROM v)
     SELECT MIN(x), MAX(x), AVG(CASE WHEN rn IN ((n + 1) / 2, (n + 2) / 2) THEN x END), COUNT(*),
         COALESCE(SUM(inc), 0) FROM o"""
@@ -157,6 +163,23 @@ class TallyCounts(NamedTuple):
     def unknown(self) -> int:
         """Runs whose answer is not known: incomplete without the flag, and failed."""
         return self.runs - self.retrograde - self.not_retrograde + self.failed
+
+
+def _subset(
+    levels: dict[int, int], sample: Sequence[tuple[str, str, Any]], *, nominal: bool = False
+) -> tuple[str, list[Any]]:
+    """The SQL clauses and parameters that keep the runs at `levels` (factor position -> level
+    index; a nominal run at level -1 serves every level) and whose drawn values pass `sample`
+    ((JSON path, operator of SAMPLE_COMPARISONS, value) triples)."""
+    sql: list[str] = []
+    params: list[Any] = []
+    for pos, level in levels.items():
+        sql.append(NOMINAL_AT_LEVEL if nominal else AT_LEVEL)
+        params += [f"$[{pos}]", level]
+    for path, op, value in sample:
+        sql.append(SAMPLE_COMPARISONS[op])
+        params += [path, value]
+    return " ".join(sql), params
 
 
 def _summary(row: sqlite3.Row) -> dict | None:
@@ -209,7 +232,8 @@ class ReportQueries(Database):
         retrograde: bool | None = None,
         terminated_by: str | None = None,
         incomplete: bool | None = None,
-        sample: list[tuple[str, str, Any]] = (),
+        levels: dict[int, int] | None = None,
+        sample: Sequence[tuple[str, str, Any]] = (),
         after_index: int = -1,
         limit: int = 100,
     ) -> list[dict]:
@@ -217,7 +241,8 @@ class ReportQueries(Database):
 
         The result filters (`retrograde`, `incomplete`) only match runs that have a result;
         `terminated_by` also matches failed runs that ended on a limit ("budget").
-        `sample` holds (JSON path into the run's drawn values, operator of
+        `levels` maps factor positions to level indices (a nominal run at level -1 serves
+        every level); `sample` holds (JSON path into the run's drawn values, operator of
         SAMPLE_COMPARISONS, value) triples; a run without that value never matches.
         `role` (default: GRID, or NOMINAL with `nominal`) picks which runs.
         """
@@ -235,11 +260,9 @@ class ReportQueries(Database):
             if value is not None:
                 sql.append(f"AND {RUN_FILTERS[name]} = ?")
                 params.append(value)
-        for path, op, value in sample:
-            sql.append(SAMPLE_COMPARISONS[op])
-            params += [path, value]
-        sql.append("ORDER BY r.idx LIMIT ?")
-        params.append(limit)
+        subset, subset_params = _subset(levels or {}, sample, nominal=role == RunRole.NOMINAL)
+        sql += [subset, "ORDER BY r.idx LIMIT ?"]
+        params += [*subset_params, limit]
         with self._read() as conn:
             return [_run_dict(r) for r in conn.execute(" ".join(sql), params)]
 
@@ -334,9 +357,9 @@ class ReportQueries(Database):
         """
         sql = [PLOT_RUNS, HAS_HISTORY if history else ""]
         params: list[Any] = [sweep_seq, int(nominal)]
-        for pos, level in (levels or {}).items():
-            sql.append(NOMINAL_AT_LEVEL if nominal else AT_LEVEL)
-            params += [f"$[{pos}]", level]
+        subset, subset_params = _subset(levels or {}, (), nominal=nominal)
+        sql.append(subset)
+        params += subset_params
         if retrograde is not None and not nominal:
             sql.append("AND res.retrograde = ?")
             params.append(int(retrograde))
@@ -360,37 +383,51 @@ class ReportQueries(Database):
 
     # ----- tallies ------------------------------------------------------------------------
 
-    def tally(self, sweep_seq: int, by: list[int]) -> dict:
-        """TallyCounts overall, by each factor position in `by`, across the first two, and stats.
+    def tally(
+        self,
+        sweep_seq: int,
+        by: list[int],
+        *,
+        levels: dict[int, int] | None = None,
+        sample: Sequence[tuple[str, str, Any]] = (),
+    ) -> dict:
+        """TallyCounts overall, by each factor position in `by`, across the first two, stats,
+        and the number of runs still pending, over the grid runs at `levels` whose drawn
+        values pass `sample` (as for list_runs; default all).
 
         Levels come back as level indices (the caller maps them to labels). Each statistic
         is over the runs where its quantity occurs, incomplete ones included (what their
         simulated part showed), and says how many of those runs were incomplete.
         """
+        subset, extra = _subset(levels or {}, sample)
         with self._read() as conn:
-            total = TallyCounts(*conn.execute(TALLY_TOTAL, (sweep_seq,)).fetchone())
-            marginals = {}
-            for pos in by:
-                marginals[pos] = {
-                    row[0]: TallyCounts(*row[1:])
-                    for row in conn.execute(TALLY_BY_LEVEL, (f"$[{pos}]", sweep_seq))
-                }
+
+            def rows(query: str, *head: Any) -> list[tuple]:
+                return conn.execute(query.format(subset=subset), (*head, sweep_seq, *extra)).fetchall()
+
+            total = TallyCounts(*rows(TALLY_TOTAL)[0])
+            pending = rows(TALLY_PENDING)[0][0]
+            marginals = {
+                pos: {r[0]: TallyCounts(*r[1:]) for r in rows(TALLY_BY_LEVEL, f"$[{pos}]")} for pos in by
+            }
             cross = None
             if len(by) >= 2:
                 cross = {
-                    (row[0], row[1]): TallyCounts(*row[2:])
-                    for row in conn.execute(TALLY_BY_TWO_LEVELS, (f"$[{by[0]}]", f"$[{by[1]}]", sweep_seq))
+                    (r[0], r[1]): TallyCounts(*r[2:])
+                    for r in rows(TALLY_BY_TWO_LEVELS, f"$[{by[0]}]", f"$[{by[1]}]")
                 }
             stats = {}
             for name in STAT_FIELDS:
-                row = conn.execute(TALLY_STAT.format(name=name), (sweep_seq,)).fetchone()
+                stat = conn.execute(
+                    TALLY_STAT.format(name=name, subset=subset), (sweep_seq, *extra)
+                ).fetchone()
                 unit = conn.execute(TALLY_UNIT, (f'$.units."{name}"', sweep_seq)).fetchone()
                 stats[name] = {
-                    "runs": row[3],
-                    "incomplete": row[4],
-                    "min": row[0],
-                    "median": row[2],
-                    "max": row[1],
+                    "runs": stat[3],
+                    "incomplete": stat[4],
+                    "min": stat[0],
+                    "median": stat[2],
+                    "max": stat[1],
                     "unit": unit[0] if unit else None,
                 }
-        return {"total": total, "marginals": marginals, "cross": cross, "stats": stats}
+        return {"total": total, "marginals": marginals, "cross": cross, "stats": stats, "pending": pending}

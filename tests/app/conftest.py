@@ -4,11 +4,17 @@ from __future__ import annotations
 
 import pytest
 
-from tests.service_helpers import Service
+from tests.engine.test_relative_motion import _there_and_back
+from tests.service_helpers import Service, wait_for
 
 API_KEY = "test-key"
 MAX_RUNS = 50
 MAX_POINTS = 100
+# The there-and-back sweep (fixture there_and_back): F_back x bus mass.
+F_BACK = [-1000.0, -500.0, -100.0, 0.0]  # N; the first two bring the bus back before 60 s
+MASSES = [1000.0, 2000.0]  # kg
+RETROGRADE_BACK = {-1000.0, -500.0}
+ONSET = {-1000.0: 20.0, -500.0: 30.0}  # s: 10 s + 10 s * (1000 N / -F_back), either mass
 
 
 @pytest.fixture(scope="package")
@@ -51,3 +57,29 @@ def anon(service):
 def idle_client(idle):
     with idle.client() as c:
         yield c
+
+
+@pytest.fixture(scope="package")
+def there_and_back(service):
+    """A sweep where some runs do come back, which ones known in closed form: a rigid bus
+    (no particle, no gravity) pushed out for 10 s, then braked by F_back until 60 s, comes
+    back iff F_back < -200 N (tests/app/test_retrograde_paths.py)."""
+    scenario = _there_and_back()
+    scenario["thrusters"][2]["force"] = [0.0, 0.0, 0.0]  # no side push: motion along x only
+    body = {
+        "name": "there and back",
+        "scenario": scenario,
+        "grid": {
+            "factors": [
+                {"name": "F_back", "path": "thrusters.1.force.0", "values": F_BACK},
+                {"name": "mass", "path": "spacecraft.mass", "values": MASSES},
+            ]
+        },
+        "include_nominal": False,
+    }
+    with service.client(Authorization=f"Bearer {API_KEY}") as c:
+        r = c.post("/v1/sweeps", json=body)
+        assert r.status_code == 202, r.text
+        sweep = wait_for(c, r.json()["id"])
+    assert sweep["status"] == "succeeded", sweep
+    return sweep

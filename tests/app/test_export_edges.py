@@ -21,6 +21,22 @@ FACTORS = [
 ]
 
 
+# Drawn values, one of each shape: a number named like a summary field, a rotation, a ball point.
+VARIABLES = [
+    {"name": "closest_approach", "path": "spacecraft.mass", "kind": "uniform", "mode": "set"},
+    {"name": "tilt", "path": "spacecraft.attitude", "kind": "rotation", "mode": "set"},
+    {"name": "where", "path": "tanks.0.particle.position_normalized", "kind": "ball", "mode": "set"},
+]
+
+
+def _drawn(i: int) -> dict:
+    return {
+        "closest_approach": 100.0 + i,
+        "tilt": {"angle_deg": 0.5 * i, "axis": [0.0, 0.6, 0.8]},
+        "where": [-0.1 * i, 0.2, 0.3],
+    }
+
+
 def _sweep(db) -> None:
     store = Store(str(db))
     runs = [
@@ -30,11 +46,19 @@ def _sweep(db) -> None:
             {"rtol": [1e-8, 1e-10][i % 2], "time": "ab"[i // 2]},
             [i % 2, i // 2],
             {"output": {"interval": 0.25}},
+            sample=_drawn(i),
         )
         for i in range(4)
     ]
     store.create_sweep(
-        sweep_id="edge", name=None, request={}, factors=FACTORS, store_history=True, engine="fast", runs=runs
+        sweep_id="edge",
+        name=None,
+        request={},
+        factors=FACTORS,
+        store_history=True,
+        engine="fast",
+        runs=runs,
+        variables=VARIABLES,
     )
     claims = store.claim("w", batch=10, **LEASE)
     summary = {"retrograde": False, "terminated_by": "duration", "incomplete": False, "rtol": 1e-8,
@@ -76,3 +100,40 @@ def test_an_export_above_the_limit_is_a_413_giving_the_count(app):
         r = small.get(f"/v1/sweeps/edge/histories.{fmt}")
         assert r.status_code == 413 and "SLOSH_MAX_EXPORT_VALUES" in r.json()["detail"], fmt
     assert app(max_export_values=40).get("/v1/sweeps/edge/histories.nc").status_code == 200
+
+
+@pytest.mark.parametrize(
+    ("accept", "expected"),
+    [
+        (None, "application/json"),
+        ("*/*", "application/json"),
+        ("text/csv", "text/csv"),
+        ("application/vnd.apache.parquet", "application/vnd.apache.parquet"),
+        ("text/csv, */*;q=0.8", "text/csv"),
+        ("application/json;q=0.5, text/csv", "text/csv"),
+        ("text/csv, application/json", "application/json"),  # a tie: the named default
+        ("text/csv;q=0, application/json", "application/json"),  # q=0: not acceptable
+        ("text/csvx", "application/json"),  # not CSV: no substring match
+        ("text/html,application/xhtml+xml,application/xml;q=0.9,*/*;q=0.8", "application/json"),  # a browser
+    ],
+)
+def test_runs_negotiate_their_format_by_accept_and_say_they_vary(app, accept, expected):
+    client = app()
+    r = client.get("/v1/sweeps/edge/runs", headers={} if accept is None else {"Accept": accept})
+    assert r.status_code == 200 and r.headers["content-type"].startswith(expected), r.headers
+    assert r.headers["vary"] == "Accept"
+    if expected == "text/csv":
+        assert len(pd.read_csv(io.StringIO(r.text))) == 4
+
+
+def test_the_netcdf_carries_every_drawn_value_as_a_coordinate_named_as_in_the_table(app):
+    client = app()
+    ds = xr.open_dataset(io.BytesIO(client.get("/v1/sweeps/edge/histories.nc").content), engine="scipy")
+    table = pd.read_parquet(io.BytesIO(client.get("/v1/sweeps/edge/runs.parquet").content))
+    drawn = ["sample.closest_approach", "tilt_angle_deg", "tilt_axis_2", "where_x", "where_z"]
+    for name in drawn:
+        assert ds[name].dims == ("run",) and list(ds[name].values) == list(table[name]), name
+    assert list(ds["sample.closest_approach"].values) == [100.0, 101.0, 102.0, 103.0]
+    assert list(ds["tilt_angle_deg"].values) == [0.0, 0.5, 1.0, 1.5]
+    assert ds["tilt_angle_deg"].attrs["units"] == "deg"
+    assert list(ds["where_x"].values) == [-0.0, -0.1, -0.2, -0.30000000000000004]

@@ -15,39 +15,9 @@ import json
 
 import pytest
 
+from tests.app.conftest import F_BACK, MASSES, ONSET, RETROGRADE_BACK
 from tests.app.test_cli_client import slosh
-from tests.engine.test_relative_motion import _there_and_back
-from tests.service_helpers import all_runs, wait_for
-
-F_BACK = [-1000.0, -500.0, -100.0, 0.0]  # N; the first two bring the bus back before 60 s
-MASSES = [1000.0, 2000.0]  # kg
-RETROGRADE_BACK = {-1000.0, -500.0}
-ONSET = {-1000.0: 20.0, -500.0: 30.0}  # s: 10 s + 10 s * (1000 N / -F_back), either mass
-
-
-@pytest.fixture(scope="module")
-def there_and_back(service):
-    from tests.app.conftest import API_KEY
-
-    scenario = _there_and_back()
-    scenario["thrusters"][2]["force"] = [0.0, 0.0, 0.0]  # no side push: motion along x only
-    body = {
-        "name": "there and back",
-        "scenario": scenario,
-        "grid": {
-            "factors": [
-                {"name": "F_back", "path": "thrusters.1.force.0", "values": F_BACK},
-                {"name": "mass", "path": "spacecraft.mass", "values": MASSES},
-            ]
-        },
-        "include_nominal": False,
-    }
-    with service.client(Authorization=f"Bearer {API_KEY}") as c:
-        r = c.post("/v1/sweeps", json=body)
-        assert r.status_code == 202, r.text
-        sweep = wait_for(c, r.json()["id"])
-    assert sweep["status"] == "succeeded", sweep
-    return sweep
+from tests.service_helpers import all_runs
 
 
 def test_the_runs_filter_splits_on_the_retrograde_flag(anon, there_and_back):

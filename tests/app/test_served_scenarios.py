@@ -48,13 +48,15 @@ def test_a_sweeps_own_request_posted_again_reproduces_every_summary(client):
 
     from slosh.provenance import environment
 
-    first = _finished(client, {"preset": "apollo-sm-jettison", "grid": GRID, "history": "summary"})
+    posted = {"preset": "apollo-sm-jettison", "grid": GRID, "history": "summary"}
+    first = _finished(client, posted)
     sweep = client.get(f"/v1/sweeps/{first[0]['id'].rsplit('-', 1)[0]}").json()
-    assert sweep["provenance"] == environment() and sweep["request"]["preset"] == "apollo-sm-jettison"
-    stored = sweep["request"]["grid"]["factors"]  # as validated: defaults filled in
-    assert [(f["name"], f["values"]) for f in stored] == [(f["name"], f["values"]) for f in GRID["factors"]]
+    assert sweep["provenance"] == environment()
+    assert sweep["request"] == posted  # as submitted: no default filled in, nothing reordered
+    assert list(sweep["request"]) == list(posted)
     commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
     assert sweep["provenance"]["git_commit"] in (commit, None)  # None: not run from a checkout
+    assert sweep["provenance"]["git_dirty"] in ((True, False) if commit else (None,))
     provenance = first[0]["summary"]["provenance"]
     assert {k: provenance[k] for k in environment()} == environment()
     assert (provenance["engine"], provenance["rtol"], provenance["max_step"]) == ("fast", 1e-8, 0.1)

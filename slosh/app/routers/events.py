@@ -10,6 +10,7 @@ from fastapi import Header, Query, Request
 from fastapi.responses import StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
+from slosh.scenario.units import with_unit
 from slosh.store import RunStatus
 
 from .. import finite_json, service
@@ -44,7 +45,9 @@ async def sweep_events(
     request: Request,
     store: StoreDep,
     last_event_id: Annotated[str | None, Header(alias="Last-Event-ID", max_length=40)] = None,
-    interval: Annotated[float, Query(ge=0.05, le=10, description="Seconds between checks.")] = 0.5,
+    interval: Annotated[
+        float, Query(ge=0.05, le=10, description=with_unit("time", "Time between checks."))
+    ] = 0.5,
 ) -> StreamingResponse:
     """`event: progress` with the sweep resource whenever it changes, `event: end` when it is done.
 

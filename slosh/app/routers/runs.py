@@ -6,6 +6,8 @@ from typing import Annotated
 
 from fastapi import Query, Request, Response
 
+from slosh.scenario.units import with_unit
+
 from .. import service
 from ..deps import SettingsDep, StoreDep, etag_json
 from ..problems import ApiError, problem_responses
@@ -25,7 +27,7 @@ def read_run(run_id: str, request: Request, store: StoreDep) -> Response:
     run = store.get_run(run_id)
     if run is None:
         raise ApiError(404, f"no run {run_id!r}")
-    return etag_json(request, run)
+    return etag_json(request, run, RunDetail)
 
 
 @router.get(
@@ -44,8 +46,12 @@ def read_history(
     channels: Annotated[
         str | None, Query(max_length=1000, description="Comma-separated channel names.")
     ] = None,
-    start: Annotated[float | None, Query(allow_inf_nan=False, description="Window start time.")] = None,
-    end: Annotated[float | None, Query(allow_inf_nan=False, description="Window end time.")] = None,
+    start: Annotated[
+        float | None, Query(allow_inf_nan=False, description=with_unit("time", "Window start time."))
+    ] = None,
+    end: Annotated[
+        float | None, Query(allow_inf_nan=False, description=with_unit("time", "Window end time."))
+    ] = None,
 ) -> Response:
     """Columnar JSON; `Accept: text/csv` gives CSV."""
     history = service.select_history(
@@ -53,4 +59,4 @@ def read_history(
     )
     if "text/csv" in request.headers.get("accept", ""):
         return Response(service.history_csv(history), media_type="text/csv")
-    return etag_json(request, service.history_json(run_id, history))
+    return etag_json(request, service.history_json(run_id, history), HistoryOut)

@@ -2,16 +2,30 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated
 
 from fastapi import Depends, Header, Query, Request, Response
 from fastapi.responses import StreamingResponse
 
-from slosh.store import TERMINATIONS, RunRole, RunStatus
+from slosh.scenario.units import with_unit
+from slosh.store import RunRole
 from slosh.sweeps import SweepRequest, convergence
 
 from .. import exports, history_exports, service
-from ..deps import ApiKey, IntervalDep, Page, PageDep, SettingsDep, StoreDep, etag_json
+from ..deps import (
+    ApiKey,
+    FactorLevels,
+    IntervalDep,
+    Page,
+    PageDep,
+    RunFilters,
+    RunFilterTerms,
+    SampleTerms,
+    SettingsDep,
+    StoreDep,
+    SubmittedJson,
+    etag_json,
+)
 from ..finite_json import FiniteJSONResponse
 from ..problems import ApiError, problem_responses
 from ..schemas import ConvergenceOut, RunPage, SensitivityOut, SweepOut, SweepPage, TallyOut
@@ -19,7 +33,6 @@ from . import data_router
 
 router = data_router(prefix="/v1/sweeps", tags=["sweeps"])
 NOT_MODIFIED = {304: {"description": "Not modified (If-None-Match matched the ETag)"}}
-Termination = Literal[TERMINATIONS]  # the known `terminated_by` values (slosh.store); others are a 422
 
 
 @router.post(
@@ -31,13 +44,15 @@ Termination = Literal[TERMINATIONS]  # the known `terminated_by` values (slosh.s
 )
 def create_sweep(
     body: SweepRequest,
+    submitted: SubmittedJson,
     store: StoreDep,
     settings: SettingsDep,
     idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key", max_length=200)] = None,
 ) -> FiniteJSONResponse:
     """Expand and validate the grid, queue every run, answer 202 with the sweep's Location."""
-    resource, _ = service.submit_sweep(store, settings, body, idempotency_key)
-    return FiniteJSONResponse(resource, status_code=202, headers={"Location": f"/v1/sweeps/{resource['id']}"})
+    resource, _ = service.submit_sweep(store, settings, body, idempotency_key, submitted=submitted)
+    body = SweepOut.model_validate(resource).model_dump(mode="json", exclude_unset=True)
+    return FiniteJSONResponse(body, status_code=202, headers={"Location": f"/v1/sweeps/{resource['id']}"})
 
 
 @router.get("", response_model=SweepPage, responses=problem_responses(400, 422))
@@ -55,7 +70,7 @@ def list_sweeps(store: StoreDep, page: PageDep) -> dict:
 @router.get("/{sweep_id}", response_model=SweepOut, responses={**NOT_MODIFIED, **problem_responses(404)})
 def read_sweep(sweep_id: str, request: Request, store: StoreDep) -> Response:
     """The sweep and its run counts (ETag; If-None-Match gives 304)."""
-    return etag_json(request, service.sweep_resource(service.find_sweep(store, sweep_id)))
+    return etag_json(request, service.sweep_resource(service.find_sweep(store, sweep_id)), SweepOut)
 
 
 @router.post(
@@ -97,40 +112,9 @@ def _runs_page(store, sweep_id: str, page: Page, *, nominal: bool, **filters) ->
     return {"runs": runs, "next_page_token": Page.token(runs[-1]["index"]) if more else None}
 
 
-def run_filters(
-    request: Request,
-    status: Annotated[RunStatus | None, Query()] = None,
-    retrograde: Annotated[bool | None, Query(description="Only runs whose summary says so.")] = None,
-    terminated_by: Annotated[
-        Termination | None, Query(description="Only runs that ended this way (summary `terminated_by`).")
-    ] = None,
-    incomplete: Annotated[
-        bool | None, Query(description="Only runs that ended early (true) or reached their end (false).")
-    ] = None,
-) -> dict:
-    """The run filters of `GET .../runs` and its exports; the `sample.NAME<op>VALUE` terms
-    are read from the raw query (`query`) once the sweep's variables are known."""
-    return {
-        "status": status,
-        "retrograde": retrograde,
-        "terminated_by": terminated_by,
-        "incomplete": incomplete,
-        "query": request.url.query,
-    }
-
-
-RunFilters = Annotated[dict, Depends(run_filters)]
-
-
-def _resolved(filters: dict, row: dict) -> dict:
-    out = {k: v for k, v in filters.items() if k != "query"}
-    out["sample"] = service.sample_filters(filters["query"], row["variables"])
-    return out
-
-
-def _export(store, row: dict, filters: dict, media_type: str) -> StreamingResponse:
+def _export(store, row: dict, filters: RunFilterTerms, media_type: str) -> StreamingResponse:
     """The runs as CSV or Parquet (slosh.app.exports), streamed."""
-    resolved = _resolved(filters, row)
+    resolved = service.resolve_filters(filters, row)
     cols = exports.columns(row, exports.first_summary(store, row))
     runs = exports.pages(store, row, resolved)
     if media_type == exports.PARQUET_MEDIA_TYPE:
@@ -166,12 +150,14 @@ def list_runs(
     `Accept: text/csv` or `application/vnd.apache.parquet` gives the whole table instead
     (as `.../runs.csv`, `.../runs.parquet`)."""
     row = service.find_sweep(store, sweep_id)
-    accept = request.headers.get("accept", "")
-    for media_type in (exports.CSV_MEDIA_TYPE, exports.PARQUET_MEDIA_TYPE):
-        if media_type in accept:
-            return _export(store, row, filters, media_type)
-    body = _runs_page(store, sweep_id, page, nominal=False, **_resolved(filters, row))
-    return FiniteJSONResponse(RunPage.model_validate(body).model_dump(mode="json"))
+    media_type = exports.negotiated(request.headers.get("accept", ""))
+    if media_type is not None:
+        response: Response = _export(store, row, filters, media_type)
+    else:
+        body = _runs_page(store, sweep_id, page, nominal=False, **service.resolve_filters(filters, row))
+        response = FiniteJSONResponse(RunPage.model_validate(body).model_dump(mode="json"))
+    response.headers["Vary"] = "Accept"  # one URL, two representations: caches must key on Accept
+    return response
 
 
 @router.get("/{sweep_id}/runs.csv", response_class=StreamingResponse, responses=EXPORT_RESPONSES)
@@ -188,9 +174,15 @@ def export_runs_parquet(sweep_id: str, store: StoreDep, filters: RunFilters) -> 
 
 def history_window(
     channels: Annotated[str | None, Query(max_length=1000, description="Comma-separated channels.")] = None,
-    start: Annotated[float | None, Query(allow_inf_nan=False, description="Window start time.")] = None,
-    end: Annotated[float | None, Query(allow_inf_nan=False, description="Window end time.")] = None,
-    every: Annotated[int, Query(ge=1, le=1_000_000, description="Keep every n-th sample.")] = 1,
+    start: Annotated[
+        float | None, Query(allow_inf_nan=False, description=with_unit("time", "Window start time."))
+    ] = None,
+    end: Annotated[
+        float | None, Query(allow_inf_nan=False, description=with_unit("time", "Window end time."))
+    ] = None,
+    every: Annotated[
+        int, Query(ge=1, le=1_000_000, description=with_unit("count", "Keep every n-th sample."))
+    ] = 1,
 ) -> history_exports.Window:
     names = [c.strip() for c in channels.split(",") if c.strip()] if channels else None
     return history_exports.Window(names, start, end, every)
@@ -215,7 +207,8 @@ def export_histories_netcdf(
     """The stored histories of the succeeded runs as one NetCDF file: dims run x time, a
     variable per channel with its units, factors as coordinates; the filters of `.../runs`."""
     row = service.find_sweep(store, sweep_id)
-    body = history_exports.netcdf(store, row, _resolved(filters, row), window, settings.max_export_values)
+    resolved = service.resolve_filters(filters, row)
+    body = history_exports.netcdf(store, row, resolved, window, settings.max_export_values)
     disposition = f'attachment; filename="{row["id"]}-histories.nc"'
     return Response(
         body, media_type=history_exports.NETCDF_MEDIA_TYPE, headers={"Content-Disposition": disposition}
@@ -230,7 +223,8 @@ def export_histories_parquet(
 ) -> StreamingResponse:
     """The stored histories in long format (one row per run and time), streamed a run at a time."""
     row = service.find_sweep(store, sweep_id)
-    body = history_exports.parquet(store, row, _resolved(filters, row), window, settings.max_export_values)
+    resolved = service.resolve_filters(filters, row)
+    body = history_exports.parquet(store, row, resolved, window, settings.max_export_values)
     disposition = f'attachment; filename="{row["id"]}-histories.parquet"'
     return StreamingResponse(
         body, media_type=exports.PARQUET_MEDIA_TYPE, headers={"Content-Disposition": disposition}
@@ -257,6 +251,8 @@ def read_tally(
     request: Request,
     store: StoreDep,
     choice: IntervalDep,
+    levels: FactorLevels,
+    query: SampleTerms,
     by: Annotated[list[str] | None, Query(description="Factor names; default all of them.")] = None,
 ) -> Response:
     """Retrograde tallies over succeeded and failed runs: marginals, the cross table of the
@@ -264,12 +260,22 @@ def read_tally(
 
     Every count comes with `incomplete` (runs that ended early), `not_retrograde` (complete
     runs only) and `failed`, so that a run that ended early or failed never counts as not
-    retrograde; its `fraction` and `interval` cover the unknown ones.
+    retrograde; its `fraction` and `interval` cover the unknown ones. Factor levels
+    (`?fill=3&sequence=original`) and drawn values (`sample.C_f>=300`) restrict the runs
+    counted, as on `.../runs`; `complete` and `pending` are then those runs'.
     """
     row = service.find_sweep(store, sweep_id)
     names = by if by else [f["name"] for f in row["factors"]]
-    tally = service.tally(store, row, names, method=choice.method, confidence=choice.confidence)
-    return etag_json(request, tally)
+    tally = service.tally(
+        store,
+        row,
+        names,
+        levels=service.level_selection(row, levels),
+        sample=service.sample_filters(query, row["variables"]),
+        method=choice.method,
+        confidence=choice.confidence,
+    )
+    return etag_json(request, tally, TallyOut)
 
 
 @router.get(
@@ -277,7 +283,7 @@ def read_tally(
     response_model=SensitivityOut,
     responses={**NOT_MODIFIED, **problem_responses(404, 422)},
 )
-def read_sensitivity(sweep_id: str, request: Request, store: StoreDep) -> Response:
+def read_sensitivity(sweep_id: str, request: Request, store: StoreDep, levels: FactorLevels) -> Response:
     """Which inputs drive retrograde motion: every grid factor and dispersed variable tested, ranked.
 
     Chi-square (Cramér's V) for grid factors and choice variables, Mann-Whitney U (AUC) for
@@ -285,7 +291,7 @@ def read_sensitivity(sweep_id: str, request: Request, store: StoreDep) -> Respon
     Factor levels as query parameters (`?sequence=original&fill=3`) test within them.
     """
     row = service.find_sweep(store, sweep_id)
-    return etag_json(request, service.sensitivity_of(store, row, request.query_params.multi_items()))
+    return etag_json(request, service.sensitivity_of(store, row, levels), SensitivityOut)
 
 
 @router.get(
@@ -301,7 +307,9 @@ def read_convergence(
     points: Annotated[
         int,
         Query(
-            ge=1, le=convergence.MAX_POINTS, description="Most points; evenly spaced, the last always there."
+            ge=1,
+            le=convergence.MAX_POINTS,
+            description=with_unit("count", "Most points; evenly spaced, the last always there."),
         ),
     ] = convergence.DEFAULT_POINTS,
 ) -> Response:
@@ -316,4 +324,4 @@ def read_convergence(
     result = service.convergence(
         store, row, points=points, method=choice.method, confidence=choice.confidence
     )
-    return etag_json(request, result)
+    return etag_json(request, result, ConvergenceOut)

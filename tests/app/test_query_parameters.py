@@ -1,0 +1,105 @@
+"""No query parameter is ever silently ignored, and runs and tallies take factor levels.
+
+On the there-and-back sweep (tests/app/test_retrograde_paths.py: F_back x mass, 4 of 8 runs
+retrograde, which ones known in closed form), so that a filter that does nothing, or a
+tally that ignores its selection, gives a number that differs from the expected one.
+"""
+
+from __future__ import annotations
+
+import io
+
+import pandas as pd
+import pytest
+
+from tests.app.conftest import F_BACK, MASSES, RETROGRADE_BACK
+from tests.service_helpers import all_runs
+
+UNKNOWN = "zz_not_a_parameter"
+
+
+def _problem(r, key: str) -> None:
+    assert r.status_code == 422, (r.request.url, r.status_code, r.text)
+    assert r.headers["content-type"].startswith("application/problem+json")
+    assert r.json()["errors"][0]["loc"] == ["query", key], r.text
+
+
+def test_runs_and_their_export_take_factor_levels(service, anon, there_and_back):
+    sid = there_and_back["id"]
+    everything = all_runs(anon, sid)
+    for back in F_BACK:
+        for mass in MASSES:
+            chosen = all_runs(anon, sid, F_back=str(back), mass=str(mass))
+            expected = [r["index"] for r in everything if r["factors"] == {"F_back": back, "mass": mass}]
+            assert [r["index"] for r in chosen] == expected and len(expected) == 1
+    heavy = all_runs(anon, sid, mass="2000", retrograde="true")
+    assert {r["factors"]["F_back"] for r in heavy} == RETROGRADE_BACK
+    assert {r["factors"]["mass"] for r in heavy} == {2000.0}
+    table = pd.read_csv(io.StringIO(anon.get(f"/v1/sweeps/{sid}/runs.csv", params={"F_back": "-500"}).text))
+    assert sorted(table["index"]) == sorted(
+        r["index"] for r in everything if r["factors"]["F_back"] == -500.0
+    )
+
+
+def test_the_tally_counts_only_the_runs_at_the_chosen_levels(anon, there_and_back):
+    url = f"/v1/sweeps/{there_and_back['id']}/tally"
+    whole = anon.get(url, params=[("by", "F_back"), ("by", "mass")]).json()
+    for back in F_BACK:
+        part = anon.get(url, params={"F_back": str(back)}).json()
+        cell = next(x for x in whole["by"]["F_back"] if x["level"] == back)
+        assert (part["runs"], part["retrograde"], part["not_retrograde"]) == (
+            2,
+            2 * (back in RETROGRADE_BACK),
+            2 * (back not in RETROGRADE_BACK),
+        )
+        assert part["interval"] == cell["interval"]
+        assert part["complete"] is True and part["pending"] == 0
+        assert [x["runs"] for x in part["by"]["F_back"]] == [2 * (b == back) for b in F_BACK]
+        assert part["stats"]["retrograde_time"]["runs"] == 2 * (back in RETROGRADE_BACK)
+    one = anon.get(url, params={"F_back": "-1000", "mass": "1000"}).json()
+    assert (one["runs"], one["retrograde"]) == (1, 1)
+
+
+@pytest.mark.parametrize(
+    "path, query, key",
+    [
+        ("runs", "fill=3", "fill"),  # not a factor of this sweep
+        ("runs.csv", "fill=3", "fill"),
+        ("runs", "F_back=7", "F_back"),  # not one of its levels
+        ("tally", "C_f=100", "C_f"),
+        ("tally", "F_back=-500&F_back=0", "F_back"),  # a level given twice
+        ("tally", "sample.F_back<0", "sample.F_back<0"),  # the sweep has no dispersed variable
+        ("sensitivity", "sample.F_back<0", "sample.F_back<0"),  # sensitivity takes no drawn values
+        ("convergence", "F_back=-500", "F_back"),  # nor does convergence take levels
+        ("plots/separation_speed", "mas=1000", "mas"),
+    ],
+)
+def test_a_parameter_the_operation_does_not_take_is_a_422_naming_it(anon, there_and_back, path, query, key):
+    r = anon.get(f"/v1/sweeps/{there_and_back['id']}/{path}?{query}")
+    assert r.status_code == 422, r.text
+    loc = r.json()["errors"][0]["loc"]
+    assert loc[0] == "query" and loc[1].startswith(key), r.text
+
+
+def test_every_get_operation_refuses_a_parameter_it_does_not_declare(anon, there_and_back):
+    """Walk the OpenAPI document: each GET operation, on real ids, with one unknown parameter."""
+    sid = there_and_back["id"]
+    run_id = all_runs(anon, sid)[0]["id"]
+    ids = {"sweep_id": sid, "run_id": run_id, "name": None}
+    spec = anon.get("/openapi.json").json()
+    checked = 0
+    for path, operations in spec["paths"].items():
+        if "get" not in operations:
+            continue
+        url = path.replace("{sweep_id}", ids["sweep_id"]).replace("{run_id}", ids["run_id"])
+        if "{name}" in url:  # a plot or a preset: one real name of each
+            url = url.replace("{name}", "separation_speed" if "plots" in url else "apollo-sm-jettison")
+        _problem(anon.get(url, params={UNKNOWN: "1"}), UNKNOWN)
+        checked += 1
+    assert checked >= 15, checked
+
+
+def test_the_heatmap_counts_only_the_runs_at_the_chosen_levels(anon, there_and_back):
+    url = f"/v1/sweeps/{there_and_back['id']}/plots/retrograde_heatmap"
+    heat = anon.get(url, params={"x": "F_back", "y": "mass", "format": "svg", "mass": "1000"}).text
+    assert heat.count("1/1") == 2 and heat.count("0/1") == 2  # the 2000 kg row is empty
