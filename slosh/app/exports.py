@@ -4,10 +4,13 @@ One row per run: the grid runs in index order, then the nominal baselines (`nomi
 true). Columns, the same for every row of a sweep:
 
 - `run_id`, `index`, `nominal`, `status`, `terminated_by`;
-- every grid factor (its level's label, or its value for a `path` factor);
-- every dispersed variable (a number or a choice's value; a rotation as
-  `NAME_angle_deg` and `NAME_axis_1..3`, a ball point as `NAME_x`, `NAME_y`, `NAME_z`);
-- every scalar summary field, in the order the engine writes them.
+- every grid factor (its level's label, or its value for a `path` factor, with the unit of
+  the field it sets: slosh.scenario.fields);
+- every dispersed variable (a number or a choice's value, with the unit of its field, none
+  for a `scale`; a rotation as `NAME_angle_deg` and `NAME_axis_1..3`, a ball point as
+  `NAME_x`, `NAME_y`, `NAME_z`);
+- every scalar summary field, in the order the engine writes them (the same columns
+  before any run has finished as after).
 
 Units are in the CSV header (`closest_approach [ft]`) and in each Parquet field's metadata
 (`unit`). A value that is a list or an object is written as its JSON text. Rows are read
@@ -23,7 +26,11 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
+from slosh.engine import SUMMARY_FIELDS
+from slosh.scenario import unit_name
 from slosh.store import Store
+
+from .summary_model import column_type
 
 PAGE = 500  # runs read and written at a time
 CSV_MEDIA_TYPE = "text/csv"
@@ -112,24 +119,34 @@ BASE = (
 )
 
 
-def columns(row: dict, first_summary: dict | None) -> list[Column]:
-    """The columns of a sweep's table, from its row and one stored summary (None: none yet)."""
-    summary = summary_columns(first_summary)
+def columns(row: dict, units: dict[str, str]) -> list[Column]:
+    """The columns of a sweep's table: the same for every sweep of its unit system, whether
+    or not a run has finished (`units`: each summary field's unit, from `summary_units`)."""
+    summary = summary_columns(units)
     return [*BASE, *input_columns(row, {c.name for c in (*BASE, *summary)}), *summary]
 
 
-def summary_columns(first_summary: dict | None) -> list[Column]:
-    """A column per scalar summary field, in the engine's order, with its unit."""
-    if first_summary is None:
-        return []
-    out = []
-    units = first_summary.get("units", {})
-    for key, value in first_summary.items():
-        if key in ("units", "terminated_by") or isinstance(value, list | dict):
-            continue
-        kind = "float" if value is None else _kind(value)  # a null here is a number elsewhere
-        out.append(Column(key, units.get(key), kind, lambda r, k=key: (r["summary"] or {}).get(k)))
-    return out
+_KINDS = {bool: "bool", int: "int", float: "float", str: "str"}
+
+
+def summary_columns(units: dict[str, str]) -> list[Column]:
+    """A column per scalar summary field, in the engine's order (SUMMARY_FIELDS), typed as the
+    API documents it (summary_model) and with its unit; `terminated_by` is a base column."""
+    return [
+        Column(
+            name, units.get(name), _KINDS[column_type(name)], lambda r, k=name: (r["summary"] or {}).get(k)
+        )
+        for name in SUMMARY_FIELDS
+        if name != "terminated_by"
+    ]
+
+
+def summary_units(store: Store, row: dict) -> dict[str, str]:
+    """Each dimensional summary field's unit in the sweep's unit system (one per sweep: a
+    factor or variable may not set `units`), read from its first run's scenario."""
+    first = store.get_run(f"{row['id']}-0")
+    system = first["scenario"].get("units", "english") if first else "english"
+    return {name: unit_name(kind, system) for name, kind in SUMMARY_FIELDS.items() if kind is not None}
 
 
 def input_columns(row: dict, taken: set[str]) -> list[Column]:
@@ -141,8 +158,8 @@ def input_columns(row: dict, taken: set[str]) -> list[Column]:
     for factor in row["factors"]:
         kinds = {_kind(v) for v in factor["levels"]}
         kind = "float" if kinds <= {"int", "float"} else kinds.pop() if len(kinds) == 1 else "str"
-        name = factor["name"]
-        inputs.append(("factor", Column(name, None, kind, lambda r, n=name: _scalar(r["factors"].get(n)))))
+        name, unit = factor["name"], factor.get("unit")  # a sweep stored before units: none
+        inputs.append(("factor", Column(name, unit, kind, lambda r, n=name: _scalar(r["factors"].get(n)))))
     for variable in row["variables"]:
         name, kind = variable["name"], variable["kind"]
         drawn: list[Column] = []
@@ -159,7 +176,8 @@ def input_columns(row: dict, taken: set[str]) -> list[Column]:
                 drawn.append(Column(f"{name}_{axis}", None, "float", lambda r, n=name, k=k: _item(r, n, k)))
         else:
             col_kind = "str" if kind == "choice" else "float"
-            drawn.append(Column(name, None, col_kind, lambda r, n=name, c=col_kind: _sample(r, n, c)))
+            unit = variable.get("unit")
+            drawn.append(Column(name, unit, col_kind, lambda r, n=name, c=col_kind: _sample(r, n, c)))
         inputs += [("sample", c) for c in drawn]
     out = []
     taken = set(taken)
@@ -201,14 +219,6 @@ def pages(store: Store, row: dict, filters: dict) -> Iterator[list[dict]]:
                 break
             yield runs
             after = runs[-1]["index"]
-
-
-def first_summary(store: Store, row: dict) -> dict | None:
-    for page in pages(store, row, {"status": "succeeded"}):
-        for run in page:
-            if run["summary"]:
-                return run["summary"]
-    return None
 
 
 def csv_stream(cols: list[Column], runs: Iterator[list[dict]]) -> Iterator[bytes]:

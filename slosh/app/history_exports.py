@@ -25,7 +25,7 @@ from slosh.store import Store
 from slosh.store.blobs import StoredHistory, decode
 from slosh.sweeps.history import on_grid
 
-from .exports import BASE, Drain, first_summary, input_columns, pages, summary_columns
+from .exports import BASE, Drain, input_columns, pages, summary_columns, summary_units
 from .problems import ApiError
 
 NETCDF_MEDIA_TYPE = "application/x-netcdf"
@@ -147,7 +147,7 @@ def netcdf(store: Store, row: dict, filters: dict, window: Window, limit: int) -
     }
     # Every input along `run`: a nominal run lacks the factors its baseline spans and every
     # drawn value, written as NaN (a number) or "" (text).
-    table = {c.name for c in (*BASE, *summary_columns(first_summary(store, row)))}  # named as there
+    table = {c.name for c in (*BASE, *summary_columns(summary_units(store, row)))}  # named as there
     for column in input_columns(row, {"run", "time", *data, *table}):
         values = [column.value(r) for r in runs]
         attrs = {"units": column.unit} if column.unit else {}

@@ -13,6 +13,8 @@ from slosh.scenario.units import unit_name, with_unit, with_unit_phrase
 from slosh.store import RunStatus
 from slosh.sweeps.models import HistorySpec
 
+from .summary_model import RunSummary
+
 # A sweep's status is named as a run's (slosh.app.service.sweep_status).
 SweepStatus = RunStatus
 IntervalMethod = Literal["wilson", "clopper-pearson", "jeffreys"]
@@ -45,6 +47,11 @@ class FactorOut(BaseModel):
     name: str = Field(description="The factor's name.")
     kind: Literal["values", "levels"] = Field(description="Given as path and values, or as labelled levels.")
     levels: list[JsonValue] = Field(description="Its values, or its levels' labels, in order.")
+    unit: str | None = Field(
+        default=None,
+        description="The unit of a `values` factor's field in the sweep's unit system ('lbm', 'ft');"
+        " null for labelled levels and dimensionless fields.",
+    )
 
 
 class StopRuleOut(BaseModel):
@@ -119,7 +126,7 @@ class RunOut(_Open):
         "(a rotation as {angle_deg, axis}); null without dispersions."
     )
     status: RunStatus = Field(description="The run's state.")
-    summary: dict[str, Any] | None = Field(
+    summary: RunSummary | None = Field(
         description="What the run returned, in the scenario's units (its `units` names each field's); "
         "null without a result."
     )

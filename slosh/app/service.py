@@ -197,7 +197,7 @@ def submit_sweep(
             runs=runs,
             idempotency_key=idempotency_key,
             request_hash=digest,
-            variables=sampling.variables_meta(dispersions),
+            variables=sampling.variables_meta(dispersions, expansion.runs[0].scenario["units"]),
             stop_rule=stop_rule,
             provenance=environment(),
         )

@@ -50,6 +50,9 @@ from typing import Any
 
 import numpy as np
 
+from slosh.scenario import UnitSystem
+from slosh.scenario.fields import field_unit
+
 from .dispersion_models import (
     Ball,
     Choice,
@@ -287,8 +290,20 @@ def draw(dispersions: Dispersions) -> Draws:
     )
 
 
-def variables_meta(dispersions: Dispersions | None) -> list[dict]:
-    """What the store keeps of the variables (sensitivity and filters read it)."""
+def variable_unit(variable: Variable, system: UnitSystem) -> str | None:
+    """The unit of a drawn value as runs and exports report it: a rotation's angle in deg,
+    a scale factor or a ball point (fractions of the semi-axes) none, else the unit of the
+    field the value sets or adds to (slosh.scenario.fields)."""
+    if variable.distribution.kind == "rotation":
+        return "deg"
+    if variable.distribution.kind == "ball" or variable.effective_mode == "scale":
+        return None
+    return field_unit(variable.path, system)
+
+
+def variables_meta(dispersions: Dispersions | None, system: UnitSystem) -> list[dict]:
+    """What the store keeps of the variables (sensitivity, filters and exports read it);
+    `system` is the sweep's unit system, for each value's unit."""
     if dispersions is None:
         return []
     return [
@@ -297,6 +312,7 @@ def variables_meta(dispersions: Dispersions | None) -> list[dict]:
             "path": v.path,
             "kind": v.distribution.kind,
             "mode": v.effective_mode,
+            "unit": variable_unit(v, system),
             "distribution": v.distribution.model_dump(mode="json"),
         }
         for v in dispersions.variables

@@ -18,6 +18,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from slosh.scenario import Scenario, nominal_scenario
+from slosh.scenario.fields import field_unit
 
 from . import paths
 from .dispersion_models import Dispersions
@@ -191,7 +192,10 @@ def expand(
                 {"name": factor.name, "kind": "levels", "levels": [lv.label for lv in factor.levels]}
             )
         else:
-            factor_meta.append({"name": factor.name, "kind": "values", "levels": list(factor.values)})
+            unit = field_unit(factor.path, base_model.units)  # None: a label, or dimensionless
+            factor_meta.append(
+                {"name": factor.name, "kind": "values", "levels": list(factor.values), "unit": unit}
+            )
     names = [f["name"] for f in factor_meta]
 
     runs: list[ExpandedRun] = []

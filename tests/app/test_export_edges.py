@@ -61,6 +61,16 @@ def _sweep(db) -> None:
         variables=VARIABLES,
     )
     claims = store.claim("w", batch=10, **LEASE)
+    store.create_sweep(  # the same sweep, nothing run yet
+        sweep_id="pending",
+        name=None,
+        request={},
+        factors=FACTORS,
+        store_history=True,
+        engine="fast",
+        runs=runs,
+        variables=VARIABLES,
+    )
     summary = {"retrograde": False, "terminated_by": "duration", "incomplete": False, "rtol": 1e-8,
                "closest_approach": None, "units": {"closest_approach": "ft"}}  # fmt: skip
     store.complete_many([(c, summary, history()) for c in claims], "w")
@@ -137,3 +147,19 @@ def test_the_netcdf_carries_every_drawn_value_as_a_coordinate_named_as_in_the_ta
     assert list(ds["tilt_angle_deg"].values) == [0.0, 0.5, 1.0, 1.5]
     assert ds["tilt_angle_deg"].attrs["units"] == "deg"
     assert list(ds["where_x"].values) == [-0.0, -0.1, -0.2, -0.30000000000000004]
+
+
+def test_a_sweep_has_the_same_columns_before_any_run_has_finished_as_after(app):
+    client = app()
+    pending = client.get("/v1/sweeps/pending/runs.csv").text.splitlines()
+    done = client.get("/v1/sweeps/edge/runs.csv").text.splitlines()
+    assert len(pending) == 5 and pending[0] == done[0]
+    assert "closest_approach [ft]" in done[0].split(",") and "max_held_tension [lbf]" in done[0].split(",")
+    import pyarrow.parquet as pq
+
+    for sweep in ("pending", "edge"):  # typed as the API documents the summary, run or not
+        schema = pq.read_schema(io.BytesIO(client.get(f"/v1/sweeps/{sweep}/runs.parquet").content))
+        types = {
+            name: str(schema.field(name).type) for name in ("contacts", "retrograde", "closest_approach")
+        }
+        assert types == {"contacts": "int64", "retrograde": "bool", "closest_approach": "double"}, sweep

@@ -278,16 +278,16 @@ def test_the_runs_read_into_pandas_in_one_call(service, anon, dispersed):
     table = pd.read_csv(f"{service.url}/v1/sweeps/{sid}/runs.csv")
     assert list(table["run_id"]) == [r["id"] for r in runs] and len(table) == 2 * SAMPLES
     assert {
-        "mass",
-        "F_back",
+        "mass [kg]",  # a factor and a drawn value carry the unit of the field they set (SI here)
+        "F_back [N]",
         "tilt_angle_deg [deg]",
         "tilt_axis_3",
         "closest_approach [m]",
         "retrograde",
     } <= set(table.columns)
-    assert list(table["F_back"]) == [r["sample"]["F_back"] for r in runs]  # exact: shortest repr
+    assert list(table["F_back [N]"]) == [r["sample"]["F_back"] for r in runs]  # exact: shortest repr
     assert list(table["retrograde"]) == [r["summary"]["retrograde"] for r in runs]
-    assert list(table["mass"]) == [r["factors"]["mass"] for r in runs]
+    assert list(table["mass [kg]"]) == [r["factors"]["mass"] for r in runs]
     assert not table["nominal"].any()
     parquet = pd.read_parquet(f"{service.url}/v1/sweeps/{sid}/runs.parquet")
     assert list(parquet["run_id"]) == list(table["run_id"])
@@ -296,6 +296,10 @@ def test_the_runs_read_into_pandas_in_one_call(service, anon, dispersed):
     raw = anon.get(f"/v1/sweeps/{sid}/runs.parquet").content
     schema = pq.read_schema(io.BytesIO(raw))
     assert schema.field("closest_approach").metadata == {b"unit": b"m"}
+    assert schema.field("mass").metadata == {b"unit": b"kg"} and schema.field("F_back").metadata == {
+        b"unit": b"N"
+    }
+    assert [f["unit"] for f in anon.get(f"/v1/sweeps/{sid}").json()["factors"]] == ["kg"]
     # the filters of .../runs, and Accept on .../runs
     below = pd.read_csv(f"{service.url}/v1/sweeps/{sid}/runs.csv?sample.F_back<-200")
     assert set(below["index"]) == {r["index"] for r in runs if r["sample"]["F_back"] < THRESHOLD}

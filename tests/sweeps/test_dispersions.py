@@ -319,3 +319,41 @@ def test_huge_choice_weights_are_fine():
         samples=100,
     )
     assert sampling.draw(d).values["c"].count(1) == 50
+
+
+@pytest.mark.parametrize(
+    ("variable", "english", "si"),
+    [
+        (
+            {"path": "tanks.0.particle.mass", "distribution": {"kind": "normal", "mean": 0, "std": 1}},
+            "lbm",
+            "kg",
+        ),
+        (
+            {
+                "path": "tanks.0.particle.mass",
+                "mode": "scale",
+                "distribution": {"kind": "uniform", "low": 1, "high": 2},
+            },
+            None,
+            None,
+        ),
+        ({"path": "spacecraft.attitude", "distribution": {"kind": "rotation", "std_deg": 1}}, "deg", "deg"),
+        ({"path": "tanks.0.particle.position_normalized", "distribution": {"kind": "ball"}}, None, None),
+        (
+            {
+                "path": "thrusters.0.force.1",
+                "mode": "add",
+                "distribution": {"kind": "normal", "mean": 0, "std": 1},
+            },
+            "lbf",
+            "N",
+        ),
+    ],
+)
+def test_a_drawn_value_has_the_unit_of_what_it_sets(variable, english, si):
+    from slosh.sweeps.dispersion_models import Variable
+    from slosh.sweeps.dispersions import variable_unit
+
+    v = Variable.model_validate({"name": "x", **variable})
+    assert (variable_unit(v, "english"), variable_unit(v, "si")) == (english, si)

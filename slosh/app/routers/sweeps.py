@@ -115,7 +115,7 @@ def _runs_page(store, sweep_id: str, page: Page, *, nominal: bool, **filters) ->
 def _export(store, row: dict, filters: RunFilterTerms, media_type: str) -> StreamingResponse:
     """The runs as CSV or Parquet (slosh.app.exports), streamed."""
     resolved = service.resolve_filters(filters, row)
-    cols = exports.columns(row, exports.first_summary(store, row))
+    cols = exports.columns(row, exports.summary_units(store, row))
     runs = exports.pages(store, row, resolved)
     if media_type == exports.PARQUET_MEDIA_TYPE:
         body, suffix = exports.parquet_stream(cols, runs), "parquet"
