@@ -188,7 +188,7 @@ def test_dashboard_says_a_tally_is_partial(tmp_path, browser):
 PAGE_SIZE = 10
 # C_f values with more digits than the table shows: their cells are rounded, in full in the title
 CF = [100.0, 123.456789, 150.0, 222.222222, 300.0, 333.333333]
-RUN_QUERY = {"page_size", "page_token", "status", "retrograde", "terminated_by", "incomplete"}
+RUN_QUERY = {"page_size", "page_token", "status", "retrograde", "terminated_by", "incomplete", "C_f", "fill"}
 SIGNIFICANT = 4  # the dashboard's significant figures
 NUMBER = re.compile(r"(?<![\w.])-?\d+(?:\.\d+)?(?:e[-+]?\d+)?(?![\w.])")  # not inside an id or a version
 
@@ -400,6 +400,24 @@ def test_dashboard_downloads_with_the_table_filters(service, sweep_page, finishe
     assert sent
     for url in sent:  # an undeclared query parameter is a 422
         assert set(parse_qs(urlsplit(url).query)) <= RUN_QUERY, url
+
+
+def test_dashboard_level_picks_filter_the_runs_table_and_its_downloads(sweep_page, finished_sweep):
+    """A factor level picked above the plots keeps the runs table and every download to it."""
+    page, sweep_id = sweep_page, finished_sweep["id"]
+    page.select_option("#runs-page-size", "50")
+    _wait_page(page, 1)
+    assert page.locator("#runs tbody tr").count() == 12
+    fill = page.locator('#plot-filters select[data-factor="fill"] option').nth(2).get_attribute("value")
+    page.select_option('#plot-filters select[data-factor="fill"]', fill)
+    page.wait_for_function("document.querySelectorAll('#runs tbody tr').length === 6")
+    _wait_page(page, 1)
+    assert set(page.locator("#runs tbody tr >> td >> nth=2").all_inner_texts()) == {fill}
+    for a in ("#dl-runs-csv", "#dl-histories-nc"):
+        assert parse_qs(urlsplit(page.get_attribute(a, "href")).query) == {"fill": [fill]}
+    page.select_option('#plot-filters select[data-factor="fill"]', "")  # all levels again
+    page.wait_for_function("document.querySelectorAll('#runs tbody tr').length === 12")
+    assert parse_qs(urlsplit(page.get_attribute("#dl-runs-csv", "href")).query) == {}
 
 
 def test_dashboard_replaces_a_plot_cleanly(sweep_page):

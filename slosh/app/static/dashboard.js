@@ -320,13 +320,14 @@ async function showSweep(id) {
   await Promise.all([drawTally(sweep), drawPlots(sweep), drawRuns(sweep)]);
 }
 
-// A level selector per factor, kept as it was when the same sweep is shown again.
+// A level selector per factor (plots, runs table and downloads), kept as it was when the same
+// sweep is shown again.
 function renderPlotFilters(sweep) {
   const box = $("#plot-filters");
   if (box.dataset.sweep === sweep.id) return;
   box.dataset.sweep = sweep.id;
   box.replaceChildren(...sweep.factors.map((f) => el("label", {}, f.name + " ",
-    el("select", { "data-factor": f.name, onchange: redrawPlots },
+    el("select", { "data-factor": f.name, onchange: levelsChanged },
       el("option", { value: "" }, "all"), ...f.levels.map((l) => el("option", { value: String(l), title: fullTitle(l) }, fmt(l)))))));
 }
 
@@ -439,13 +440,19 @@ const RUN_COLUMNS = [["min_separation_speed", "min separation speed"], ["closest
 // The table's filters, as query parameters: sent to `/runs` and to every download. Only
 // parameters these endpoints declare (status, retrograde, terminated_by, incomplete): an
 // undeclared one is a 422.
+// The runs table's filters, also those of its downloads: its own boxes, and the factor
+// levels picked above the plots (the API takes a factor's name as a filter: ?fill=3).
 function runFilters() {
-  return {
+  const filters = {
     status: $("#runs-status").value,
     retrograde: $("#runs-retro").checked ? "true" : "",
     incomplete: $("#runs-incomplete").checked ? "true" : "",
   };
+  document.querySelectorAll("#plot-filters select").forEach((s) => { filters[s.dataset.factor] = s.value; });
+  return filters;
 }
+
+function levelsChanged() { redrawPlots(); restartRuns(); }
 
 function drawRuns(sweep) {
   if (!runsView.sweep || runsView.sweep.id !== sweep.id) runsView.tokens = [null];
