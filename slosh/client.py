@@ -145,14 +145,17 @@ def tally(
     by: list[str] | None,
     method: str | None = None,
     confidence: float | None = None,
+    levels: dict[str, Any] | None = None,
+    where: list[str] | None = None,
 ) -> dict:
-    """The tally; `method` and `confidence` of its intervals (the server's defaults if None)."""
-    params: dict[str, Any] = {"by": by or []}
+    """The tally; `method` and `confidence` of its intervals (the server's defaults if None),
+    over the runs at `levels` ({"fill": 3}) whose drawn values pass `where` (["C_f>=300"])."""
+    params: list[tuple[str, Any]] = [("by", name) for name in by or []] + list((levels or {}).items())
     if method is not None:
-        params["method"] = method
+        params.append(("method", method))
     if confidence is not None:
-        params["confidence"] = confidence
-    return _request(client, "GET", f"/v1/sweeps/{sweep_id}/tally", params=params).json()
+        params.append(("confidence", confidence))
+    return _request(client, "GET", f"/v1/sweeps/{sweep_id}/tally" + _query(params, where)).json()
 
 
 def _cell(c: dict) -> str:
@@ -360,8 +363,8 @@ class Client:
 
     def runs(self, sweep_id: str, *, where: list[str] | None = None, **filters: Any):
         """Every run as a pandas.DataFrame (`.../runs.parquet`): filters as for `.../runs`
-        (`status=`, `retrograde=`, `terminated_by=`, `incomplete=`) and drawn-value terms
-        in `where` (["C_f>=300", "attitude_error<0.5"])."""
+        (`status=`, `retrograde=`, `terminated_by=`, `incomplete=`, and factor levels such as
+        `fill="3"`) and drawn-value terms in `where` (["C_f>=300", "attitude_error<0.5"])."""
         import io
 
         import pandas as pd
@@ -369,9 +372,19 @@ class Client:
         path = f"/v1/sweeps/{sweep_id}/runs.parquet" + _query(filters, where)
         return pd.read_parquet(io.BytesIO(self._get(path).content))
 
-    def tally(self, sweep_id: str, by: list[str] | None = None, **interval: Any) -> dict:
-        """The tally; `method=` and `confidence=` choose its intervals."""
-        return tally(self.http, sweep_id, by, interval.get("method"), interval.get("confidence"))
+    def tally(
+        self,
+        sweep_id: str,
+        by: list[str] | None = None,
+        *,
+        method: str | None = None,
+        confidence: float | None = None,
+        where: list[str] | None = None,
+        **levels: Any,
+    ) -> dict:
+        """The tally; `method=` and `confidence=` choose its intervals; factor levels as
+        keywords (`fill="3"`) and drawn-value terms in `where` count only those runs."""
+        return tally(self.http, sweep_id, by, method, confidence, levels, where)
 
     def sensitivity(self, sweep_id: str, **levels: Any) -> dict:
         """Which inputs drive retrograde motion; factor levels (`fill="3"`) test within them."""
@@ -414,12 +427,12 @@ class Client:
         _request(self.http, "DELETE", f"/v1/sweeps/{sweep_id}")
 
 
-def _query(params: dict[str, Any], where: list[str] | None) -> str:
-    """A query string: `params` (booleans as true/false) and `sample.TERM` drawn-value terms,
-    each percent-encoded whole (a `+` in `C_f>=1e+2` must stay a plus)."""
-    terms = [
-        f"{quote(k)}={quote(str(v).lower() if isinstance(v, bool) else str(v))}" for k, v in params.items()
-    ]
+def _query(params: dict[str, Any] | list[tuple[str, Any]], where: list[str] | None) -> str:
+    """A query string: `params` (a mapping, or pairs for a repeated name; booleans as
+    true/false) and `sample.TERM` drawn-value terms, each percent-encoded whole (a `+` in
+    `C_f>=1e+2` must stay a plus)."""
+    pairs = params.items() if isinstance(params, dict) else params
+    terms = [f"{quote(k)}={quote(str(v).lower() if isinstance(v, bool) else str(v))}" for k, v in pairs]
     terms += [quote(f"sample.{term}", safe="") for term in where or []]
     return "?" + "&".join(terms) if terms else ""
 

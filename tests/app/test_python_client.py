@@ -40,6 +40,17 @@ def test_a_sweep_into_pandas(service, anon, finished):
             client.tally(sid, by=["fill"], method="jeffreys")["by"]["fill"][0]["interval"]["method"]
             == "jeffreys"
         )
+        # factor levels reach the server too, in runs and in the tally
+        fill = str(grid["fill"].iloc[-1])
+        at_fill = client.runs(sid, fill=fill)
+        at_fill = at_fill[~at_fill["nominal"]]
+        assert len(at_fill) == sum(1 for r in expected if str(r["factors"]["fill"]) == fill) > 0
+        part = client.tally(sid, by=["C_f", "fill"], confidence=0.9, fill=fill)
+        assert part["runs"] == len(at_fill) < len(grid)
+        assert list(part["by"]) == ["C_f", "fill"] and part["interval"]["confidence"] == 0.9
+        with pytest.raises(SloshError) as caught:  # never silently ignored
+            client.tally(sid, fil=fill)
+        assert caught.value.status == 422
         history = client.history(expected[0]["id"], channels=["separation_distance"])
         assert list(history.columns) == ["t [s]", "separation_distance [ft]"] and len(history) > 1
         assert any(s["id"] == sid for s in client.sweeps())
