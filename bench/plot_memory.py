@@ -6,9 +6,11 @@ channel (600,001 = the Apollo scenario's 600 s at `output.interval` 0.001), stor
 slosh.store.blobs.encode through the Store API. Then, in this process, it renders the
 `separation_distance` sweep plot with slosh.app.plotting (what GET
 /v1/sweeps/{id}/plots/separation_distance does) and prints the peak RSS before and after
-(resource.getrusage), the time the plot took and the points drawn.
+(resource.getrusage), the time the plot took and the points drawn. `--style bands` draws
+the median and 5–95 % envelope instead (each run read at the times of one common grid).
 
     .venv/bin/python bench/plot_memory.py [--runs 3] [--samples 600001] [--plot separation_distance]
+        [--style lines|bands]
 """
 
 from __future__ import annotations
@@ -51,7 +53,7 @@ def build(db: str, runs: int, samples: int) -> None:
             values = base + 1e-6 * rng.standard_normal((samples, width))
             channels[name] = values[:, 0] if width == 1 else values
         blob = encode(t, channels, {name: "ft" for name in channels}, [])
-        summary = {"retrograde": False, "terminated_by": "duration", "incomplete": False}
+        summary = {"retrograde": False, "terminated_by": "duration", "incomplete": False, "t_end": 600.0}
         assert store.complete(claim, "bench", summary, blob)
         del channels, blob
     store.close()
@@ -66,6 +68,7 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--samples", type=int, default=600_001)
     parser.add_argument("--plot", default="separation_distance")
+    parser.add_argument("--style", choices=("lines", "bands"), default="lines")
     parser.add_argument("--build", metavar="DB", help=argparse.SUPPRESS)  # the child's job
     args = parser.parse_args()
     if args.build:
@@ -96,8 +99,8 @@ def main() -> int:
         before = peak_mb()
         started = time.perf_counter()
         body = plotting.sweep_plot(
-            store, settings, "bench", args.plot, {}, fmt="png", retrograde=None, max_runs=None,
-            nominal=False, x=None, y=None, end=None, bins=30,
+            store, settings, "bench", args.plot, [], fmt="png", retrograde=None, max_runs=None,
+            nominal=False, x=None, y=None, end=None, bins=30, style=args.style,
         )  # fmt: skip
         elapsed = time.perf_counter() - started
         after = peak_mb()
@@ -105,7 +108,10 @@ def main() -> int:
     values = 1 + sum(CHANNELS.values())
     print(f"{args.runs} runs x {args.samples} samples x {values} values; database {size / 1e6:.0f} MB")
     print(f"peak RSS before the plot {before:.0f} MB, after {after:.0f} MB (+{after - before:.0f} MB)")
-    print(f"plot {args.plot}: {elapsed:.2f} s, {len(body) / 1e3:.0f} kB PNG, points per run drawn: {drawn}")
+    print(
+        f"plot {args.plot} ({args.style}): {elapsed:.2f} s, {len(body) / 1e3:.0f} kB PNG,"
+        f" points per run drawn: {drawn}"
+    )
     return 0
 
 

@@ -2,21 +2,18 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-
 import numpy as np
 
 from slosh import plots
 from slosh.plots import downsample
+from slosh.presets import get_preset, preset_names
+from slosh.scenario.fields import field_kind, field_unit
 from slosh.settings import Settings
 from slosh.store import RunStatus, Store
 from slosh.store.blobs import StoredHistory, decode_from
 
 from .problems import ApiError
-from .service import find_sweep, level_index, sweep_status
-
-# Query parameters every sweep plot understands; any other name must be a factor of the sweep.
-RESERVED = {"format", "retrograde", "max_runs", "nominal", "x", "y", "end", "bins", "threshold"}
+from .service import find_sweep, level_index, level_selection, sweep_status
 
 
 def media_type(fmt: str | None, accept: str) -> str:
@@ -39,22 +36,35 @@ def unknown_plot(name: str, known: tuple[str, ...]) -> ApiError:
     )
 
 
-def _selection(row: dict, query: Mapping[str, str]) -> dict[int, int]:
-    """Factor-level filters from the query (`?fill=3&sequence=original`): position -> level index."""
-    names = [f["name"] for f in row["factors"]]
-    out = {}
-    for key, value in query.items():
-        if key in RESERVED:
-            continue
-        if key not in names:
-            raise _invalid(key, f"not a factor of this sweep nor a plot parameter; factors: {names}")
-        pos = names.index(key)
-        j = level_index(row["factors"][pos], value)
-        if j is None:
-            levels = row["factors"][pos]["levels"]
-            raise _invalid(key, f"no level {value!r}; levels: {levels}")
-        out[pos] = j
-    return out
+def _request_parts(row: dict) -> tuple[str | None, dict[str, str | None]]:
+    """The sweep's unit system and each grid factor's path (None: labelled levels), from its
+    request, or its preset's scenario and grid where the request named one."""
+    request = row.get("request") or {}
+    preset = get_preset(request["preset"]) if request.get("preset") in preset_names() else {}
+    scenario = request.get("scenario") or preset.get("scenario") or {}
+    grid = request.get("grid") or preset.get("grid") or {}
+    paths = {f.get("name"): f.get("path") for f in grid.get("factors") or [] if isinstance(f, dict)}
+    return scenario.get("units"), paths
+
+
+def factor_label(row: dict, name: str) -> str:
+    """A heatmap axis title: the factor's name and unit (`C_f [lbm/s]`), the unit the sweep
+    keeps with the factor (slosh.sweeps.grid, from slosh.scenario.fields). A factor of
+    labelled levels or of a field without one (dimensionless) has none, and the label says
+    so; for a sweep stored before units were kept, the unit comes from its request's path
+    and unit system, and where those are not known the label says that, never a guess."""
+    factor = next((f for f in row["factors"] if f["name"] == name), None)
+    if factor is None or factor.get("kind") == "levels":
+        return f"{name} (labelled levels, no unit)"
+    if "unit" in factor:
+        unit = factor["unit"]
+    else:
+        system, paths = _request_parts(row)
+        path = paths.get(name)
+        if path is None or system not in ("english", "si") or field_kind(path) is None:
+            return f"{name} (unit not known)"
+        unit = field_unit(path, system)
+    return f"{name} [{unit}]" if unit else f"{name} (no unit)"
 
 
 def _finished(row: dict) -> None:
@@ -67,18 +77,23 @@ def _label(factors: dict) -> str:
     return ", ".join(f"{k}={v}" for k, v in factors.items())
 
 
-def _plot_history(store: Store, run_id: str, name: str, end: float | None) -> StoredHistory:
+def _plot_history(
+    store: Store, run_id: str, name: str, end: float | None, *, bands: bool = False, span: float | None = None
+) -> StoredHistory:
     """One run's history, cut down to what plot `name` draws: its channels, bounded points.
 
     Runs are read one at a time, each in pieces keeping only `t` and the plotted channel
     (decode_from over the store's blob handle), and reduced to a few points per pixel
     column (slosh.plots.downsample) before the next is read: a plot of 200 runs of 600,000
-    samples holds one run's `t` and channel at a time, never a whole blob."""
+    samples holds one run's `t` and channel at a time, never a whole blob. For bands, the
+    samples at the times of a grid every run shares (downsample.on_grid over `span`)."""
     channels = plots.TRACE_CHANNELS[name]
     with store.open_history(run_id) as handle:
         if handle is None:  # deleted between the list and this read
             return StoredHistory(t=np.zeros(0), channels={})
         history = decode_from(handle, channels)
+    if bands:
+        return downsample.on_grid(history, channels, end=_end(name, end), span=span)
     return downsample.for_plot(history, channels, end=_end(name, end))
 
 
@@ -86,23 +101,49 @@ def _end(name: str, end: float | None) -> float | None:
     return end if end is not None else plots.DEFAULT_END.get(name)
 
 
+def _closest_approach(summary: dict | None) -> float | None:
+    value = (summary or {}).get("closest_approach")
+    return float(value) if isinstance(value, int | float) and not isinstance(value, bool) else None
+
+
+def _band_span(runs: list[dict], end: float | None) -> float | None:
+    """The time a band's common grid covers: the window, else the longest run's end."""
+    if end is not None:
+        return end
+    ends = [(r["summary"] or {}).get("t_end") for r in runs]
+    ends = [float(e) for e in ends if isinstance(e, int | float) and not isinstance(e, bool) and e > 0]
+    return max(ends) if ends else None
+
+
 def _traces(
-    store: Store, row: dict, name: str, levels: dict[int, int], retrograde, limit: int, nominal: bool, end
+    store: Store,
+    row: dict,
+    name: str,
+    levels: dict[int, int],
+    retrograde,
+    limit: int,
+    nominal: bool,
+    end,
+    style: str = "lines",
 ):
     runs = store.plot_runs(row["seq"], nominal=False, levels=levels, retrograde=retrograde, limit=limit)
+    bands = style == "bands"
+    span = _band_span(runs, _end(name, end)) if bands else None
     traces = [
         plots.Trace(
             _label(r["factors"]),
-            _plot_history(store, r["id"], name, end),
+            _plot_history(store, r["id"], name, end, bands=bands, span=span),
             retrograde=r["retrograde"],
             incomplete=r["incomplete"],
+            closest_approach=_closest_approach(r["summary"]),
         )
         for r in runs
     ]
-    if nominal:
+    if nominal:  # baselines stay lines, whatever the style
         for r in store.plot_runs(row["seq"], nominal=True, levels=levels, limit=limit):
             history = _plot_history(store, r["id"], name, end)
-            traces.append(plots.Trace("nominal " + _label(r["factors"]), history, nominal=True))
+            label = "nominal " + _label(r["factors"])
+            traces.append(plots.Trace(label, history, nominal=True, incomplete=r["incomplete"]))
     return traces
 
 
@@ -140,7 +181,7 @@ def sweep_plot(
     settings: Settings,
     sweep_id: str,
     name: str,
-    query: Mapping[str, str],
+    factor_levels: list[tuple[str, str]],
     *,
     fmt: str,
     retrograde: bool | None,
@@ -151,11 +192,20 @@ def sweep_plot(
     end: float | None,
     bins: int,
     threshold: float | None = None,
+    style: str = "lines",
+    radius: float | None = None,
+    keep_out: float | None = None,
 ) -> bytes:
     if name not in plots.SWEEP_PLOTS:
         raise unknown_plot(name, plots.SWEEP_PLOTS)
+    if style != "lines" and name not in plots.BAND_PLOTS:
+        raise _invalid(
+            "style",
+            f"plot {name!r} draws no {style}; style={style} is for {list(plots.BAND_PLOTS)} (hill draws 2-D"
+            " paths, the heatmap and histogram are no time history): use style=lines or leave it out",
+        )
     row = find_sweep(store, sweep_id)
-    levels = _selection(row, query)
+    levels = level_selection(row, factor_levels)
     _finished(row)
     limit = min(max_runs or settings.plot_max_runs, settings.plot_max_runs)
     names = [f["name"] for f in row["factors"]]
@@ -170,9 +220,16 @@ def sweep_plot(
         if x == y:
             raise _invalid("y", "x and y must be two different factors")
         px, py = names.index(x), names.index(y)
-        raw = store.tally(row["seq"], [px, py])
+        raw = store.tally(row["seq"], [px, py], levels=levels)
         return plots.retrograde_heatmap(
-            x, row["factors"][px]["levels"], y, row["factors"][py]["levels"], raw["cross"], fmt=fmt
+            x,
+            row["factors"][px]["levels"],
+            y,
+            row["factors"][py]["levels"],
+            raw["cross"],
+            x_label=factor_label(row, x),
+            y_label=factor_label(row, y),
+            fmt=fmt,
         )
     if name == "closest_approach":
         runs = store.plot_runs(
@@ -197,10 +254,11 @@ def sweep_plot(
             409, f"sweep {sweep_id} was submitted with history 'summary': nothing to plot over time"
         )
     _stored_channels(row["history"], sweep_id, name)
-    traces = _traces(store, row, name, levels, retrograde, limit, nominal, end)
+    traces = _traces(store, row, name, levels, retrograde, limit, nominal, end, style)
     shown = sum(1 for t in traces if not t.nominal)
     title = _title(name, levels, row, retrograde, shown, limit)
-    return plots.render_traces(name, traces, fmt=fmt, title=title, end=end)
+    options = {"radius": radius, "keep_out": keep_out} if name == "hill" else {"style": style}
+    return plots.render_traces(name, traces, fmt=fmt, title=title, end=end, **options)
 
 
 def _own_baseline(store: Store, row: dict, levels: dict[int, int], sample: dict | None) -> str | None:
@@ -217,7 +275,17 @@ def _own_baseline(store: Store, row: dict, levels: dict[int, int], sample: dict 
     return best
 
 
-def run_plot(store: Store, run_id: str, name: str, *, fmt: str, nominal: bool, end: float | None) -> bytes:
+def run_plot(
+    store: Store,
+    run_id: str,
+    name: str,
+    *,
+    fmt: str,
+    nominal: bool,
+    end: float | None,
+    radius: float | None = None,
+    keep_out: float | None = None,
+) -> bytes:
     if name not in plots.RUN_PLOTS:
         raise unknown_plot(name, plots.RUN_PLOTS)
     run = store.get_run(run_id)
@@ -234,7 +302,15 @@ def run_plot(store: Store, run_id: str, name: str, *, fmt: str, nominal: bool, e
     summary = run["summary"] or {}
     retro, incomplete = bool(summary.get("retrograde")), bool(summary.get("incomplete"))
     history = _plot_history(store, run_id, name, end)
-    traces = [plots.Trace(_label(run["factors"]) or "run", history, retrograde=retro, incomplete=incomplete)]
+    traces = [
+        plots.Trace(
+            _label(run["factors"]) or "run",
+            history,
+            retrograde=retro,
+            incomplete=incomplete,
+            closest_approach=_closest_approach(summary) if retro else None,
+        )
+    ]
     if nominal and not run["nominal"]:
         names = [f["name"] for f in row["factors"]]
         levels = {}
@@ -250,4 +326,5 @@ def run_plot(store: Store, run_id: str, name: str, *, fmt: str, nominal: bool, e
     )
     if incomplete:
         title += f" — ended early: {summary.get('terminated_by')}"
-    return plots.render_traces(name, traces, fmt=fmt, title=title, end=end)
+    options = {"radius": radius, "keep_out": keep_out} if name == "hill" else {}
+    return plots.render_traces(name, traces, fmt=fmt, title=title, end=end, **options)

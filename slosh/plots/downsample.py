@@ -73,3 +73,61 @@ def for_plot(
         units={k: v for k, v in history.units.items() if k == "t" or k in names},
         events=[],
     )
+
+
+GRID_POINTS = 4 * BUCKETS  # the most times of a band's grid (as many as a line's points)
+
+
+def _spacing(t: np.ndarray) -> float | None:
+    """The output grid's spacing: the median step (event samples off the grid are few), to
+    12 significant digits so that every run of a sweep gets the same value."""
+    steps = np.diff(t)
+    steps = steps[steps > 0]
+    if steps.size == 0:
+        return None
+    return float(f"{float(np.median(steps)):.12g}")
+
+
+def on_grid(
+    history: StoredHistory,
+    channels: Iterable[str],
+    *,
+    end: float | None = None,
+    span: float | None = None,
+    points: int = GRID_POINTS,
+) -> StoredHistory:
+    """The samples of `history` at the times of a grid every run of a sweep shares, for
+    percentile bands across runs (slosh.plots.percentile_band), up to `end`.
+
+    Why not for_plot: a band needs each run's value at the same times, and for_plot keeps
+    each run's own extremes. The grid is t0 + k * step, step a whole number of output
+    intervals, the fewest that leave at most `points` times over `span` (the longest
+    run's end, or the window: the same for every run, so a run that ended early gets a
+    prefix of the same times). Samples off that grid (an event's) are dropped; the run's
+    last sample is kept whatever `end` is, so a plot knows where it stopped (the band
+    ignores it unless it is on the grid).
+    """
+    names = [c for c in channels if c in history.channels]
+    t = np.asarray(history.t, dtype=float)
+    n = len(t)
+    stop = n if end is None else int(np.searchsorted(t, end, side="right"))
+    dt = _spacing(t[:stop]) if stop > 1 else None
+    if dt is None:
+        index = np.arange(stop)
+    else:
+        t0 = float(t[0])
+        span = float(span) if span is not None and span > 0 else float(t[stop - 1]) - t0
+        stride = max(1, int(np.ceil(span / dt / points - 1e-9)))
+        step = stride * dt
+        grid = t0 + step * np.arange(int(np.floor((float(t[stop - 1]) - t0) / step + 1e-9)) + 1)
+        tol = 1e-6 * dt
+        j = np.minimum(np.searchsorted(t[:stop], grid - tol, side="left"), stop - 1)
+        index = j[np.abs(t[j] - grid) <= tol]
+    if n and (index.size == 0 or index[-1] != n - 1):
+        index = np.append(index, n - 1)
+    return StoredHistory(
+        t=np.array(t[index]),
+        channels={c: np.array(np.asarray(history.channels[c])[index]) for c in names},
+        units={k: v for k, v in history.units.items() if k == "t" or k in names},
+        events=[],
+    )

@@ -402,9 +402,9 @@ def test_dashboard_downloads_with_the_table_filters(service, sweep_page, finishe
         assert set(parse_qs(urlsplit(url).query)) <= RUN_QUERY, url
 
 
-def test_dashboard_level_picks_filter_the_runs_table_and_its_downloads(sweep_page, finished_sweep):
+def test_dashboard_level_picks_filter_the_runs_table_and_its_downloads(sweep_page):
     """A factor level picked above the plots keeps the runs table and every download to it."""
-    page, sweep_id = sweep_page, finished_sweep["id"]
+    page = sweep_page
     page.select_option("#runs-page-size", "50")
     _wait_page(page, 1)
     assert page.locator("#runs tbody tr").count() == 12

@@ -11,7 +11,9 @@ import httpx
 import numpy as np
 import pytest
 
+from slosh import plots
 from slosh.app import create_app
+from slosh.app.plotting import factor_label
 from slosh.settings import Settings
 from slosh.sweeps.intervals import retrograde_interval
 from tests.app.conftest import API_KEY
@@ -103,6 +105,10 @@ def test_axes_carry_units(anon, sweep):
     ).text
     assert text.count("0/1") == 4  # counts printed in the cells: retrograde/runs
     assert text.count("0.00 [0.00,0.79]") == 4  # and the fraction, Wilson 95 % for 0 of 1
+    # a value factor with its field's unit (tanks.0.friction_coefficient: damping, english);
+    # fill's levels are labels, which have none
+    assert "C_f [lbm/s]" in text and "fill (labelled levels, no unit)" in text
+    assert "retrograde runs [count]" in text
 
 
 def test_selection_by_factor_level_and_retrograde(anon, sweep):
@@ -354,3 +360,201 @@ def test_heatmap_cells_quote_the_fraction_and_interval(ended_app):
     assert text.count(f"1.00 {_wilson(1, 0, 0, 2, ',')}") == 3
     assert text.count(f"— {_wilson(0, 0, 1, 2, ',')}") == 2
     assert text.count("+1 inc.") == 3 and text.count("1/1") == 3 and text.count("0/1") == 3
+
+
+# ----- bands, the Hill window and units of the factor axes ---------------------------------------
+
+
+@pytest.mark.parametrize("name", plots.BAND_PLOTS)
+def test_bands_are_drawn_for_the_time_histories(anon, sweep, name):
+    url = f"/v1/sweeps/{sweep['id']}/plots/{name}"
+    r = anon.get(url, params={"style": "bands"})
+    assert r.status_code == 200, r.text
+    assert png_size(r.content) == (900, 500) and len(r.content) > 5000
+    svg = anon.get(url, params={"style": "bands", "format": "svg"}).text
+    svg_root(svg.encode())
+    assert "other slosh runs (4 runs): median and 5–95 % band" in svg
+    assert 'id="band-other"' in svg and 'id="median-other"' in svg and "band-retrograde" not in svg
+    lines = anon.get(url, params={"format": "svg"}).text
+    assert "band-other" not in lines and "other slosh runs (4)" in lines  # style=lines, the default
+
+
+def test_bands_elsewhere_or_an_unknown_style_are_422_naming_style(anon, sweep):
+    for name in ("hill", "retrograde_heatmap", "closest_approach"):
+        body = assert_problem(
+            anon.get(f"/v1/sweeps/{sweep['id']}/plots/{name}", params={"style": "bands"}), 422
+        )
+        assert body["errors"][0]["loc"] == ["query", "style"], body
+        assert all(n in body["detail"] for n in plots.BAND_PLOTS), body["detail"]
+        assert (
+            anon.get(f"/v1/sweeps/{sweep['id']}/plots/{name}", params={"style": "lines"}).status_code == 200
+        )
+    body = assert_problem(
+        anon.get(f"/v1/sweeps/{sweep['id']}/plots/separation_speed", params={"style": "ribbons"}), 422
+    )
+    assert ["query", "style"] in [e["loc"] for e in body["errors"]], body
+
+
+def test_hill_window_and_keep_out_through_the_api(anon, sweep, run_id):
+    url = f"/v1/sweeps/{sweep['id']}/plots/hill"
+    svg = anon.get(url, params={"format": "svg", "radius": "5", "keep_out": "2.5"})
+    assert svg.status_code == 200, svg.text
+    svg_root(svg.content)
+    assert "window: ±5 ft around the CM (radius=)" in svg.text
+    assert "keep-out sphere, r = 2.5 ft" in svg.text
+    assert all(f'id="keep-out-{p}"' in svg.text for p in ("h1h2", "h1h3", "h2h3"))
+    # these short runs never come back: by default the window frames the keep-out sphere
+    text = anon.get(url, params={"format": "svg", "keep_out": "4"}).text
+    assert "window: ±6 ft around the CM (default: 1.5 × the keep-out radius)" in text
+    text = anon.get(url, params={"format": "svg"}).text
+    assert "window: whole paths (no run drawn came back, no keep_out=)" in text and "keep-out" not in text
+    run = anon.get(f"/v1/runs/{run_id}/plots/hill", params={"format": "svg", "radius": "3", "keep_out": "1"})
+    assert run.status_code == 200 and "±3 ft around the CM (radius=)" in run.text and "r = 1 ft" in run.text
+    for field in ("radius", "keep_out"):
+        for bad in ("0", "-1", "nan", "inf", "1e999", "1.1e15", "near"):
+            body = assert_problem(anon.get(url, params={field: bad}), 422)
+            assert ["query", field] in [e["loc"] for e in body["errors"]], (field, bad, body)
+    # plot parameters, not factor filters: the other plots take them and ignore them
+    assert (
+        anon.get(f"/v1/sweeps/{sweep['id']}/plots/separation_speed", params={"radius": "5"}).status_code
+        == 200
+    )
+    assert_problem(
+        anon.get(f"/v1/runs/{run_id}/plots/hill", params={"style": "bands"}), 422
+    )  # no bands of one run
+
+
+def test_bands_mark_and_count_the_runs_that_ended_early(ended_app):
+    """ENDINGS: 3 retrograde runs (1 ended early), 3 others (2 ended early); the nominal
+    baseline of fill 2 ended early too."""
+    r = ended_app.get(
+        "/v1/sweeps/ended/plots/separation_distance", params={"style": "bands", "format": "svg"}
+    )
+    assert r.status_code == 200, r.text
+    assert "retrograde slosh runs (3 runs, 1 ended early): median and 5–95 % band" in r.text
+    assert "other slosh runs (3 runs, 2 ended early): median and 5–95 % band" in r.text
+    assert "incomplete (ended early) (3)" in r.text and "nominal, no slosh (2; 1 ended early)" in r.text
+    lines = ended_app.get("/v1/sweeps/ended/plots/separation_distance", params={"format": "svg"}).text
+    assert "incomplete (ended early) (3)" in lines and "nominal, no slosh (2; 1 ended early)" in lines
+    # the Hill plot frames the closest approaches of the retrograde runs: 11, 12 and 15 ft
+    hill = ended_app.get("/v1/sweeps/ended/plots/hill", params={"format": "svg"}).text
+    assert "window: ±30 ft around the CM (default: 2 × the largest closest approach, 15 ft)" in hill
+    run = ended_app.get("/v1/runs/ended-2/plots/hill", params={"format": "svg"}).text  # came back to 12 ft
+    assert "window: ±24 ft around the CM (default: 2 × the largest closest approach, 12 ft)" in run
+    # the sweep's request says no scenario: no unit is guessed for C_f
+    heat = ended_app.get("/v1/sweeps/ended/plots/retrograde_heatmap", params={"format": "svg"}).text
+    assert "C_f (unit not known)" in heat and "fill (labelled levels, no unit)" in heat
+
+
+def test_the_new_plot_parameters_are_documented_with_their_units(ended_app):
+    doc = ended_app.get("/openapi.json").json()
+    for path, names in (
+        ("/v1/sweeps/{sweep_id}/plots/{name}", {"style", "radius", "keep_out", "end"}),
+        ("/v1/runs/{run_id}/plots/{name}", {"radius", "keep_out", "end"}),
+    ):
+        params = {p["name"]: p for p in doc["paths"][path]["get"]["parameters"] if p["in"] == "query"}
+        assert names <= set(params) and ("style" in params) == ("style" in names)
+        for name in names - {"style"}:
+            unit = "Unit: s." if name == "end" else "Unit: the scenario's length unit, ft (units 'english')"
+            assert unit in params[name]["description"], (path, name)
+            assert params[name]["schema"]["anyOf"][0]["exclusiveMinimum"] == 0
+    sweep_params = doc["paths"]["/v1/sweeps/{sweep_id}/plots/{name}"]["get"]["parameters"]
+    style = next(p for p in sweep_params if p["name"] == "style")["schema"]
+    assert style["enum"] == ["lines", "bands"] and style["default"] == "lines"
+
+
+def _long_sweep(db) -> None:
+    """Three runs of 0.01-s output over 200 s (20,001 samples, two event samples off the
+    grid); the third ended early at 120 s. Written with the store's API, as a worker would."""
+    from slosh.store import NewRun, Store
+    from slosh.store.blobs import encode
+
+    store = Store(str(db))
+    factors = [{"name": "i", "kind": "values", "levels": [0, 1, 2]}]
+    runs = [NewRun(i, False, {"i": i}, [i], {}) for i in range(3)]
+    store.create_sweep(
+        sweep_id="long",
+        name="long",
+        request={},
+        factors=factors,
+        store_history=True,
+        engine="fast",
+        runs=runs,
+    )
+    results = []
+    for claim in store.claim("test-writer", batch=3, lease_seconds=60.0, max_attempts=3):
+        i = int(claim.run_id.rsplit("-", 1)[1])
+        t_end = 120.0 if i == 2 else 200.0
+        t = np.sort(np.concatenate([np.arange(round(t_end / 0.01) + 1) * 0.01, [3.333, 77.777]]))
+        blob = encode(t, {"separation_distance": (1.0 + i) * t}, {"t": "s", "separation_distance": "ft"}, [])
+        ending = "event_limit" if i == 2 else "duration"
+        summary = {"retrograde": False, "terminated_by": ending, "incomplete": i == 2, "t_end": t_end}
+        results.append((claim, summary, blob))
+    assert all(store.complete_many(results, "test-writer"))
+    store.close()
+
+
+def test_bands_read_every_run_at_the_same_times(tmp_path):
+    """style=bands reads each run at the times of one grid over the longest run (its summary's
+    t_end), whatever the run's own length, and at most GRID_POINTS of them: the band's
+    percentiles are over values at one instant, never a run's extremes beside another's."""
+    from slosh.app import plotting
+    from slosh.plots.downsample import GRID_POINTS
+    from slosh.store import Store
+
+    _long_sweep(tmp_path / "slosh.db")
+    store = Store(str(tmp_path / "slosh.db"))
+    try:
+        row = store.get_sweep("long")
+        traces = plotting._traces(store, row, "separation_distance", {}, None, 200, False, None, "bands")
+        full, _, early = (tr.history.t for tr in traces)
+        assert len(full) <= GRID_POINTS + 1 and np.diff(full) == pytest.approx(np.full(len(full) - 1, 0.05))
+        assert np.array_equal(early[:-1], full[: len(early) - 1]) and early[-1] == 120.0
+        assert traces[2].incomplete and not traces[0].incomplete
+        lines = plotting._traces(store, row, "separation_distance", {}, None, 200, False, None, "lines")
+        assert not np.array_equal(lines[0].history.t, full)  # lines keep each run's own extremes
+        settings = Settings(db=str(tmp_path / "slosh.db"))
+        svg = plotting.sweep_plot(
+            store, settings, "long", "separation_distance", [], fmt="svg", retrograde=None, max_runs=None,
+            nominal=False, x=None, y=None, end=None, bins=30, style="bands",
+        ).decode()  # fmt: skip
+        assert "other slosh runs (3 runs, 1 ended early): median and 5–95 % band" in svg
+    finally:
+        store.close()
+
+
+def test_factor_labels_name_the_unit_of_the_field_or_say_there_is_none():
+    """The unit the sweep keeps with a factor; for a sweep stored before that, the unit of the
+    field its request's path names, in its request's (or preset's) unit system."""
+    kept = {
+        "factors": [
+            {"name": "C_f", "kind": "values", "levels": [100.0], "unit": "lbm/s"},
+            {"name": "e", "kind": "values", "levels": [0.5], "unit": None},  # restitution: dimensionless
+            {"name": "fill", "kind": "levels", "levels": ["1"]},
+        ],
+        "request": {},
+    }
+    assert [factor_label(kept, n) for n in ("C_f", "e", "fill")] == [
+        "C_f [lbm/s]",
+        "e (no unit)",
+        "fill (labelled levels, no unit)",
+    ]
+    old = [{"name": n, "kind": "values", "levels": [1.0]} for n in ("C_f", "w", "odd", "e")]
+    grid = {
+        "factors": [
+            {"name": "C_f", "path": "tanks.0.friction_coefficient", "values": [1.0]},
+            {"name": "w", "path": "spacecraft.angular_velocity", "values": [[0.0, 0.0, 0.1]]},
+            {"name": "odd", "path": "tanks.0.particle.colour", "values": [1.0]},
+            {"name": "e", "path": "tanks.0.restitution", "values": [0.5]},
+        ]
+    }
+    row = {"factors": old, "request": {"scenario": {"units": "si"}, "grid": grid}}
+    assert [factor_label(row, n) for n in ("C_f", "w", "odd", "e")] == [
+        "C_f [kg/s]",
+        "w [rad/s]",
+        "odd (unit not known)",
+        "e (no unit)",
+    ]
+    preset = {"factors": old[:1], "request": {"preset": "apollo-sm-jettison-mc", "grid": grid}}
+    assert factor_label(preset, "C_f") == "C_f [lbm/s]"  # the preset's scenario: english
+    assert factor_label({"factors": old[:1], "request": {}}, "C_f") == "C_f (unit not known)"
