@@ -1,17 +1,21 @@
 """The README's pictures: the Apollo study on a real `slosh serve`, its key plots and the dashboard.
 
+    bash scripts/test.sh --co -q >/dev/null         # once: the venv with the test extra (Playwright)
     .venv/bin/python scripts/screenshots.py            # writes docs/img/*.png (about a minute)
     .venv/bin/python scripts/screenshots.py --url http://127.0.0.1:8000 --sweep ID   # an existing server
 
 Starts `slosh serve` on a temporary database and a free port (unless --url), submits the
 `apollo-sm-jettison` preset (1,260 runs + 6 nominal), waits for it, saves the plots through
 the plot endpoints, and a screenshot of the dashboard with headless Debian chromium
-(Playwright pointed at `shutil.which("chromium")`; no browser download).
+(Playwright, from the test extra, pointed at `shutil.which("chromium")`; no browser
+download). Writes docs/img/provenance.json: what made the pictures (the sweep's
+provenance, the tally they show) so the README can say it.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import signal
@@ -30,10 +34,14 @@ PLOTS = {
         "separation_speed",
         {"fill": "3", "sequence": "original", "max_runs": "200"},
     ),
+    "apollo-separation-speed-bands.png": (
+        "separation_speed",
+        {"fill": "3", "sequence": "original", "style": "bands"},
+    ),
     "apollo-separation-distance.png": ("separation_distance", {"fill": "3", "sequence": "original"}),
     "apollo-heatmap-position-cf.png": ("retrograde_heatmap", {"x": "C_f", "y": "position"}),
     "apollo-heatmap-fill-sequence.png": ("retrograde_heatmap", {"x": "fill", "y": "sequence"}),
-    "apollo-hill.png": ("hill", {"fill": "3", "sequence": "original", "C_f": "100"}),
+    "apollo-hill.png": ("hill", {"fill": "3", "sequence": "original", "C_f": "100", "keep_out": "1000"}),
     "apollo-particle-x.png": ("particle_x", {"fill": "3", "sequence": "original", "C_f": "100"}),
     "apollo-closest-approach.png": ("closest_approach", {}),
 }
@@ -62,6 +70,15 @@ def serve(db: Path, workers: int) -> tuple[subprocess.Popen, str]:
 
 
 def main() -> int:
+    try:
+        import playwright.sync_api  # noqa: F401
+    except ImportError:
+        print(
+            "scripts/screenshots.py needs Playwright, from the test extra: run `bash scripts/test.sh"
+            " --co -q` once (or `.venv/bin/pip install -e '.[test]'`)",
+            file=sys.stderr,
+        )
+        return 2
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -95,12 +112,30 @@ def main() -> int:
             (out / filename).write_bytes(r.content)
             print(f"{out / filename}: {name} {params}", file=sys.stderr)
         screenshot(url, sweep_id, out / "dashboard.png")
+        write_provenance(client, sweep_id, out / "provenance.json")
     finally:
         if proc is not None:
             proc.send_signal(signal.SIGTERM)
             proc.wait(60)
         tmp.cleanup()
     return 0
+
+
+def write_provenance(client: httpx.Client, sweep_id: str, path: Path) -> None:
+    """What made the pictures: the sweep's provenance and the retrograde counts they show."""
+    sweep = client.get(f"/v1/sweeps/{sweep_id}").raise_for_status().json()
+    tally = client.get(f"/v1/sweeps/{sweep_id}/tally", params=[("by", "sequence"), ("by", "fill")]).json()
+    cells = {"/".join(c["levels"]): f"{c['retrograde']}/{c['runs']}" for c in tally["cross"]["cells"]}
+    record = {
+        "made": time.strftime("%Y-%m-%d", time.gmtime()),
+        "preset": "apollo-sm-jettison",
+        "provenance": sweep["provenance"],
+        "engine": sweep["engine"],
+        "retrograde": f"{tally['retrograde']}/{tally['runs']}",
+        "retrograde_by_sequence_and_fill": cells,
+    }
+    path.write_text(json.dumps(record, indent=2) + "\n")
+    print(f"{path}: {record['retrograde']} retrograde", file=sys.stderr)
 
 
 def screenshot(url: str, sweep_id: str, path: Path) -> None:
