@@ -67,7 +67,18 @@ def git_dirty(root: Path | None = None) -> bool | None:
         return None
     try:
         done = subprocess.run(
-            [git, "-C", str(root), "status", "--porcelain", "--untracked-files=no", "--", *SOURCES],
+            # --no-optional-locks: never take index.lock (a developer's `git commit` must not fail)
+            [
+                git,
+                "--no-optional-locks",
+                "-C",
+                str(root),
+                "status",
+                "--porcelain",
+                "--untracked-files=no",
+                "--",
+                *SOURCES,
+            ],
             capture_output=True,
             text=True,
             timeout=10,

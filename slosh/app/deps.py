@@ -7,6 +7,7 @@ import base64
 import hashlib
 import hmac
 import json
+import typing
 from dataclasses import dataclass
 from typing import Annotated, Any, Literal
 
@@ -139,15 +140,20 @@ class Page:
 PageDep = Annotated[Page, Depends(Page)]
 
 
-def etag_json(request: Request, payload: Any, model: type[BaseModel], status_code: int = 200) -> Response:
+def etag_json(
+    request: Request, payload: Any, model: type[BaseModel] | None, status_code: int = 200
+) -> Response:
     """JSON with an ETag over its bytes; 304 when If-None-Match already has it.
 
     The payload is validated by `model` (the route's response_model) first, as FastAPI does
     for the routes that return data: what is sent is what the OpenAPI document promises,
-    with nothing added (exclude_unset: a field the payload leaves out stays out).
+    with nothing added (exclude_unset: a field the payload leaves out stays out). None skips
+    this, for a payload built to the model by construction whose size makes validating it
+    cost as much as sending it (a run's history: up to SLOSH_MAX_HISTORY_POINTS values).
     Non-finite floats are written as null (finite_json.py): a stored NaN never makes a read a 500.
     """
-    payload = model.model_validate(payload).model_dump(mode="json", exclude_unset=True)
+    if model is not None:
+        payload = model.model_validate(payload).model_dump(mode="json", exclude_unset=True)
     body = finite_json.dumps(payload).encode()
     tag = 'W/"' + hashlib.sha256(body).hexdigest()[:32] + '"'
     wanted = request.headers.get("if-none-match")
@@ -207,6 +213,7 @@ class QueryShape:
     """What the query of one route may hold."""
 
     declared: frozenset[str]
+    repeatable: frozenset[str]  # the declared ones that take a list (`by`); others come once
     factor_levels: bool  # names not declared are factor levels, checked against the sweep
     sample_terms: bool  # `sample.` terms are drawn-value filters, parsed from the raw query
 
@@ -221,13 +228,39 @@ def query_shape(route: APIRoute) -> QueryShape:
     """The query parameters `route` takes, from its dependency tree (a handful of nodes)."""
     parts = list(_walk(route.dependant))
     calls = {d.call for d in parts}
-    declared = frozenset(p.alias for d in parts for p in d.query_params)
-    return QueryShape(declared, factor_levels in calls, sample_terms in calls)
+    params = [p for d in parts for p in d.query_params]
+    declared = frozenset(p.alias for p in params)
+    repeatable = frozenset(p.alias for p in params if _is_list(p.field_info.annotation))
+    return QueryShape(declared, repeatable, factor_levels in calls, sample_terms in calls)
+
+
+def _is_list(annotation: Any) -> bool:
+    """Whether a parameter's annotation takes a list (`list[str] | None`, Annotated or not)."""
+    if typing.get_origin(annotation) in (list, tuple, set, frozenset):
+        return True
+    return any(_is_list(a) for a in typing.get_args(annotation))
+
+
+def level_route_names(routes: Any) -> frozenset[str]:
+    """Every parameter name declared by a route (of `routes`) that takes factor levels: a
+    factor may not be named so, or `?status=...` would mean the run's status on /runs and
+    the factor on /tally (the app factory keeps this set; submission checks names with it)."""
+    shapes = [query_shape(r) for r in routes if isinstance(r, APIRoute)]
+    return frozenset(n for shape in shapes if shape.factor_levels for n in shape.declared)
 
 
 def _shape(request: Request) -> QueryShape:
     route = request.scope.get("route")
-    return query_shape(route) if isinstance(route, APIRoute) else QueryShape(frozenset(), True, True)
+    if isinstance(route, APIRoute):
+        return query_shape(route)
+    return QueryShape(frozenset(), frozenset(), True, True)
+
+
+def get_reserved_factor_names(request: Request) -> frozenset[str]:
+    return request.app.state.reserved_factor_names
+
+
+ReservedFactorNames = Annotated[frozenset[str], Depends(get_reserved_factor_names)]
 
 
 def reject_unknown_query(request: Request) -> None:
@@ -239,6 +272,9 @@ def reject_unknown_query(request: Request) -> None:
     shape = query_shape(route)
     for key in request.query_params:
         if key in shape.declared:
+            if key not in shape.repeatable and len(request.query_params.getlist(key)) > 1:
+                msg = f"query parameter {key!r} is given more than once; give it once"
+                raise ApiError(422, msg, slug="validation", errors=[{"loc": ["query", key], "msg": msg}])
             continue
         if key.startswith("sample."):
             if shape.sample_terms:

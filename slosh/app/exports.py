@@ -68,16 +68,16 @@ def _preference(media_type: str, ranges: list[tuple[str, float]]) -> tuple[float
     return best
 
 
-def negotiated(accept: str) -> str | None:
-    """The table format `Accept` asks of `GET .../runs` (CSV_MEDIA_TYPE or PARQUET_MEDIA_TYPE),
-    or None for the JSON page: a table only where its q is above JSON's, or equal and
-    named more specifically (`text/csv, */*;q=0.8` is CSV; `text/csv, application/json` JSON)."""
+def negotiated(accept: str, offered: tuple[str, ...] = (CSV_MEDIA_TYPE, PARQUET_MEDIA_TYPE)) -> str | None:
+    """The table format `Accept` asks for, of those `offered` beside JSON (`GET .../runs`:
+    CSV or Parquet), or None for JSON: a table only where its q is above JSON's, or equal
+    and named more specifically (`text/csv, */*;q=0.8` is CSV; `text/csv, application/json` JSON)."""
     if not accept.strip():
         return None
     ranges = _media_ranges(accept)
     json_pref = _preference("application/json", ranges)
     best, chosen = json_pref, None
-    for media_type in (CSV_MEDIA_TYPE, PARQUET_MEDIA_TYPE):
+    for media_type in offered:
         pref = _preference(media_type, ranges)
         if pref[0] > 0 and pref > best:
             best, chosen = pref, media_type

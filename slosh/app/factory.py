@@ -13,7 +13,7 @@ from slosh.settings import Settings
 from slosh.store import Store
 
 from . import api_docs, openapi_links, problems, retention, security
-from .deps import reject_unknown_query
+from .deps import level_route_names, reject_unknown_query
 from .lifecycle import Shutdown
 from .routers import dashboard, events, health, plots, presets, runs, sweeps
 
@@ -36,8 +36,10 @@ def create_app(settings: Settings | None = None, store: Store | None = None) -> 
     app.state.shutdown = Shutdown()  # set by slosh.app.server on SIGTERM: event streams end
     problems.install(app)
     security.install(app)
-    for module in (presets, sweeps, events, runs, plots, health, dashboard):
+    modules = (presets, sweeps, events, runs, plots, health, dashboard)
+    for module in modules:
         app.include_router(module.router)
+    app.state.reserved_factor_names = level_route_names(r for m in modules for r in m.router.routes)
     app.mount("/static", StaticFiles(directory=dashboard.STATIC), name="static")
     api_docs.install(app)
 

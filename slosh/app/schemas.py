@@ -94,7 +94,7 @@ class SweepOut(_Open):
         description="One line per way runs ended early, e.g. '4 runs ended early: event_limit'; "
         "empty when every finished run reached its duration or stop condition."
     )
-    request: dict[str, Any] = Field(description="The request as submitted (validated, defaults filled).")
+    request: dict[str, Any] = Field(description="The request exactly as submitted (no default filled in).")
     provenance: dict[str, Any] | None = Field(
         default=None,
         description="What accepted it: package version, git commit, Python and library versions, CPU "

@@ -127,6 +127,7 @@ def submit_sweep(
     idempotency_key: str | None,
     *,
     submitted: Any = None,
+    reserved_names: frozenset[str] = frozenset(),
 ) -> tuple[dict, bool]:
     """Expand, validate and insert a sweep with all its runs; (sweep resource, created).
 
@@ -157,6 +158,7 @@ def submit_sweep(
         base = request.scenario.model_dump(mode="json")
         grid = request.grid if request.grid is not None else Grid()
     _check_monte_carlo_parts(request, dispersions)
+    _check_factor_names(grid, reserved_names)
     try:
         expansion = expand(
             base,
@@ -206,6 +208,25 @@ def submit_sweep(
     row = store.get_sweep(sweep_id)
     assert row is not None
     return sweep_resource(row), created
+
+
+def _check_factor_names(grid: Grid, reserved: frozenset[str]) -> None:
+    """A 422 for a factor named like a query parameter of the endpoints that take factor
+    levels (`status`, `by`, ...) or like a drawn-value term (`sample.x`): its name is how a
+    query picks its levels, and there it would mean something else."""
+    for i, factor in enumerate(grid.factors):
+        if factor.name in reserved or factor.name.startswith("sample."):
+            msg = (
+                f"a factor may not be named {factor.name!r}: a query picks a factor's levels by its"
+                " name, and this one is a query parameter already (or a drawn-value term); names"
+                f" taken: {sorted(reserved)}"
+            )
+            raise ApiError(
+                422,
+                msg,
+                slug="validation",
+                errors=[{"loc": ["body", "grid", "factors", i, "name"], "msg": msg}],
+            )
 
 
 def _check_monte_carlo_parts(request: SweepRequest, dispersions: Dispersions | None) -> None:
@@ -419,6 +440,8 @@ def sample_filters(query: str, variables: list[dict]) -> list[tuple[str, str, An
         if match is None:
             raise bad(f"{term!r} is not a filter sample.NAME<op>VALUE with op one of = != < <= > >=")
         name, op, text = match["name"], match["op"], match["value"]
+        if text[:1] in ("<", ">", "=", "!"):  # sample.x=>0, sample.x==0: a typo, not a value "=0"
+            raise bad(f"{term!r} is not a filter sample.NAME<op>VALUE with op one of = != < <= > >=")
         if name not in kinds:
             raise bad(f"this sweep has no dispersed variable {name!r}; its variables: {list(kinds)}")
         try:
@@ -475,10 +498,17 @@ def level_selection(row: dict, query: list[tuple[str, str]]) -> dict[int, int]:
 
 
 def level_index(factor: dict, text: str) -> int | None:
-    """The index of the level of `factor` that `text` names (its label, or its value as a
-    number: `?fill=3`, `?C_f=300.0`), or None."""
+    """The index of the level of `factor` that `text` names (its label, its value as a
+    number: `?fill=3`, `?C_f=300.0`, or a list or object value as JSON: `?w=[0,0,0.001]`),
+    or None."""
+    try:
+        parsed = json.loads(text)
+    except ValueError:
+        parsed = None
     for j, level in enumerate(factor["levels"]):
         if str(level) == text:
+            return j
+        if isinstance(level, list | dict) and parsed == level:
             return j
         if isinstance(level, bool):
             if text.lower() == str(level).lower():  # ?flag=true

@@ -189,7 +189,12 @@ def expand(
     for factor in grid.factors:
         if factor.is_levels:
             factor_meta.append(
-                {"name": factor.name, "kind": "levels", "levels": [lv.label for lv in factor.levels]}
+                {
+                    "name": factor.name,
+                    "kind": "levels",
+                    "levels": [lv.label for lv in factor.levels],
+                    "unit": None,
+                }
             )
         else:
             unit = field_unit(factor.path, base_model.units)  # None: a label, or dimensionless

@@ -118,12 +118,12 @@ def test_second_tank_is_refused(client):
 
 
 def test_bad_path_is_422(client):
-    grid = {"factors": [{"name": "x", "path": "tanks.0.particle.nope", "values": [1.0]}]}
+    grid = {"factors": [{"name": "v", "path": "tanks.0.particle.nope", "values": [1.0]}]}
     problem = assert_problem(
         client.post("/v1/sweeps", json={"scenario": short_scenario(), "grid": grid}), 422
     )
     assert ["body", "grid", "factors", 0, "path"] in locs(problem)
-    grid = {"factors": [{"name": "x", "path": "tanks.3.restitution", "values": [0.5]}]}
+    grid = {"factors": [{"name": "v", "path": "tanks.3.restitution", "values": [0.5]}]}
     assert_problem(client.post("/v1/sweeps", json={"scenario": short_scenario(), "grid": grid}), 422)
 
 

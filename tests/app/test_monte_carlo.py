@@ -306,3 +306,21 @@ def test_the_runs_read_into_pandas_in_one_call(service, anon, dispersed):
     r = anon.get(f"/v1/sweeps/{sid}/runs", headers={"Accept": "text/csv"})
     assert r.headers["content-type"].startswith("text/csv") and r.text.splitlines()[0].startswith("run_id,")
     assert anon.get("/v1/sweeps/nope/runs.csv").status_code == 404
+
+
+def test_the_tally_counts_the_runs_at_a_level_whose_draws_pass(anon, dispersed):
+    """Levels and drawn-value terms together: the bus comes back iff F_back < -200 N."""
+    sid = dispersed["id"]
+    runs = all_runs(anon, sid)
+    back = [r for r in runs if r["factors"]["mass"] == 1000.0 and r["sample"]["F_back"] < THRESHOLD]
+    rest = [r for r in runs if r["factors"]["mass"] == 1000.0 and r["sample"]["F_back"] >= THRESHOLD]
+    assert back and rest
+    below = anon.get(f"/v1/sweeps/{sid}/tally?mass=1000&sample.F_back<-200").json()
+    assert (below["runs"], below["retrograde"], below["not_retrograde"]) == (len(back), len(back), 0)
+    above = anon.get(f"/v1/sweeps/{sid}/tally?sample.F_back>=-200&mass=1000").json()
+    assert (above["runs"], above["retrograde"], above["not_retrograde"]) == (len(rest), 0, len(rest))
+    assert above["stats"]["retrograde_time"]["runs"] == 0 and below["stats"]["retrograde_time"][
+        "runs"
+    ] == len(back)
+    typo = anon.get(f"/v1/sweeps/{sid}/tally?sample.F_back=>0")  # not a comparison with the text ">0"
+    assert typo.status_code == 422 and typo.json()["errors"][0]["loc"] == ["query", "sample.F_back=>0"]

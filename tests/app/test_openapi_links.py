@@ -61,11 +61,14 @@ def test_following_the_links_of_real_answers_reaches_real_resources(local):
             target, target_method = operations[link["operationId"]]
             if target_method != "get" or ("{name}" in target and "plots" in target):
                 continue
+            answers_200 = spec["paths"][target]["get"]["responses"]["200"].get("content", {})
+            if "text/event-stream" in answers_200:  # a stream of an unfinished sweep never ends
+                continue
             url = target
             for name, expression in link["parameters"].items():
                 url = url.replace("{" + name + "}", str(_pointer(body, expression.split("#", 1)[1])))
             assert "{" not in url, (operation_id, url)
             answer = local.get(url)
-            assert answer.status_code != 404, (url, answer.text)
+            assert answer.status_code in (200, 409), (url, answer.status_code, answer.text)  # 409: not run
             followed += 1
     assert followed >= 12

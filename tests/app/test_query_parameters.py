@@ -72,6 +72,9 @@ def test_the_tally_counts_only_the_runs_at_the_chosen_levels(anon, there_and_bac
         ("sensitivity", "sample.F_back<0", "sample.F_back<0"),  # sensitivity takes no drawn values
         ("convergence", "F_back=-500", "F_back"),  # nor does convergence take levels
         ("plots/separation_speed", "mas=1000", "mas"),
+        ("runs", "status=failed&status=succeeded", "status"),  # a one-value parameter twice
+        ("runs", "page_size=1&page_size=1000", "page_size"),
+        ("tally", "confidence=0.9&confidence=0.95", "confidence"),
     ],
 )
 def test_a_parameter_the_operation_does_not_take_is_a_422_naming_it(anon, there_and_back, path, query, key):
@@ -103,3 +106,28 @@ def test_the_heatmap_counts_only_the_runs_at_the_chosen_levels(anon, there_and_b
     url = f"/v1/sweeps/{there_and_back['id']}/plots/retrograde_heatmap"
     heat = anon.get(url, params={"x": "F_back", "y": "mass", "format": "svg", "mass": "1000"}).text
     assert heat.count("1/1") == 2 and heat.count("0/1") == 2  # the 2000 kg row is empty
+
+
+def test_a_table_by_accept_is_whole_so_paging_it_is_a_422(anon, there_and_back):
+    url = f"/v1/sweeps/{there_and_back['id']}/runs"
+    r = anon.get(url, params={"page_size": "1"}, headers={"Accept": "text/csv"})
+    _problem(r, "page_size")
+    assert len(anon.get(url, headers={"Accept": "text/csv"}).text.splitlines()) == 9  # header + 8 runs
+    tally = anon.get(f"/v1/sweeps/{there_and_back['id']}/tally", params=[("by", "F_back"), ("by", "mass")])
+    assert tally.status_code == 200 and list(tally.json()["by"]) == ["F_back", "mass"]  # `by` repeats
+
+
+def test_a_vector_level_is_named_by_its_json(tmp_path):
+    """A factor whose levels are lists (an angular velocity) is picked by a level's JSON."""
+    from slosh.app import create_app
+    from slosh.settings import Settings
+    from tests.service_helpers import InProcess, short_scenario
+
+    local = InProcess(create_app(Settings(db=str(tmp_path / "slosh.db"), workers=0)))
+    levels = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.001]]
+    grid = {"factors": [{"name": "w", "path": "spacecraft.angular_velocity", "values": levels}]}
+    sid = local.post("/v1/sweeps", json={"scenario": short_scenario(), "grid": grid}).json()["id"]
+    for text in ("[0,0,0.001]", "[0.0, 0.0, 0.001]"):
+        runs = local.get(f"/v1/sweeps/{sid}/runs", params={"w": text}).json()["runs"]
+        assert [r["factors"]["w"] for r in runs] == [levels[1]], text
+    _problem(local.get(f"/v1/sweeps/{sid}/runs", params={"w": "[0,0,0.002]"}), "w")

@@ -51,14 +51,15 @@ def test_a_sweeps_own_request_posted_again_reproduces_every_summary(client):
     posted = {"preset": "apollo-sm-jettison", "grid": GRID, "history": "summary"}
     first = _finished(client, posted)
     sweep = client.get(f"/v1/sweeps/{first[0]['id'].rsplit('-', 1)[0]}").json()
-    assert sweep["provenance"] == environment()
+    here = {k: v for k, v in environment().items() if k != "git_dirty"}  # the server's is its own moment's
+    assert {k: v for k, v in sweep["provenance"].items() if k != "git_dirty"} == here
     assert sweep["request"] == posted  # as submitted: no default filled in, nothing reordered
     assert list(sweep["request"]) == list(posted)
     commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
     assert sweep["provenance"]["git_commit"] in (commit, None)  # None: not run from a checkout
     assert sweep["provenance"]["git_dirty"] in ((True, False) if commit else (None,))
     provenance = first[0]["summary"]["provenance"]
-    assert {k: provenance[k] for k in environment()} == environment()
+    assert {k: provenance[k] for k in here} == here
     assert (provenance["engine"], provenance["rtol"], provenance["max_step"]) == ("fast", 1e-8, 0.1)
     again = _finished(client, sweep["request"])
     assert [comparable(r["summary"]) for r in again] == [comparable(r["summary"]) for r in first]

@@ -8,7 +8,7 @@ from fastapi import Query, Request, Response
 
 from slosh.scenario.units import with_unit
 
-from .. import service
+from .. import exports, service
 from ..deps import SettingsDep, StoreDep, etag_json
 from ..problems import ApiError, problem_responses
 from ..schemas import HistoryOut, RunDetail
@@ -57,6 +57,9 @@ def read_history(
     history = service.select_history(
         service.load_history(store, run_id), channels, start, end, settings.max_history_points
     )
-    if "text/csv" in request.headers.get("accept", ""):
-        return Response(service.history_csv(history), media_type="text/csv")
-    return etag_json(request, service.history_json(run_id, history), HistoryOut)
+    if exports.negotiated(request.headers.get("accept", ""), (exports.CSV_MEDIA_TYPE,)) is not None:
+        return Response(service.history_csv(history), media_type="text/csv", headers={"Vary": "Accept"})
+    # HistoryOut by construction (service.history_json); not validated again: 200,000 values
+    response = etag_json(request, service.history_json(run_id, history), None)
+    response.headers["Vary"] = "Accept"
+    return response

@@ -18,6 +18,7 @@ from ..deps import (
     IntervalDep,
     Page,
     PageDep,
+    ReservedFactorNames,
     RunFilters,
     RunFilterTerms,
     SampleTerms,
@@ -45,12 +46,15 @@ NOT_MODIFIED = {304: {"description": "Not modified (If-None-Match matched the ET
 def create_sweep(
     body: SweepRequest,
     submitted: SubmittedJson,
+    reserved: ReservedFactorNames,
     store: StoreDep,
     settings: SettingsDep,
     idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key", max_length=200)] = None,
 ) -> FiniteJSONResponse:
     """Expand and validate the grid, queue every run, answer 202 with the sweep's Location."""
-    resource, _ = service.submit_sweep(store, settings, body, idempotency_key, submitted=submitted)
+    resource, _ = service.submit_sweep(
+        store, settings, body, idempotency_key, submitted=submitted, reserved_names=reserved
+    )
     body = SweepOut.model_validate(resource).model_dump(mode="json", exclude_unset=True)
     return FiniteJSONResponse(body, status_code=202, headers={"Location": f"/v1/sweeps/{resource['id']}"})
 
@@ -152,6 +156,10 @@ def list_runs(
     row = service.find_sweep(store, sweep_id)
     media_type = exports.negotiated(request.headers.get("accept", ""))
     if media_type is not None:
+        for name in ("page_size", "page_token"):  # a table is whole: paging would be ignored
+            if name in request.query_params:
+                msg = f"{name} pages the JSON answer; a table (Accept: {media_type}) is always whole"
+                raise ApiError(422, msg, slug="validation", errors=[{"loc": ["query", name], "msg": msg}])
         response: Response = _export(store, row, filters, media_type)
     else:
         body = _runs_page(store, sweep_id, page, nominal=False, **service.resolve_filters(filters, row))

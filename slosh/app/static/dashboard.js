@@ -320,6 +320,9 @@ async function showSweep(id) {
   await Promise.all([drawTally(sweep), drawPlots(sweep), drawRuns(sweep)]);
 }
 
+// A level as a query names it: a list or object level as JSON (`?w=[0,0,0.001]`).
+function levelValue(l) { return l !== null && typeof l === "object" ? JSON.stringify(l) : String(l); }
+
 // A level selector per factor (plots, runs table and downloads), kept as it was when the same
 // sweep is shown again.
 function renderPlotFilters(sweep) {
@@ -328,7 +331,7 @@ function renderPlotFilters(sweep) {
   box.dataset.sweep = sweep.id;
   box.replaceChildren(...sweep.factors.map((f) => el("label", {}, f.name + " ",
     el("select", { "data-factor": f.name, onchange: levelsChanged },
-      el("option", { value: "" }, "all"), ...f.levels.map((l) => el("option", { value: String(l), title: fullTitle(l) }, fmt(l)))))));
+      el("option", { value: "" }, "all"), ...f.levels.map((l) => el("option", { value: levelValue(l), title: fullTitle(l) }, fmt(l)))))));
 }
 
 // ----- the tally ----------------------------------------------------------------------------
@@ -437,11 +440,9 @@ function drawPlots(sweep) {
 const runsView = { sweep: null, tokens: [null], next: null, seq: 0 };
 const RUN_COLUMNS = [["min_separation_speed", "min separation speed"], ["closest_approach", "closest approach"]];
 
-// The table's filters, as query parameters: sent to `/runs` and to every download. Only
-// parameters these endpoints declare (status, retrograde, terminated_by, incomplete): an
-// undeclared one is a 422.
-// The runs table's filters, also those of its downloads: its own boxes, and the factor
-// levels picked above the plots (the API takes a factor's name as a filter: ?fill=3).
+// The runs table's filters, as query parameters of `/runs` and of every download: its own
+// boxes, and the factor levels picked above the plots (the API takes a factor's name as a
+// filter, ?fill=3; no factor may be named like a parameter, and any other name is a 422).
 function runFilters() {
   const filters = {
     status: $("#runs-status").value,
