@@ -236,7 +236,7 @@ class _Req:
 def test_json_out_writes_non_finite_floats_as_null():
     payload = {"a": float("nan"), "b": [1.0, float("inf"), {"c": float("-inf")}], "d": "NaN"}
     expected = {"a": None, "b": [1.0, None, {"c": None}], "d": "NaN"}
-    assert json.loads(etag_json(_Req(), payload).body) == expected
+    assert json.loads(etag_json(_Req(), payload, None).body) == expected
     assert json.loads(FiniteJSONResponse(payload).body) == expected
     event = _event("progress", 3, payload)
     data = next(line for line in event.splitlines() if line.startswith("data: "))
