@@ -122,11 +122,14 @@ def _settings(args: argparse.Namespace):
     """
     from pydantic import ValidationError
 
+    from slosh.executors import missing_dependency
     from slosh.settings import Settings
 
-    overrides = {k: v for k in ("db", "workers", "host", "port") if (v := getattr(args, k, None)) is not None}
+    names = {"db": "db", "workers": "workers", "host": "host", "port": "port", "executor": "executor",
+             "scheduler": "dask_scheduler"}  # fmt: skip
+    overrides = {name: v for k, name in names.items() if (v := getattr(args, k, None)) is not None}
     try:
-        return Settings(**overrides)
+        settings = Settings(**overrides)
     except ValidationError as error:
         for e in error.errors():
             name = "SLOSH_" + "_".join(str(p) for p in e["loc"]).upper()
@@ -134,10 +137,14 @@ def _settings(args: argparse.Namespace):
             line = message if "SLOSH_" in message else f"{name}: {message}"
             print(f"slosh {args.command}: {line}", file=sys.stderr)
         raise SystemExit(2) from None
+    if (missing := missing_dependency(settings)) is not None:
+        print(f"slosh {args.command}: {missing}", file=sys.stderr)
+        raise SystemExit(2)
+    return settings
 
 
 def _worker(args: argparse.Namespace) -> int:
-    """`slosh worker`: SLOSH_WORKERS worker processes, kept alive, until SIGTERM/SIGINT."""
+    """`slosh worker`: SLOSH_WORKERS worker processes (or the Dask executor), kept alive, until SIGTERM."""
     import logging
     import signal
 
@@ -162,7 +169,8 @@ def _worker(args: argparse.Namespace) -> int:
 
 
 def _serve(args: argparse.Namespace) -> int:
-    """`slosh serve`: the API (uvicorn) plus SLOSH_WORKERS embedded, supervised worker processes."""
+    """`slosh serve`: the API (uvicorn) plus SLOSH_WORKERS embedded, supervised worker processes
+    (or, with SLOSH_EXECUTOR=dask, the one process that sends the runs to a Dask cluster)."""
     import logging
 
     from slosh.app.server import serve
@@ -172,6 +180,20 @@ def _serve(args: argparse.Namespace) -> int:
         level=settings.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s"
     )
     return serve(settings)
+
+
+def _executor_arguments(parser: argparse.ArgumentParser) -> None:
+    """--executor and --scheduler of `serve` and `worker` (docs/scale-out.md)."""
+    parser.add_argument(
+        "--executor",
+        choices=["local", "dask"],
+        help="what computes the runs (SLOSH_EXECUTOR, default local): worker processes, or a Dask cluster",
+    )
+    parser.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="Dask scheduler for --executor dask (SLOSH_DASK_SCHEDULER), e.g. tcp://host:8786",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -211,11 +233,13 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--port", type=int, help="listen port (SLOSH_PORT, default 8000)")
     serve.add_argument("--db", help="SQLite database file (SLOSH_DB, default slosh.db)")
     serve.add_argument("--workers", type=int, help="worker processes (SLOSH_WORKERS, default: cores)")
+    _executor_arguments(serve)
     serve.set_defaults(handler=_serve)
 
     worker = commands.add_parser("worker", help="worker processes alone, against the same database")
     worker.add_argument("--db", help="SQLite database file (SLOSH_DB, default slosh.db)")
     worker.add_argument("--workers", type=int, help="worker processes (SLOSH_WORKERS, default: cores)")
+    _executor_arguments(worker)
     worker.set_defaults(handler=_worker)
 
     from slosh import client

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 from functools import lru_cache
+from typing import Literal
 
 from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -74,6 +75,25 @@ class Settings(BaseSettings):
     protect_reads: bool = Field(
         default=False, description="Require the API key on every endpoint but /v1/health, reads included."
     )
+    executor: Literal["local", "dask"] = Field(
+        default="local",
+        description="What computes the runs: local worker processes, or a Dask cluster (docs/scale-out.md);"
+        " dask when SLOSH_DASK_SCHEDULER is set.",
+    )
+    dask_scheduler: str | None = Field(
+        default=None, description="Address of the Dask scheduler (SLOSH_EXECUTOR=dask), e.g. tcp://host:8786."
+    )
+    dask_retries: int = Field(
+        default=1,
+        ge=0,
+        description="Dask retries of a task that raised (not of a dead Dask worker: allowed-failures).",
+    )
+    dask_in_flight: int = Field(
+        default=3,
+        ge=1,
+        description="Dask tasks in flight per thread of the cluster (SLOSH_EXECUTOR=dask): more than 2"
+        " lets the scheduler queue them (docs/scale-out.md).",
+    )
 
     @field_validator("api_key")
     @classmethod
@@ -82,6 +102,25 @@ class Settings(BaseSettings):
         if value is not None and not value.strip():
             raise ValueError("SLOSH_API_KEY is set but empty: unset it to run without a key, or give a key")
         return value
+
+    @model_validator(mode="before")
+    @classmethod
+    def _a_scheduler_means_dask(cls, data: object) -> object:
+        """SLOSH_DASK_SCHEDULER alone picks the Dask executor (one variable to scale out);
+        SLOSH_EXECUTOR=local beside it keeps the local workers."""
+        if isinstance(data, dict) and data.get("dask_scheduler") and not data.get("executor"):
+            return {**data, "executor": "dask"}
+        return data
+
+    @model_validator(mode="after")
+    def _dask_needs_a_scheduler(self) -> Settings:
+        """The Dask executor starts no cluster of its own: it needs the address of one."""
+        if self.executor == "dask" and not (self.dask_scheduler or "").strip():
+            raise ValueError(
+                "SLOSH_EXECUTOR is dask but SLOSH_DASK_SCHEDULER is not set: give the scheduler's"
+                " address, e.g. tcp://host:8786"
+            )
+        return self
 
     @model_validator(mode="after")
     def _protected_reads_need_a_key(self) -> Settings:

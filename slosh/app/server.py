@@ -12,6 +12,9 @@ Why it is built this way (docs/service.md, "Failure semantics", graceful shutdow
 - A second SIGTERM/SIGINT exits at once, without waiting for requests or workers (stock
   uvicorn forces only on a second SIGINT). The workers have had their SIGTERM already and
   stop on their own, releasing their runs.
+- The supervisor starts the executor SLOSH_EXECUTOR names: SLOSH_WORKERS local worker
+  processes, or one Dask executor process that sends the runs to SLOSH_DASK_SCHEDULER
+  (slosh.executors; docs/scale-out.md). Either is stopped the same way.
 """
 
 from __future__ import annotations
@@ -50,13 +53,16 @@ def _ignore(signum: int, frame: FrameType | None) -> None:
 
 
 def serve(settings: Settings) -> int:
-    """Run the API and SLOSH_WORKERS workers until SIGTERM/SIGINT; the exit status."""
+    """Run the API and its executor (SLOSH_WORKERS workers, or the Dask executor) until
+    SIGTERM/SIGINT; the exit status."""
     from slosh.worker import Supervisor
 
     from .factory import create_app
 
     app = create_app(settings)
     supervisor = Supervisor(settings)
+    if settings.executor == "dask":
+        log.info("runs are computed on the Dask cluster at %s", settings.dask_scheduler)
     runner = threading.Thread(target=supervisor.run, name="supervisor", daemon=True)
     stopper = threading.Thread(target=supervisor.stop, name="supervisor-stop", daemon=True)
 

@@ -29,6 +29,13 @@ Why it is built this way:
   a second signal, or the supervisor's death (Linux: PR_SET_PDEATHSIG; elsewhere: the
   parent pid is watched), releases at once.
 - An idle worker polls with a read (`Store.has_work`), not a write transaction.
+
+What the local worker and the Dask executor (slosh.executors.dask) share lives here:
+`compute` (one claim -> `Outcome`: the engine, the result encoding), `_ThreadClock` and
+`charge_budget` (the compute budget), and `LeaseHolder`, the claims' side of the store:
+heartbeats and the 0.5-s check of the held runs, the fenced writes (`complete_many`,
+`fail`, `release`), the buffer of results and its flushes, the stop rules, the signals.
+A `Worker` computes its claims here, one at a time; the executor sends them to Dask.
 """
 
 from __future__ import annotations
@@ -166,6 +173,18 @@ def compute(claim: Claim, interrupt: Any) -> Outcome:
     return Outcome(summary=summary, blob=blob)
 
 
+def charge_budget(outcome: Outcome, run_timeout_seconds: float) -> Outcome:
+    """A run stopped for its compute budget (the TIMEOUT interrupt) fails with terminated_by
+    "budget" and an error naming SLOSH_RUN_TIMEOUT_SECONDS; any other outcome is unchanged."""
+    if outcome.interrupted == TIMEOUT:
+        outcome.error = (
+            f"budget: the run computed for more than SLOSH_RUN_TIMEOUT_SECONDS ="
+            f" {run_timeout_seconds:g} s and was stopped ({outcome.error})"
+        )
+        outcome.terminated_by = BUDGET
+    return outcome
+
+
 class _ThreadClock:
     """The CPU time of the thread a function runs in, readable from another thread.
 
@@ -192,8 +211,14 @@ class _ThreadClock:
         return time.clock_gettime(self._clock) - self._start
 
 
-class Worker:
-    """The claim/compute/store loop of one process."""
+class LeaseHolder:
+    """The store's side of the runs one process holds: claims under leases, heartbeats,
+    fenced results and failures, stop rules, stop signals.
+
+    A subclass computes the claims and says how to stop a computing run it has lost
+    (`_stop_computing`); a claim is in `_held` from its claim until it is let go
+    (`_let_go`: stored, failed, released or lost).
+    """
 
     def __init__(
         self, settings: Settings, worker_id: str | None = None, parent_pid: int | None = None
@@ -210,12 +235,10 @@ class Worker:
         self._signals: list[float] = []
         self._held: dict[int, Claim] = {}  # run_seq -> claim, every claim until it is let go
         self._lock = threading.Lock()
-        self._computing: tuple[Claim, Any] | None = None  # (claim, its Interrupt)
         self._pending: list[tuple[Claim, dict, bytes | None]] = []
         self._pending_since = 0.0
         self._last_stop_sweep = 0.0  # when _sweep_stop_rules last ran (monotonic)
-        self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="compute")
-        self._warming = False
+        self._warming = False  # nothing claimed yet (compiling, connecting): a signal exits at once
 
     # ----- signals and the supervisor ---------------------------------------------------
 
@@ -281,129 +304,30 @@ class Worker:
                 self._lose(run_seq, attempts[run_seq], why)
 
     def _lose(self, run_seq: int, attempt: int, why: str) -> None:
-        """A held (run, attempt) is no longer ours: forget it, and stop computing it if it is the
-        current one. A newer claim of the same run (this worker took it back meanwhile) is kept."""
+        """A held (run, attempt) is no longer ours: forget it, and stop computing it if it
+        computes. A newer claim of the same run (this worker took it back meanwhile) is kept."""
         with self._lock:
             claim = self._held.get(run_seq)
             if claim is None or claim.attempt != attempt:
                 return
             del self._held[run_seq]
-            computing = self._computing
         level = logging.WARNING if why == "taken over" else logging.INFO
         log.log(level, "worker %s: run #%s was %s; it will not be stored", self.id, run_seq, why)
-        if computing is not None and computing[0] is claim:
-            computing[1].request(why)
+        self._stop_computing(claim, why)
+
+    def _stop_computing(self, claim: Claim, why: str) -> None:
+        """Stop the computation of a claim this process has just lost, if it computes."""
+        raise NotImplementedError
 
     def _holds(self, claim: Claim) -> bool:
         with self._lock:
             return self._held.get(claim.run_seq) is claim
 
-    # ----- the loop ---------------------------------------------------------------------
+    def _hold(self, claims: list[Claim]) -> None:
+        with self._lock:  # every claimed run is heartbeated until it is let go
+            self._held.update((c.run_seq, c) for c in claims)
 
-    def run(self) -> int:
-        """Work until told to stop; returns the exit status."""
-        if self.parent_pid is not None:
-            _die_with_parent()
-            if self._parent_gone():
-                return 0
-        from slosh.engine import warm_up
-
-        self._warming = True
-        warm_up()  # compile (or load from cache) before taking work: never inside a run
-        self._warming = False
-        self.store.register_worker(self.id, os.getpid(), socket.gethostname())
-        done = threading.Event()
-        beat = threading.Thread(target=self._heartbeat_loop, args=(done,), name="heartbeat", daemon=True)
-        beat.start()
-        log.info("worker %s started on %s", self.id, self.settings.db)
-        try:
-            while not self.stopping:
-                if self._parent_gone():
-                    log.warning("worker %s: supervisor is gone, stopping", self.id)
-                    break
-                self._sweep_stop_rules()
-                if not self.store.has_work():
-                    time.sleep(self.settings.poll_seconds)  # a stop is seen within one poll
-                    continue
-                claims = self.store.claim(
-                    self.id,
-                    batch=self.settings.claim_batch,
-                    lease_seconds=self.settings.lease_seconds,
-                    max_attempts=self.settings.max_attempts,
-                )
-                with self._lock:  # every claimed run is heartbeated until it is let go
-                    self._held.update((c.run_seq, c) for c in claims)
-                self.process_batch(claims)
-        finally:
-            log.info("worker %s: stopping", self.id)
-            self.flush()
-            with self._lock:
-                left = list(self._held.values())
-            for claim in left:  # claimed, never settled (an error between claim and store)
-                self._let_go(claim, release=True)
-            done.set()
-            self._pool.shutdown(wait=False, cancel_futures=True)
-            self.store.unregister_worker(self.id)
-            log.info("worker %s stopped", self.id)
-        return 0
-
-    def process_batch(self, claims: list[Claim]) -> None:
-        """Compute a batch of claims in order; results are written together (one transaction per flush)."""
-        previous: Claim | None = None
-        for n, claim in enumerate(claims):
-            if self.stopping:
-                for rest in claims[n:]:
-                    self._let_go(rest, release=True)
-                break
-            if not self._holds(claim) or not self.store.begin(claim, self.id, previous):
-                self._let_go(claim)  # cancelled, deleted or taken over before it began
-                continue
-            previous = claim
-            self._settle(claim, self.process(claim))
-            if self._pending and time.monotonic() - self._pending_since > self.settings.flush_seconds:
-                self.flush()
-        self.flush()
-
-    def process(self, claim: Claim) -> Outcome:
-        """Compute one begun claim in the compute thread, watching its limits meanwhile."""
-        from slosh.engine import Interrupt
-
-        interrupt = Interrupt()
-        with self._lock:
-            self._computing = (claim, interrupt)
-        clock = _ThreadClock()
-        try:
-            future = self._pool.submit(clock.run, compute, claim, interrupt)
-            while True:
-                try:
-                    outcome = future.result(timeout=_WATCH_SECONDS)
-                    break
-                except concurrent.futures.TimeoutError:
-                    pass
-                self._watch(interrupt, clock)
-                if self._pending and time.monotonic() - self._pending_since > self.settings.flush_seconds:
-                    self.flush()  # the results before this long run do not wait for its end
-        finally:
-            with self._lock:
-                self._computing = None
-        if outcome.interrupted == TIMEOUT:
-            outcome.error = (
-                f"budget: the run computed for more than SLOSH_RUN_TIMEOUT_SECONDS ="
-                f" {self.settings.run_timeout_seconds:g} s and was stopped ({outcome.error})"
-            )
-            outcome.terminated_by = BUDGET
-        return outcome
-
-    def _watch(self, interrupt: Any, clock: _ThreadClock) -> None:
-        """The computing run's limits: compute budget, shutdown deadline, the supervisor's life."""
-        now = time.monotonic()
-        if clock.seconds() > self.settings.run_timeout_seconds:
-            interrupt.request(TIMEOUT)
-        if self._parent_gone():
-            self._stop_now()
-        release_at = self._release_at()
-        if release_at is not None and now >= release_at:
-            interrupt.request(SHUTDOWN)
+    # ----- results, failures, releases ------------------------------------------------
 
     def _settle(self, claim: Claim, outcome: Outcome) -> None:
         """Buffer a result, record a failure, release (shutdown), or forget the claim (lost)."""
@@ -421,6 +345,10 @@ class Worker:
             self._let_go(claim)
         else:
             self._let_go(claim)
+
+    def _flush_due(self) -> bool:
+        """Whether the oldest buffered result has waited SLOSH_FLUSH_SECONDS."""
+        return bool(self._pending) and time.monotonic() - self._pending_since > self.settings.flush_seconds
 
     def flush(self) -> None:
         """Store the buffered results in one transaction, fenced run by run."""
@@ -463,6 +391,127 @@ class Worker:
         if release:
             log.info("worker %s: releasing run %s (attempt %s)", self.id, claim.run_id, claim.attempt)
             self.store.release(claim, self.id)
+
+    def _let_go_of_all(self) -> None:
+        """Release every claim still held (claimed, never settled: the way out of `run`)."""
+        with self._lock:
+            left = list(self._held.values())
+        for claim in left:
+            self._let_go(claim, release=True)
+
+
+class Worker(LeaseHolder):
+    """The claim/compute/store loop of one process."""
+
+    def __init__(
+        self, settings: Settings, worker_id: str | None = None, parent_pid: int | None = None
+    ) -> None:
+        super().__init__(settings, worker_id, parent_pid)
+        self._computing: tuple[Claim, Any] | None = None  # (claim, its Interrupt)
+        self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="compute")
+
+    def _stop_computing(self, claim: Claim, why: str) -> None:
+        with self._lock:
+            computing = self._computing
+        if computing is not None and computing[0] is claim:
+            computing[1].request(why)
+
+    # ----- the loop ---------------------------------------------------------------------
+
+    def run(self) -> int:
+        """Work until told to stop; returns the exit status."""
+        if self.parent_pid is not None:
+            _die_with_parent()
+            if self._parent_gone():
+                return 0
+        from slosh.engine import warm_up
+
+        self._warming = True
+        warm_up()  # compile (or load from cache) before taking work: never inside a run
+        self._warming = False
+        self.store.register_worker(self.id, os.getpid(), socket.gethostname())
+        done = threading.Event()
+        beat = threading.Thread(target=self._heartbeat_loop, args=(done,), name="heartbeat", daemon=True)
+        beat.start()
+        log.info("worker %s started on %s", self.id, self.settings.db)
+        try:
+            while not self.stopping:
+                if self._parent_gone():
+                    log.warning("worker %s: supervisor is gone, stopping", self.id)
+                    break
+                self._sweep_stop_rules()
+                if not self.store.has_work():
+                    time.sleep(self.settings.poll_seconds)  # a stop is seen within one poll
+                    continue
+                claims = self.store.claim(
+                    self.id,
+                    batch=self.settings.claim_batch,
+                    lease_seconds=self.settings.lease_seconds,
+                    max_attempts=self.settings.max_attempts,
+                )
+                self._hold(claims)
+                self.process_batch(claims)
+        finally:
+            log.info("worker %s: stopping", self.id)
+            self.flush()
+            self._let_go_of_all()  # claimed, never settled (an error between claim and store)
+            done.set()
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self.store.unregister_worker(self.id)
+            log.info("worker %s stopped", self.id)
+        return 0
+
+    def process_batch(self, claims: list[Claim]) -> None:
+        """Compute a batch of claims in order; results are written together (one transaction per flush)."""
+        previous: Claim | None = None
+        for n, claim in enumerate(claims):
+            if self.stopping:
+                for rest in claims[n:]:
+                    self._let_go(rest, release=True)
+                break
+            if not self._holds(claim) or not self.store.begin(claim, self.id, previous):
+                self._let_go(claim)  # cancelled, deleted or taken over before it began
+                continue
+            previous = claim
+            self._settle(claim, self.process(claim))
+            if self._flush_due():
+                self.flush()
+        self.flush()
+
+    def process(self, claim: Claim) -> Outcome:
+        """Compute one begun claim in the compute thread, watching its limits meanwhile."""
+        from slosh.engine import Interrupt
+
+        interrupt = Interrupt()
+        with self._lock:
+            self._computing = (claim, interrupt)
+        clock = _ThreadClock()
+        try:
+            future = self._pool.submit(clock.run, compute, claim, interrupt)
+            while True:
+                try:
+                    outcome = future.result(timeout=_WATCH_SECONDS)
+                    break
+                except concurrent.futures.TimeoutError:
+                    pass
+                self._watch(interrupt, clock)
+                if self._flush_due():
+                    self.flush()  # the results before this long run do not wait for its end
+        finally:
+            with self._lock:
+                self._computing = None
+        return charge_budget(outcome, self.settings.run_timeout_seconds)
+
+    def _watch(self, interrupt: Any, clock: _ThreadClock) -> None:
+        """The computing run's limits: compute budget, shutdown deadline, the supervisor's life."""
+        now = time.monotonic()
+        if clock.seconds() > self.settings.run_timeout_seconds:
+            interrupt.request(TIMEOUT)
+        if self._parent_gone():
+            self._stop_now()
+        release_at = self._release_at()
+        if release_at is not None and now >= release_at:
+            interrupt.request(SHUTDOWN)
 
 
 def main(argv: list[str] | None = None) -> int:

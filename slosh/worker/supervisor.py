@@ -1,4 +1,9 @@
-"""Keeps N worker processes alive: a worker that dies is replaced; SIGTERM stops them all gracefully."""
+"""Keeps N worker processes alive: a worker that dies is replaced; SIGTERM stops them all gracefully.
+
+Which processes: SLOSH_WORKERS local workers (`python -m slosh.worker`), or with
+SLOSH_EXECUTOR=dask the one Dask executor (`python -m slosh.executors.dask`), supervised
+the same way (slosh.executors.command / processes).
+"""
 
 from __future__ import annotations
 
@@ -6,10 +11,10 @@ import logging
 import os
 import signal
 import subprocess
-import sys
 import threading
 import time
 
+from slosh import executors
 from slosh.settings import Settings
 
 log = logging.getLogger("slosh.supervisor")
@@ -30,11 +35,11 @@ def worker_env(settings: Settings) -> dict[str, str]:
 
 
 class Supervisor:
-    """Starts `count` `python -m slosh.worker` processes and restarts any that exit."""
+    """Starts `count` `python -m slosh.worker` processes (or the Dask executor) and restarts any that exit."""
 
     def __init__(self, settings: Settings, count: int | None = None) -> None:
         self.settings = settings
-        self.count = settings.workers if count is None else count
+        self.count = executors.processes(settings) if count is None else count
         self.procs: list[subprocess.Popen] = []
         self.stopping = threading.Event()
         self.restarts = 0
@@ -42,11 +47,9 @@ class Supervisor:
         self._started: dict[int, float] = {}
 
     def _spawn(self) -> subprocess.Popen:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "slosh.worker", "--parent-pid", str(os.getpid())],
-            env=worker_env(self.settings),
-        )
-        log.info("supervisor: started worker pid %s", proc.pid)
+        proc = subprocess.Popen(executors.command(self.settings, os.getpid()), env=worker_env(self.settings))
+        log.info("supervisor: started %s pid %s", "the Dask executor" if self.settings.executor == "dask"
+                 else "worker", proc.pid)  # fmt: skip
         self._started[proc.pid] = time.monotonic()
         return proc
 
@@ -57,7 +60,7 @@ class Supervisor:
         """Replace every worker that has exited (unless we are stopping)."""
         for i, proc in enumerate(self.procs):
             code = proc.poll()
-            if code is not None and not self.stopping.is_set():
+            if code is not None and not self.stopping.is_set() and not self._stop_requested:
                 if time.monotonic() - self._started.get(proc.pid, 0.0) < 2.0:
                     continue  # it died right after starting: back off instead of respawning in a tight loop
                 self._started.pop(proc.pid, None)

@@ -1,0 +1,205 @@
+"""What runs on a Dask worker: one task per run, and the plugin that readies the engine.
+
+`run_task(task)` is a pure function: the task's JSON (the claimed run: its scenario,
+engine and history spec; the compute budget; the versions the executor expects) in, a
+`TaskResult` (the summary as JSON text and the compressed history blob, or an error)
+out. It reads nothing else and writes nothing: the store stays on the service's machine,
+and only the executor (slosh.executors.dask) touches it.
+
+Why it is built this way:
+
+- Determinism: the task calls `slosh.worker.process.compute`, the very function a local
+  worker calls, on the same `Claim` (rebuilt from JSON, which gives back the same floats:
+  Python writes the shortest repr that reads back exactly). Same engine, same inputs:
+  the summary and the history blob are bit-identical to the local executor's, but for
+  `wall_time` and, on a cluster of other machines, the `provenance` fields that describe
+  the machine that computed the run (cpu, platform, and the library versions if they
+  differ; each summary says what computed it).
+- Budgets: the task computes in the Dask worker's thread and a watcher thread beside it
+  reads that thread's CPU clock (`_ThreadClock`, as a local worker does) every
+  `_WATCH_SECONDS`; past SLOSH_RUN_TIMEOUT_SECONDS it raises the engine's `Interrupt`,
+  and the run fails with terminated_by "budget" (`charge_budget`, the local worker's
+  wording). `solver.max_steps` is the engine's own limit, the same everywhere.
+- Cancel: `Future.cancel()` does not stop a task that is already running; Dask only
+  marks it "cancelled" in the worker's state and drops its result. The watcher reads the
+  task's state in its worker (`distributed.get_worker().state.tasks`, in-process: no
+  network traffic per poll) and raises the `Interrupt` when the key is cancelled or
+  gone, so the run stops within `_WATCH_SECONDS` of Dask telling the worker; the
+  executor cancels the future within 0.5 s of the store's cancel (its lost-run check).
+  A client that goes away (the executor killed) has its futures released by the
+  scheduler, which stops their tasks the same way.
+- Versions: a worker whose slosh or engine differs from the executor's would compute
+  other numbers: the plugin refuses to start on it and the task refuses to run there
+  (`VersionMismatchError`, an exception Dask retries elsewhere).
+- The engine compiles (or loads from numba's cache) once per worker process, in
+  `EngineReady.setup`, never inside a task's budget. numba's cache is a directory
+  beside the installed `slosh/engine/_fast.py` (its `__pycache__`), or NUMBA_CACHE_DIR
+  when set (the Docker image sets it); docs/scale-out.md says where to put it on a cluster.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import json
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from distributed import WorkerPlugin
+
+import slosh
+from slosh.settings import Settings
+from slosh.store import Claim
+
+# A child of "distributed": a Dask worker logs it as its own lines, at its level.
+log = logging.getLogger("distributed.slosh")
+
+PLUGIN_NAME = "slosh-engine"
+# How often the watcher looks at the task's budget and whether it is still wanted.
+_WATCH_SECONDS = 0.1
+
+
+class VersionMismatchError(RuntimeError):
+    """This Dask worker's slosh or engine is not the executor's: it would compute other numbers."""
+
+
+def expected_versions() -> dict[str, str]:
+    """What must match between the executor and a worker for results to be identical: the
+    package, the engine and the digest of the compiled physics."""
+    from slosh.engine import ENGINE_VERSION, _fast
+
+    return {"slosh": slosh.__version__, "engine": ENGINE_VERSION, "physics": _fast.PHYSICS_SHA256}
+
+
+def check_versions(expected: dict[str, str]) -> None:
+    here = expected_versions()
+    if here != expected:
+        raise VersionMismatchError(f"this Dask worker has {here}, the slosh executor {expected}")
+
+
+@dataclass
+class TaskResult:
+    """What a task sends back: the summary as JSON text and the compressed history, or an
+    error; `seconds` is the run's compute (CPU) time, `worker` the Dask worker's address."""
+
+    summary: str | None = None
+    blob: bytes | None = None
+    error: str | None = None
+    terminated_by: str | None = None
+    interrupted: str | None = None
+    seconds: float = 0.0
+    worker: str | None = None
+
+    def nbytes(self) -> int:
+        """The payload that crosses the network back (summary text plus history blob)."""
+        return len((self.summary or "").encode()) + len(self.blob or b"")
+
+
+def task_input(claim: Claim, settings: Settings, versions: dict[str, str]) -> str:
+    """The task's one argument, as JSON: what `compute` needs of the claim, the budget and
+    the versions a worker must have."""
+    fields = {f.name: getattr(claim, f.name) for f in dataclasses.fields(claim)}  # not asdict: no deep copy
+    return json.dumps(
+        {
+            "claim": fields,
+            "run_timeout_seconds": settings.run_timeout_seconds,
+            "versions": versions,
+        },
+        allow_nan=False,
+        separators=(",", ":"),
+    )
+
+
+def task_key(claim: Claim) -> str:
+    """The Dask key of one (run, attempt): unique, so that a retry of the run after a lost
+    lease is another task, and readable on the Dask dashboard."""
+    return f"slosh-{claim.run_id}-a{claim.attempt}"
+
+
+def _still_wanted() -> tuple[Callable[[], bool], str | None]:
+    """A check, cheap enough to call every _WATCH_SECONDS, of whether this task is still
+    wanted (its key neither cancelled nor forgotten in this worker's state), and the
+    worker's address; outside a Dask worker (a direct call) it is always wanted."""
+    try:
+        from distributed import get_worker
+
+        worker = get_worker()
+        key = worker.get_current_task()
+        tasks = worker.state.tasks
+    except (ImportError, ValueError, AttributeError):
+        return (lambda: True), None
+
+    def wanted() -> bool:
+        ts = tasks.get(key)
+        return ts is not None and ts.state != "cancelled"
+
+    return wanted, worker.address
+
+
+def run_task(task: str) -> TaskResult:
+    """Compute one run on this worker as a local worker would; see the module docstring."""
+    from slosh.engine import Interrupt, warm_up
+    from slosh.worker.process import TIMEOUT, _ThreadClock, charge_budget, compute
+
+    spec = json.loads(task)
+    check_versions(spec["versions"])
+    warm_up()  # done by EngineReady already (then a no-op); never inside the budget
+    claim = Claim(**spec["claim"])
+    budget = float(spec["run_timeout_seconds"])
+    wanted, address = _still_wanted()
+    interrupt = Interrupt()
+    clock = _ThreadClock()
+    done = threading.Event()
+
+    def watch() -> None:
+        while not done.wait(_WATCH_SECONDS):
+            if clock.seconds() > budget:
+                interrupt.request(TIMEOUT)
+            if not wanted():
+                interrupt.request("cancelled")
+
+    watcher = threading.Thread(target=watch, name=f"watch-{claim.run_id}", daemon=True)
+    watcher.start()
+    try:
+        outcome = clock.run(compute, claim, interrupt)
+    finally:
+        done.set()
+    outcome = charge_budget(outcome, budget)
+    return TaskResult(
+        summary=None if outcome.summary is None else json.dumps(outcome.summary, allow_nan=False),
+        blob=outcome.blob,
+        error=outcome.error,
+        terminated_by=outcome.terminated_by,
+        interrupted=outcome.interrupted,
+        seconds=clock.seconds(),
+        worker=address,
+    )
+
+
+def _warm() -> tuple[float, str]:
+    from slosh.engine import fast_engine_compilations, warm_up
+
+    before = fast_engine_compilations()
+    seconds = warm_up()
+    return seconds, "compiled" if fast_engine_compilations() > before else "loaded from numba's cache"
+
+
+class EngineReady(WorkerPlugin):
+    """Readies a Dask worker for slosh runs, once per worker process: checks its versions
+    against the executor's and compiles the fast engine (or loads it from numba's cache)
+    before any task, in a thread so that the worker keeps answering its scheduler."""
+
+    idempotent = True  # registered again on every (re)connection: a worker set up keeps its state
+
+    def __init__(self, versions: dict[str, str]) -> None:
+        self.versions = versions
+
+    async def setup(self, worker) -> None:  # the Worker (typed loosely: distributed's own hint)
+        check_versions(self.versions)
+        started = time.monotonic()
+        seconds, how = await asyncio.get_running_loop().run_in_executor(None, _warm)
+        log.info("slosh engine %s in %.1f s on %s (%.1f s with the imports)", how, seconds,
+                 worker.address, time.monotonic() - started)  # fmt: skip
