@@ -28,7 +28,6 @@ import math
 import os
 import pickle
 import signal
-import socket
 import sqlite3
 import statistics
 import subprocess
@@ -38,6 +37,7 @@ import time
 from pathlib import Path
 
 import httpx
+from study import children, free_port, wait_for_service
 
 from slosh.engine import warm_up
 from slosh.executors.remote import TaskResult, expected_versions, task_input
@@ -50,40 +50,8 @@ ROOT = Path(__file__).resolve().parents[1]
 LINK_BYTES_PER_SECOND = 1e9 / 8  # 1 Gbit/s, payload only
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def clean_env() -> dict[str, str]:
     return {k: v for k, v in os.environ.items() if not k.startswith("SLOSH_")}
-
-
-def wait_for_workers(client: httpx.Client, workers: int, timeout: float) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            if client.get("/v1/health").json().get("workers", 0) >= workers:
-                return
-        except httpx.TransportError:
-            pass
-        time.sleep(0.2)
-    raise RuntimeError("slosh serve did not come up")
-
-
-def children(pid: int) -> list[int]:
-    """Process ids whose parent is `pid` (Linux /proc)."""
-    out = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[1]) == pid:
-                out.append(int(entry.name))
-    return out
 
 
 def cpu_seconds(pid: int) -> float:
@@ -150,7 +118,7 @@ def study(db: Path, grid: dict, workers: int, env: dict[str, str], scheduler: in
     server = subprocess.Popen([sys.executable, "-m", "slosh.cli", "serve"], env=env, cwd=ROOT)
     try:
         client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=60.0)
-        wait_for_workers(client, 1 if env.get("SLOSH_EXECUTOR") == "dask" else workers, timeout=180)
+        wait_for_service(client, 1 if env.get("SLOSH_EXECUTOR") == "dask" else workers, timeout=180)
         body = {"name": "bench", "preset": "apollo-sm-jettison", "include_nominal": True, "grid": grid}
         kids = children(server.pid)
         cpu = [sum(cpu_seconds(p) for p in kids), cpu_seconds(scheduler) if scheduler else 0.0]
