@@ -2,8 +2,9 @@
 
 The image installs every dependency from the lock (exact versions, hashes), so an image
 rebuilt later computes the same numbers. These checks keep the lock honest: every runtime
-dependency pinned, at a version its pyproject specifier allows, with exact pins and hashes
-only, no test tooling, for the image's Python; and the Dockerfile installing from it.
+dependency pinned (the `dask` extra's too: the same image runs `dask worker`), at a version
+its pyproject specifier allows, with exact pins and hashes only, no test tooling, for the
+image's Python; and the Dockerfile installing from it.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ LOCK = ROOT / "requirements.lock"
 PYPROJECT = ROOT / "pyproject.toml"
 DOCKERFILE = ROOT / "Dockerfile"
 ROOT_VIA = "slosh (pyproject.toml)"  # how pip-compile marks what pyproject.toml asks for
+IMAGE_EXTRAS = ("dask",)  # the extras the image carries (docs/scale-out.md, "In Docker")
 PIN = re.compile(r"^(?P<name>[A-Za-z0-9][A-Za-z0-9._-]*)==(?P<version>[^\s;\\]+)(?P<rest>.*)$")
 LOCK_INSTALL = r"\bpip install --require-hashes -r requirements\.lock\b"
 PACKAGE_INSTALL = r"\bpip install --no-deps \.(\s|$)"
@@ -81,7 +83,8 @@ def lock_problems(pyproject_text: str, lock_text: str) -> list[str]:
     """What is wrong with the lock for this pyproject.toml (empty: nothing)."""
     project = tomllib.loads(pyproject_text)["project"]
     pins, problems = parse_lock(lock_text)
-    runtime = [Requirement(r) for r in project["dependencies"]]
+    extras = project.get("optional-dependencies", {})
+    runtime = [Requirement(r) for r in project["dependencies"] + [r for e in IMAGE_EXTRAS for r in extras[e]]]
     runtime_names = {canonicalize_name(r.name) for r in runtime}
     environment = {"python_version": "3.11", "python_full_version": "3.11.0", "sys_platform": "linux"}
     environment |= {"platform_system": "Linux", "os_name": "posix"}
@@ -159,8 +162,9 @@ def test_the_dockerfile_installs_from_the_lock():
 
 def test_the_lock_says_how_to_regenerate_it():
     header = LOCK.read_text().split("\n\n", 1)[0]
-    assert "pip-compile --generate-hashes" in header and "pyproject.toml" in header
+    assert "pip-compile " in header and "--generate-hashes" in header and "pyproject.toml" in header
     assert "--output-file=requirements.lock" in header
+    assert all(f"--extra={extra}" in header for extra in IMAGE_EXTRAS)
 
 
 # ----- the checks catch what they are for -----------------------------------------------------
@@ -184,6 +188,7 @@ def _pin_line(lock: str, name: str) -> str:
         ("a hash dropped", "no hash"),
         ("a test tool locked", "does not ask for it at run time"),
         ("a dependency added to pyproject only", "does not pin"),
+        ("the dask extra unpinned", "distributed"),
     ],
 )
 def test_lock_check_catches(mutation, expected):
@@ -198,6 +203,8 @@ def test_lock_check_catches(mutation, expected):
         lock = _replace(lock, numpy, numpy.replace("==", ">="))
     elif mutation == "a hash dropped":
         lock = re.sub(r"^(tqdm==\S+) \\\n(    --hash=.*\n)+", r"\1\n", lock, flags=re.MULTILINE)
+    elif mutation == "the dask extra unpinned":
+        lock = re.sub(r"^distributed==\S+ \\\n(    --hash=.*\n)+", "", lock, flags=re.MULTILINE)
     elif mutation == "a test tool locked":
         lock += "pytest==8.3.0 \\\n    --hash=sha256:" + "0" * 64 + "\n    # via slosh (pyproject.toml)\n"
     elif mutation == "a dependency added to pyproject only":
