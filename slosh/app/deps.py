@@ -346,3 +346,14 @@ def run_filters(
 
 
 RunFilters = Annotated[RunFilterTerms, Depends(run_filters)]
+
+
+# ----- a history window (one run's history and a sweep's history exports) --------------------
+
+Channels = Annotated[str | None, Query(max_length=1000, description="Comma-separated channel names.")]
+WindowStart = Annotated[
+    float | None, Query(allow_inf_nan=False, description=with_unit("time", "Window start time."))
+]
+WindowEnd = Annotated[
+    float | None, Query(allow_inf_nan=False, description=with_unit("time", "Window end time."))
+]

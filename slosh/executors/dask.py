@@ -84,7 +84,7 @@ from distributed import Client, Future, KilledWorker
 
 from slosh.settings import Settings
 from slosh.store import Claim
-from slosh.worker.process import SHUTDOWN, TIMEOUT, LeaseHolder, Outcome, _die_with_parent
+from slosh.worker.process import SHUTDOWN, TIMEOUT, LeaseHolder, Outcome, _die_with_parent, run_process
 
 from .remote import PLUGIN_NAME, EngineReady, TaskResult, expected_versions, run_task, task_input, task_key
 
@@ -470,18 +470,7 @@ class DaskExecutor(LeaseHolder):
 
 def main(argv: list[str] | None = None) -> int:
     """`python -m slosh.executors.dask [--parent-pid PID]`: the Dask executor process."""
-    import argparse
-
-    parser = argparse.ArgumentParser(prog="slosh.executors.dask")
-    parser.add_argument("--parent-pid", type=int, default=None)
-    args = parser.parse_args(argv)
-    settings = Settings()
-    logging.basicConfig(
-        level=settings.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s"
-    )
-    executor = DaskExecutor(settings, parent_pid=args.parent_pid)
-    executor.install_signals()
-    return executor.run()
+    return run_process(DaskExecutor, "slosh.executors.dask", argv)
 
 
 if __name__ == "__main__":

@@ -514,17 +514,23 @@ class Worker(LeaseHolder):
             interrupt.request(SHUTDOWN)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """`python -m slosh.worker [--parent-pid PID]`: one worker process."""
+def run_process(holder: type, prog: str, argv: list[str] | None = None) -> int:
+    """`python -m PROG [--parent-pid PID]`: one process of a LeaseHolder class (a local
+    worker, the Dask executor), with the settings from the environment; its exit status."""
     import argparse
 
-    parser = argparse.ArgumentParser(prog="slosh.worker")
+    parser = argparse.ArgumentParser(prog=prog)
     parser.add_argument("--parent-pid", type=int, default=None)
     args = parser.parse_args(argv)
     settings = Settings()
     logging.basicConfig(
         level=settings.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s"
     )
-    worker = Worker(settings, parent_pid=args.parent_pid)
-    worker.install_signals()
-    return worker.run()
+    process = holder(settings, parent_pid=args.parent_pid)
+    process.install_signals()
+    return process.run()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m slosh.worker [--parent-pid PID]`: one worker process."""
+    return run_process(Worker, "slosh.worker", argv)

@@ -2,14 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Annotated
-
-from fastapi import Query, Request, Response
-
-from slosh.scenario.units import with_unit
+from fastapi import Request, Response
 
 from .. import exports, service
-from ..deps import SettingsDep, StoreDep, etag_json
+from ..deps import Channels, SettingsDep, StoreDep, WindowEnd, WindowStart, etag_json
 from ..problems import ApiError, problem_responses
 from ..schemas import HistoryOut, RunDetail
 from . import data_router
@@ -43,15 +39,9 @@ def read_history(
     request: Request,
     store: StoreDep,
     settings: SettingsDep,
-    channels: Annotated[
-        str | None, Query(max_length=1000, description="Comma-separated channel names.")
-    ] = None,
-    start: Annotated[
-        float | None, Query(allow_inf_nan=False, description=with_unit("time", "Window start time."))
-    ] = None,
-    end: Annotated[
-        float | None, Query(allow_inf_nan=False, description=with_unit("time", "Window end time."))
-    ] = None,
+    channels: Channels = None,
+    start: WindowStart = None,
+    end: WindowEnd = None,
 ) -> Response:
     """Columnar JSON; `Accept: text/csv` gives CSV."""
     history = service.select_history(

@@ -14,6 +14,7 @@ from slosh.sweeps import SweepRequest, convergence
 from .. import exports, history_exports, service
 from ..deps import (
     ApiKey,
+    Channels,
     FactorLevels,
     IntervalDep,
     Page,
@@ -25,6 +26,8 @@ from ..deps import (
     SettingsDep,
     StoreDep,
     SubmittedJson,
+    WindowEnd,
+    WindowStart,
     etag_json,
 )
 from ..finite_json import FiniteJSONResponse
@@ -181,13 +184,9 @@ def export_runs_parquet(sweep_id: str, store: StoreDep, filters: RunFilters) -> 
 
 
 def history_window(
-    channels: Annotated[str | None, Query(max_length=1000, description="Comma-separated channels.")] = None,
-    start: Annotated[
-        float | None, Query(allow_inf_nan=False, description=with_unit("time", "Window start time."))
-    ] = None,
-    end: Annotated[
-        float | None, Query(allow_inf_nan=False, description=with_unit("time", "Window end time."))
-    ] = None,
+    channels: Channels = None,
+    start: WindowStart = None,
+    end: WindowEnd = None,
     every: Annotated[
         int, Query(ge=1, le=1_000_000, description=with_unit("count", "Keep every n-th sample."))
     ] = 1,
