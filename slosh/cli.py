@@ -114,6 +114,30 @@ def _preset_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def _tank_size(args: argparse.Namespace) -> int:
+    """`slosh tank-size`: a capsule's or sphere's semi-axes [a1, a2] from its fill, computed here
+    as GET /v1/tank-sizing computes them (--json: its answer, the same numbers)."""
+    from slosh.scenario.tank_sizing import SizingInputError, sizing_report
+
+    try:
+        report = sizing_report(
+            args.kind, args.radius, args.cylinder_length, args.fill_ratio, args.units, args.density
+        )
+    except SizingInputError as error:
+        print(f"slosh tank-size: --{error.field.replace('_', '-')}: {error}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    units = report["units"]
+    for name, value in report.items():
+        if name in ("units", "unit_system") or value is None:
+            continue
+        shown = f"{value[0]!r} {value[1]!r}" if isinstance(value, list) else f"{value!s}"
+        print(f"{name:<24}{shown}{' ' + units[name] if name in units else ''}")
+    return 0
+
+
 def _settings(args: argparse.Namespace):
     """Settings from the environment, with any command-line overrides on top.
 
@@ -227,6 +251,34 @@ def build_parser() -> argparse.ArgumentParser:
     )
     preset_show.add_argument("-o", "--output", metavar="FILE", help="file to write (default, or -: stdout)")
     preset_show.set_defaults(handler=_preset_show)
+
+    from slosh.scenario.tank_sizing import TANK_KINDS
+
+    tank = commands.add_parser(
+        "tank-size",
+        help="a capsule's or sphere's ellipsoid semi-axes [a1, a2] from its fill ratio (no server)",
+        description="The semi-axes a scenario's tank given by geometry and fill would have: the "
+        "liquid's centroid from the tank centre standing on end (a1) and from the axis lying flat "
+        "(a2), in 1 g with a flat surface (docs/model.md, 'Tank sizing'). As GET /v1/tank-sizing.",
+    )
+    tank.add_argument("--kind", choices=TANK_KINDS, required=True, help="capsule or sphere")
+    tank.add_argument("--radius", type=float, required=True, help="R, > 0")
+    tank.add_argument(
+        "--cylinder-length", type=float, help="L, >= 0: a capsule's cylinder (a sphere takes none)"
+    )
+    tank.add_argument(
+        "--fill-ratio", type=float, required=True, help="liquid volume / tank volume, in (0, 1)"
+    )
+    tank.add_argument("--density", type=float, help="the liquid's density: the particle mass is printed too")
+    tank.add_argument(
+        "--units",
+        choices=["english", "si"],
+        required=True,
+        help="unit system of the numbers given and printed: english (ft, lbm/ft^3) or si (m, kg/m^3); "
+        "required, as a scenario's units is",
+    )
+    tank.add_argument("--json", action="store_true", help="as GET /v1/tank-sizing answers")
+    tank.set_defaults(handler=_tank_size)
 
     serve = commands.add_parser("serve", help="the sweep service: HTTP API plus embedded worker processes")
     serve.add_argument("--host", help="listen address (SLOSH_HOST, default 127.0.0.1)")

@@ -15,7 +15,7 @@ from slosh.store import Store
 from . import api_docs, openapi_links, problems, retention, security
 from .deps import level_route_names, reject_unknown_query
 from .lifecycle import Shutdown
-from .routers import dashboard, events, health, plots, presets, runs, sweeps
+from .routers import dashboard, events, health, plots, presets, runs, sweeps, tank_sizing
 
 
 def create_app(settings: Settings | None = None, store: Store | None = None) -> FastAPI:
@@ -36,7 +36,7 @@ def create_app(settings: Settings | None = None, store: Store | None = None) -> 
     app.state.shutdown = Shutdown()  # set by slosh.app.server on SIGTERM: event streams end
     problems.install(app)
     security.install(app)
-    modules = (presets, sweeps, events, runs, plots, health, dashboard)
+    modules = (presets, tank_sizing, sweeps, events, runs, plots, health, dashboard)
     for module in modules:
         app.include_router(module.router)
     app.state.reserved_factor_names = level_route_names(r for m in modules for r in m.router.routes)

@@ -374,3 +374,43 @@ class Health(BaseModel):
     queue: dict[str, int] = Field(
         description=with_unit("count", "Queued and running runs by state, over every sweep.")
     )
+
+
+def _request_unit(kind: str, description: str) -> Any:
+    """A number in the unit system the request names (`units`), not a scenario's."""
+    if kind == "dimensionless":
+        return Field(description=with_unit("dimensionless", description))
+    english, si = unit_name(kind, "english"), unit_name(kind, "si")
+    phrase = f"the {kind} unit of the request's `units`, {english} ('english') or {si} ('si')"
+    return Field(description=with_unit_phrase(phrase, description))
+
+
+class TankSizingOut(BaseModel):
+    """A capsule's or sphere's ellipsoid semi-axes from its fill (docs/model.md, "Tank sizing")."""
+
+    unit_system: Literal["english", "si"] = Field(description="The request's `units`: every number's system.")
+    kind: Literal["capsule", "sphere"] = Field(description="The request's tank kind.")
+    radius: float = _request_unit("length", "R, as given.")
+    cylinder_length: float = _request_unit("length", "L, as given; 0 for a sphere.")
+    fill_ratio: float = _request_unit("dimensionless", "Liquid volume / tank volume, as given.")
+    semi_axes: list[float] = _request_unit(
+        "length",
+        "[a1, a2]: the liquid's centroid from the tank centre along the axis, the tank standing on "
+        "end in 1 g, and from the axis, the tank lying flat: a tank's `semi_axes` in a scenario.",
+    )
+    tank_volume: float = _request_unit("volume", "pi R^2 (L + 4R/3).")
+    liquid_volume: float = _request_unit("volume", "fill_ratio x tank_volume.")
+    standing_liquid_height: float = _request_unit(
+        "length", "The liquid's height above the bottom pole, the tank standing on end."
+    )
+    lying_liquid_depth: float = _request_unit(
+        "length", "The liquid's depth above the lowest point, the tank lying flat."
+    )
+    density: float | None = _request_unit("density", "As given; null without.")
+    particle_mass: float | None = _request_unit(
+        "mass", "fill_ratio x density x tank_volume: a scenario particle's mass; null without a density."
+    )
+    units: dict[str, str] = Field(
+        description="The unit of each dimensional number of this answer, by field name, as the units "
+        "table names it."
+    )

@@ -9,13 +9,23 @@ a `ValidationError` with a nested location from the model validators.
 from __future__ import annotations
 
 import math
-from typing import Annotated
+from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    SerializerFunctionWrapHandler,
+    field_validator,
+    model_serializer,
+    model_validator,
+)
 from pydantic.fields import FieldInfo
 from pydantic_core import InitErrorDetails, PydanticCustomError, ValidationError
 
+from .tank_sizing import SizingInputError, TankSizing, cylinder_length_of, fill_from_mass, size_tank
 from .units import UnitSystem, to_si_factor, unit_name, with_unit
 
 # A direction cosine matrix is accepted when max |C^T C - I| and |det C - 1| are below
@@ -32,6 +42,8 @@ ROTATION_POLISH_PASSES = 4
 INERTIA_TOLERANCE = 1e-9
 # A particle with |s^T W s - 1| below this is on the wall; above 1 + this, outside.
 SURFACE_TOLERANCE = 1e-9
+# The most tanks (particles) a scenario may have: the engine's workspace holds this many.
+MAX_TANKS = 8
 
 Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 Matrix3 = Annotated[list[Vector3], Field(min_length=3, max_length=3)]
@@ -195,7 +207,15 @@ class Particle(_Strict):
         )
     )
 
-    mass: float = Field(gt=0.0, description=with_unit("mass", "Liquid mass m_P lumped in the particle."))
+    mass: float | None = Field(
+        default=None,
+        gt=0.0,
+        description=with_unit(
+            "mass",
+            "Liquid mass m_P lumped in the particle. Required, except in a tank given by geometry "
+            "with both fill_ratio and density, which give it (leave it out there).",
+        ),
+    )
     position: Vector3 | None = Field(
         default=None, description=with_unit("length", "s(0), tank coordinates; inside the ellipsoid.")
     )
@@ -221,8 +241,95 @@ class Particle(_Strict):
         return self
 
 
+class TankGeometry(_Strict):
+    """A capsule (a cylinder closed by two hemispheres) or a sphere: a tank sized from its fill."""
+
+    model_config = ConfigDict(
+        json_schema_extra={
+            "anyOf": [
+                {
+                    "required": ["cylinder_length"],
+                    "properties": {"kind": {"const": "capsule"}, "cylinder_length": {"type": "number"}},
+                },
+                {"properties": {"kind": {"const": "sphere"}, "cylinder_length": {"type": "null"}}},
+            ]
+        }
+    )
+
+    kind: Literal["capsule", "sphere"] = Field(
+        description="capsule: a cylinder of radius R and length L with hemispherical ends (L + 2R "
+        "long); sphere: radius R, no cylinder_length."
+    )
+    radius: float = Field(gt=0.0, description=with_unit("length", "R: the cylinder's and the ends' radius."))
+    cylinder_length: float | None = Field(
+        default=None,
+        ge=0.0,
+        description=with_unit(
+            "length", "L: the cylinder's length, ends excluded; a capsule needs it, a sphere takes none."
+        ),
+    )
+
+    @model_validator(mode="after")
+    def _length_fits_kind(self) -> TankGeometry:
+        try:
+            cylinder_length_of(self.kind, self.cylinder_length)
+        except SizingInputError as error:
+            raise _error((error.field,), str(error), self.cylinder_length) from None
+        return self
+
+
+# The ways a tank gives its ellipsoid (docs/model.md, "Tank sizing"), as JSON schema: semi_axes
+# with particle.mass; or geometry with fill_ratio (and particle.mass), density (and
+# particle.mass) or both (particle.mass then computed, left out). Tank._sized gives the errors.
+_MASS_GIVEN = {"particle": {"required": ["mass"]}}
+_TANK_WAYS = {
+    "anyOf": [
+        {
+            "required": ["semi_axes"],
+            "properties": {
+                "semi_axes": {"type": "array"},
+                **{name: {"type": "null"} for name in ("geometry", "fill_ratio", "density")},
+                **_MASS_GIVEN,
+            },
+        },
+        *(
+            {
+                "required": ["geometry", *given],
+                "properties": {
+                    "geometry": {"type": "object"},
+                    "semi_axes": {"type": "null"},
+                    **{name: {"type": "number"} for name in given},
+                    **{name: {"type": "null"} for name in ("fill_ratio", "density") if name not in given},
+                    **(
+                        {"particle": {"properties": {"mass": {"type": "null"}}}}
+                        if len(given) == 2
+                        else _MASS_GIVEN
+                    ),
+                },
+            }
+            for given in (("fill_ratio",), ("density",), ("fill_ratio", "density"))
+        ),
+    ]
+}
+# What Tank.sizing reports, and each number's quantity kind (units table; the dimensionless
+# fill ratio has no unit).
+SIZING_KINDS: dict[str, str] = {
+    "fill_ratio": "dimensionless",
+    "semi_axes": "length",
+    "particle_mass": "mass",
+    "density": "density",
+    "tank_volume": "volume",
+    "liquid_volume": "volume",
+    "standing_liquid_height": "length",
+    "lying_liquid_depth": "length",
+}
+
+
 class Tank(_Strict):
-    """A spheroidal tank fixed in the bus, with its particle."""
+    """A spheroidal tank fixed in the bus, with its particle: give its semi-axes, or its geometry
+    and fill (the semi-axes are then computed; docs/model.md, "Tank sizing")."""
+
+    model_config = ConfigDict(json_schema_extra=_TANK_WAYS)
 
     center: Vector3 = Field(
         description=with_unit("length", "r_cb: ellipsoid centre relative to b, body axes.")
@@ -235,8 +342,39 @@ class Tank(_Strict):
             "(re-orthonormalized).",
         ),
     )
-    semi_axes: Annotated[list[Annotated[float, Field(gt=0.0)]], Field(min_length=2, max_length=2)] = Field(
-        description=with_unit("length", "[a1, a2]: semi-axis along tank x, and across.")
+    semi_axes: Annotated[list[Annotated[float, Field(gt=0.0)]], Field(min_length=2, max_length=2)] | None = (
+        Field(
+            default=None,
+            description=with_unit(
+                "length",
+                "[a1, a2]: semi-axis along tank x, and across. Give these or geometry; with geometry "
+                "they are computed (and a dump leaves them out: they are not an input).",
+            ),
+        )
+    )
+    geometry: TankGeometry | None = Field(
+        default=None,
+        description="The tank's shape instead of semi_axes: the semi-axes are then where the liquid's "
+        "centroid sits in 1 g with the tank standing on end (a1) and lying flat (a2).",
+    )
+    fill_ratio: float | None = Field(
+        default=None,
+        gt=0.0,
+        lt=1.0,
+        description=with_unit(
+            "dimensionless",
+            "Liquid volume / tank volume, between 0 and 1 exclusive; with geometry only. With density "
+            "too, the particle's mass is fill_ratio x density x tank volume (leave particle.mass out).",
+        ),
+    )
+    density: float | None = Field(
+        default=None,
+        gt=0.0,
+        description=with_unit(
+            "density",
+            "The liquid's density; with geometry only. Without fill_ratio, the fill ratio is "
+            "particle.mass / (density x tank volume), which must be below 1.",
+        ),
     )
     friction_coefficient: float = Field(ge=0.0, description=with_unit("damping", "Viscous friction C_f."))
     restitution: float = Field(
@@ -251,6 +389,128 @@ class Tank(_Strict):
     @classmethod
     def _rotation(cls, value: list[list[float]]) -> list[list[float]]:
         return _nearest_rotation(value, "orientation")
+
+    @model_validator(mode="after")
+    def _sized(self) -> Tank:
+        """Exactly one way to give the ellipsoid; with geometry, compute semi_axes (and the
+        particle's mass from fill_ratio and density). Runs before _inside, which needs them."""
+        p = self.particle
+        if self.geometry is None:
+            for name in ("fill_ratio", "density"):
+                if getattr(self, name) is not None:
+                    raise _error(
+                        (name,),
+                        f"{name} sizes a tank from its geometry: give geometry instead of semi_axes, "
+                        f"or leave {name} out",
+                        getattr(self, name),
+                    )
+            if self.semi_axes is None:
+                raise _error(("semi_axes",), "give semi_axes, or geometry with fill_ratio or density", None)
+            if p.mass is None:
+                raise _error(
+                    ("particle", "mass"),
+                    "particle.mass is required (only a tank given by geometry, fill_ratio and density "
+                    "computes it)",
+                    None,
+                )
+            return self
+        if self.semi_axes is not None:
+            raise _error(
+                ("semi_axes",),
+                "give exactly one of semi_axes and geometry: with geometry the semi-axes are computed "
+                "from the fill",
+                self.semi_axes,
+            )
+        if self.fill_ratio is None and self.density is None:
+            raise _error(
+                ("fill_ratio",),
+                "a tank given by geometry needs fill_ratio, density (with particle.mass), or both",
+                None,
+            )
+        if self.fill_ratio is not None and self.density is not None:
+            if p.mass is not None:
+                raise _error(
+                    ("particle", "mass"),
+                    "fill_ratio and density give the particle's mass (fill_ratio x density x tank "
+                    "volume); leave particle.mass out, or drop one of them",
+                    p.mass,
+                )
+        elif p.mass is None:
+            given = "fill_ratio" if self.fill_ratio is not None else "density"
+            raise _error(
+                ("particle", "mass"),
+                f"with {given} alone give particle.mass (or both fill_ratio and density, which compute it)",
+                None,
+            )
+        sizing = self._compute_sizing()
+        self.semi_axes = [sizing.a1, sizing.a2]
+        p.mass = sizing.mass
+        return self
+
+    def _compute_sizing(self) -> TankSizing:
+        g = self.geometry
+        assert g is not None
+        try:
+            fill = self.fill_ratio
+            if fill is None:
+                L = cylinder_length_of(g.kind, g.cylinder_length)
+                fill = fill_from_mass(g.radius, L, self.particle.mass, self.density)
+            return size_tank(g.kind, g.radius, g.cylinder_length, fill, self.density, self.particle.mass)
+        except SizingInputError as error:
+            loc = (
+                ("geometry", error.field) if error.field in ("radius", "cylinder_length") else (error.field,)
+            )
+            raise _error(loc, str(error), getattr(g, error.field, getattr(self, error.field, None))) from None
+
+    @model_serializer(mode="wrap")
+    def _as_given(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        """What was given, not what was computed: a dump validates back to the same tank.
+
+        With geometry, semi_axes (and with fill_ratio and density, particle.mass) are left out;
+        the sizing fields left unset are left out too, so a tank given by semi_axes dumps as before.
+        """
+        data = handler(self)
+        for name in ("geometry", "fill_ratio", "density"):
+            if name in data and data[name] is None:
+                del data[name]
+        if self.geometry is not None:
+            data.pop("semi_axes", None)
+            if (
+                self.fill_ratio is not None
+                and self.density is not None
+                and isinstance(data.get("particle"), dict)
+            ):
+                data["particle"].pop("mass", None)
+        return data
+
+    def sizing(self, units: UnitSystem | None = None) -> dict[str, Any] | None:
+        """The numbers of a tank given by geometry, in the scenario's units; None for one given by
+        semi_axes. For the run summary's per-tank entry: fill_ratio, semi_axes [a1, a2],
+        particle_mass, density (null without), tank_volume, liquid_volume, standing_liquid_height
+        (above the bottom pole, standing on end), lying_liquid_depth (above the lowest point,
+        lying flat), computed (the names of those that were not given); with `units` (the
+        scenario's system) also `units`, the unit of each dimensional one (SIZING_KINDS)."""
+        if self.geometry is None:
+            return None
+        s = self._compute_sizing()
+        out: dict[str, Any] = {
+            "fill_ratio": s.fill_ratio,
+            "semi_axes": [s.a1, s.a2],
+            "particle_mass": s.mass,
+            "density": s.density,
+            "tank_volume": s.tank_volume,
+            "liquid_volume": s.liquid_volume,
+            "standing_liquid_height": s.standing_liquid_height,
+            "lying_liquid_depth": s.lying_liquid_depth,
+            "computed": ["semi_axes"]
+            + (["fill_ratio"] if self.fill_ratio is None else [])
+            + (["particle_mass"] if self.density is not None and self.fill_ratio is not None else []),
+        }
+        if units is not None:
+            out["units"] = {
+                name: unit_name(kind, units) for name, kind in SIZING_KINDS.items() if kind != "dimensionless"
+            }
+        return out
 
     def particle_position(self) -> list[float]:
         """s(0) in tank coordinates, whichever way it was given."""
@@ -424,7 +684,10 @@ class Scenario(_Strict):
     duration: float = Field(gt=0.0, description=with_unit("time", "How long the run lasts from t = 0."))
     gravity: Gravity = Field(description="Point-mass gravity of a body at the inertial origin.")
     spacecraft: Spacecraft = Field(description="The bus at t = 0.")
-    tanks: list[Tank] = Field(max_length=1, description="Zero tanks is a rigid bus (a nominal run).")
+    tanks: list[Tank] = Field(
+        max_length=MAX_TANKS,
+        description=f"Up to {MAX_TANKS} tanks, each with its own particle; none is a rigid bus (a nominal run).",
+    )
     thrusters: list[Thruster] = Field(default_factory=list, description="Thrusters fixed in the bus.")
     schedule: list[Firing] = Field(default_factory=list, description="When each thruster fires.")
     output: Output = Field(default_factory=Output, description="The history grid.")
@@ -433,9 +696,9 @@ class Scenario(_Strict):
 
     @field_validator("tanks", mode="before")
     @classmethod
-    def _one_tank(cls, value: object) -> object:
-        if isinstance(value, list) and len(value) > 1:
-            raise ValueError("the engine supports one tank; a second tank would be dropped, so it is refused")
+    def _at_most_max_tanks(cls, value: object) -> object:
+        if isinstance(value, list) and len(value) > MAX_TANKS:
+            raise ValueError(f"at most {MAX_TANKS} tanks (the engine's cap); {len(value)} given")
         return value
 
     @model_validator(mode="after")
@@ -532,12 +795,21 @@ class Scenario(_Strict):
         for tank_data, tank in zip(data["tanks"], self.tanks, strict=True):
             tank_data.update(
                 center=vec(tank.center, "length"),
-                semi_axes=vec(tank.semi_axes, "length"),
                 friction_coefficient=tank.friction_coefficient * k("damping"),
                 adhesion_force=tank.adhesion_force * k("force"),
             )
+            if "semi_axes" in tank_data:  # not when computed from geometry (Tank._as_given)
+                tank_data["semi_axes"] = vec(tank.semi_axes, "length")
+            if (g := tank.geometry) is not None:
+                tank_data["geometry"]["radius"] = g.radius * k("length")
+                if g.cylinder_length is not None:
+                    tank_data["geometry"]["cylinder_length"] = g.cylinder_length * k("length")
+            if tank.density is not None:
+                tank_data["density"] = tank.density * k("density")
             p = tank.particle
-            tank_data["particle"].update(mass=p.mass * k("mass"), velocity=vec(p.velocity, "velocity"))
+            tank_data["particle"]["velocity"] = vec(p.velocity, "velocity")
+            if "mass" in tank_data["particle"]:  # not when computed from fill_ratio and density
+                tank_data["particle"]["mass"] = p.mass * k("mass")
             if p.position is not None:
                 tank_data["particle"]["position"] = vec(p.position, "length")
         for thruster_data, thruster in zip(data["thrusters"], self.thrusters, strict=True):

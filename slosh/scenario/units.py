@@ -36,6 +36,8 @@ _TABLE: dict[str, tuple[float, str, str]] = {
     "inertia": (LBM_KG * FT_M**2, "lbm*ft^2", "kg*m^2"),
     "damping": (LBM_KG, "lbm/s", "kg/s"),
     "gravitational_parameter": (FT_M**3, "ft^3/s^2", "m^3/s^2"),
+    "volume": (FT_M**3, "ft^3", "m^3"),
+    "density": (LBM_KG / FT_M**3, "lbm/ft^3", "kg/m^3"),
 }
 
 QUANTITY_KINDS = tuple(_TABLE)

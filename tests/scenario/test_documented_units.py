@@ -110,11 +110,46 @@ def _full_english() -> dict:
     return doc
 
 
+# How a tank gives its ellipsoid (docs/model.md, "Tank sizing"): what it sets, and the
+# numbers it then leaves out of a dump (not given, or computed).
+_CAPSULE = {"kind": "capsule", "radius": 2.5, "cylinder_length": 10.0}
+_TANK_FORMS = {
+    "semi_axes": ({}, {("geometry",), ("fill_ratio",), ("density",)}),
+    "geometry, fill_ratio": (
+        {"geometry": _CAPSULE, "fill_ratio": 0.3},
+        {("semi_axes",), ("density",)},
+    ),
+    "geometry, density": ({"geometry": _CAPSULE, "density": 90.0}, {("semi_axes",), ("fill_ratio",)}),
+    "geometry, fill_ratio, density": (  # the particle's mass computed
+        {"geometry": _CAPSULE, "fill_ratio": 0.3, "density": 90.0},
+        {("semi_axes",), ("particle", "mass")},
+    ),
+}
+
+
+def _tank_form(doc: dict, form: str) -> set[tuple]:
+    """Give the tank of `doc` in `form`; the paths of FIELDS its dump then leaves out."""
+    sizing, absent = _TANK_FORMS[form]
+    if sizing:
+        del doc["tanks"][0]["semi_axes"]
+        doc["tanks"][0].update(copy.deepcopy(sizing))
+        if ("particle", "mass") in absent:
+            del doc["tanks"][0]["particle"]["mass"]
+    return {p for p, _ in FIELDS if p[:2] == ("tanks", "*") and any(p[2 : 2 + len(a)] == a for a in absent)}
+
+
+def test_every_number_is_in_some_tank_form():
+    leaves_out = [_tank_form(_full_english(), form) for form in _TANK_FORMS]
+    assert leaves_out[0] and not set.intersection(*leaves_out)
+
+
+@pytest.mark.parametrize("tank", list(_TANK_FORMS))
 @pytest.mark.parametrize("position", ["position", "position_normalized"])
-def test_to_si_converts_each_field_by_the_kind_its_description_names(position):
+def test_to_si_converts_each_field_by_the_kind_its_description_names(position, tank):
     doc = _full_english()
     if position == "position":
         doc["tanks"][0]["particle"] = {"mass": 8600.0, "position": [-3.0, 0.5, 0.2], "velocity": [0.1, 0, 0]}
+    absent = _tank_form(doc, tank)
     english = Scenario.model_validate(doc)
     assert english.units == "english"
     given, si = english.model_dump(), english.to_si().model_dump()
@@ -127,10 +162,19 @@ def test_to_si_converts_each_field_by_the_kind_its_description_names(position):
         assert after == pytest.approx([v * factor for v in before], rel=1e-12, abs=0.0), (path, kind)
         if before:
             checked.add(path)
-    # every documented number was present and compared (the particle's position in one form or the other)
+    # every documented number was present and compared (the particle's position in one form or
+    # the other; the tank's ellipsoid in the form chosen)
     other = ("tanks", "*", "particle", "position_normalized" if position == "position" else "position")
-    missing = {p for p, _ in FIELDS if p not in checked and p != other}
+    missing = {p for p, _ in FIELDS if p not in checked and p != other and p not in absent}
     assert not missing, missing
+    # the semi-axes the engine reads, computed or given, convert as lengths too
+    factor = to_si_factor("length", "english")
+    assert english.to_si().tanks[0].semi_axes == pytest.approx(
+        [a * factor for a in english.tanks[0].semi_axes], rel=1e-12, abs=0.0
+    )
+    assert english.to_si().tanks[0].particle.mass == pytest.approx(
+        english.tanks[0].particle.mass * to_si_factor("mass", "english"), rel=1e-12, abs=0.0
+    )
 
 
 def test_english_and_si_units_differ_where_the_phrase_names_both():

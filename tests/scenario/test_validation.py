@@ -82,7 +82,7 @@ INVALID = {
         ("spacecraft", "velocity", 0),
     ),
     "NaN mu": (edit("gravity.mu", float("nan")), ("gravity", "mu")),
-    "a second tank": (lambda d: edit("tanks", d["tanks"] * 2)(d), ("tanks",)),
+    "more tanks than the cap": (lambda d: edit("tanks", d["tanks"] * 9)(d), ("tanks",)),
     "unknown field": (edit("spacecraft.colour", "white"), ("spacecraft", "colour")),
     "unknown unit system": (edit("units", "imperial"), ("units",)),
     "vector of 2": (edit("spacecraft.position", [1.0, 2.0]), ("spacecraft", "position")),
