@@ -1,4 +1,4 @@
-"""The slosh engine: a rigid bus, one liquid particle in an ellipsoidal tank, a CM beside.
+"""The slosh engine: a rigid bus, a liquid particle in each of its ellipsoidal tanks, a CM beside.
 
 Public surface:
 
@@ -9,7 +9,8 @@ Public surface:
 - `nominal_scenario(scenario)`: the no-slosh baseline of a scenario (from slosh.scenario)
 - `warm_up()`: compile (or load from numba's cache) the fast engine, once per process;
   `fast_engine_state()` says beforehand which it will do, `fast_engine_compilations()` afterwards
-- `ENGINES`, `ENGINE_VERSION`, `HISTORY_CHANNELS`, `SUMMARY_FIELDS`
+- `ENGINES`, `ENGINE_VERSION`, `HISTORY_CHANNELS`, `SUMMARY_FIELDS`, `TANK_SUMMARY_FIELDS` (the
+  summary's per-tank entries, `tanks`)
 - `COMPLETE_ENDINGS`: the `terminated_by` values of a run that reached its end (others: `incomplete`)
 
 The machinery lives in private modules: `_kernels` (the physics on flat arrays),
@@ -32,7 +33,15 @@ from . import _fast, _kernels, _reference
 from ._driver import COMPLETE_ENDINGS, Integrator, run_hybrid
 from ._limits import Interrupt, RunHaltedError, RunInterruptedError, StepLimitError
 from ._model import build_model
-from ._results import HISTORY_CHANNELS, SUMMARY_FIELDS, History, build_history, convert_summary, summarize
+from ._results import (
+    HISTORY_CHANNELS,
+    SUMMARY_FIELDS,
+    TANK_SUMMARY_FIELDS,
+    History,
+    build_history,
+    convert_summary,
+    summarize,
+)
 
 ENGINE_VERSION = "0.1.0"
 ENGINES = {
@@ -47,6 +56,7 @@ __all__ = [
     "ENGINE_VERSION",
     "HISTORY_CHANNELS",
     "SUMMARY_FIELDS",
+    "TANK_SUMMARY_FIELDS",
     "History",
     "Interrupt",
     "RunHaltedError",
@@ -91,6 +101,8 @@ def simulate(
     raw = run_hybrid(model, ENGINES[engine], history=history, interrupt=interrupt)
     wall_time = time.perf_counter() - started
     summary = convert_summary(summarize(raw, engine, ENGINE_VERSION, wall_time), scenario.units)
+    for entry, tank in zip(summary["tanks"], scenario.tanks, strict=True):
+        entry["sizing"] = tank.sizing(scenario.units)  # None for a tank given by semi_axes
     return RunResult(summary=summary, history=build_history(raw, scenario.units) if history else None)
 
 
@@ -138,16 +150,21 @@ def warm_up() -> float:
     y = model.y0.copy()
     y[_kernels.RHO : _kernels.RHO + 3] = (0.2, 0.9, 0.0)  # on the wall, at the tank's +x pole
     kern = ENGINES["fast"].kernels
-    kern.surface_value(y, model.params)
-    kern.release_indicator(y, model.params, model.segments[0].controls)
-    kern.normal_velocity_and_mass(y, model.params)
-    kern.separation_observables(y, model.params, model.segments[0].controls, _kernels.MODE_WALL)
-    kern.resting_rebound_speed(y, model.params, model.segments[0].controls, 1e-6)
-    kern.impact(y, model.params, 0.5)
-    kern.project_to_wall(y, model.params)
-    kern.place_at_level(y, model.params, -1e-12)  # the driver's free-start margin
+    ws = _kernels.workspace(1)
+    u = model.segments[0].controls
+    kern.surface_value(y, model.params, 0)
+    kern.release_indicator(y, model.params, u, _kernels.MODE_WALL, 0, ws)
+    kern.normal_velocity_and_mass(y, model.params, 0)
+    kern.separation_observables(y, model.params, u, _kernels.MODE_WALL, ws)
+    kern.resting_rebound_speed(y, model.params, u, _kernels.MODE_WALL, 0, 1e-6, ws)
+    kern.impulse_coupling(y, model.params, 0, 0)
+    kern.normal_acceleration(y, model.params, u, _kernels.MODE_FREE, 0, ws)
+    kern.apply_impulse(y, model.params, 0, 0.0)
+    kern.impact(y, model.params, 0, 0.5)
+    kern.project_to_wall(y, model.params, 0)
+    kern.place_at_level(y, model.params, 0, -1e-12)  # the driver's free-start margin
     # the observers' values at root states (a tiny run above may have no observer root)
-    _fast._observe_all(np.ascontiguousarray(y[None, :]), model.params, model.segments[0].controls, 0)
+    _fast._observe_all(np.ascontiguousarray(y[None, :]), model.params, u, 0)
     _WARM = True
     return time.perf_counter() - started
 

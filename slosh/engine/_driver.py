@@ -40,6 +40,9 @@ FREE_START_MARGIN = 1e-12
 # the bound on |C| the engine keeps on the wall) is resting contact: the impact is made
 # plastic and the particle slides (`_kernels.resting_rebound_speed`).
 REST_BAND = 1e-6
+# Particles on their walls whose release indicators agree to this fraction leave together
+# (`settle_on_wall`): for mirror-image tanks they differ by round-off only.
+RELEASE_TIE = 1e-9
 # A run that reaches this many contact/separation events ends there, and says so.
 MAX_EVENTS = 200_000
 
@@ -55,8 +58,8 @@ class Integrator:
     """An engine: how it integrates a segment, and the kernels the jump rules call.
 
     `kernels` offers surface_value, release_indicator, resting_rebound_speed,
-    normal_velocity_and_mass, impact, project_to_wall, place_at_level and
-    separation_observables: the `_kernels` module itself for the reference engine,
+    normal_velocity_and_mass, impact, impulse_coupling, apply_impulse, project_to_wall,
+    place_at_level and separation_observables: the `_kernels` module itself for the reference engine,
     compiled versions of the same functions for a compiled one.
     """
 
@@ -100,6 +103,8 @@ class RawRun:
     max_held_tension: float = 0.0
     energy_impacts: float = 0.0
     energy_projection: float = 0.0
+    projection_by_tank: dict[int, float] = field(default_factory=dict)
+    impacts_by_tank: dict[int, float] = field(default_factory=dict)  # each wall's share of the losses
     chatter_guard_trips: int = 0
 
 
@@ -111,6 +116,7 @@ class _Hybrid:
         self.interrupt = interrupt
         self.stop_flag = interrupt.flag if interrupt is not None else None
         self.p = model.params
+        self.ws = k.workspace(model.n_tanks)
         self.integrate = integrator.integrate_segment
         self.kern = integrator.kernels
         self.history = history
@@ -119,29 +125,50 @@ class _Hybrid:
         self.first_found: set[str] = set()  # FIRST_ONLY observers whose first root is marked
 
     # --- jump rules -------------------------------------------------------------------
-    def contact(self, raw: RawRun, t: float, y: np.ndarray, u: np.ndarray) -> int:
-        """Collision impulse; returns the mode after it (wall unless it bounces)."""
-        m = self.model
-        w_n, *_ = self.kern.normal_velocity_and_mass(y, self.p)
+    def contact(self, raw: RawRun, t: float, y: np.ndarray, u: np.ndarray, mode: int, tank: int) -> int:
+        """Particle `tank` reaches its wall: the collision impulse; returns the mode after it.
+
+        Every other free particle touching its wall at this instant and approaching it
+        collides too, and the particles already on their walls take the impulses the
+        bus passes them: all of them are one impact (`simultaneous_impact`). Alone, the
+        particle bounces (e > 0) or stays on its wall.
+        """
+        w_n, *_ = self.kern.normal_velocity_and_mass(y, self.p, tank)
         if w_n <= 0.0:  # touching without approaching (a graze): nothing to absorb, it stays free
-            raw.events.append({"t": t, "kind": "graze"})
-            self.kern.place_at_level(y, self.p, -FREE_START_MARGIN)
-            return k.MODE_FREE
-        e = m.restitution
+            raw.events.append({"t": t, "kind": "graze", "tank": tank})
+            self.kern.place_at_level(y, self.p, tank, -FREE_START_MARGIN)
+            return mode
+        hitting = [tank] + [
+            j
+            for j in range(self.model.n_tanks)
+            if j != tank
+            and not k.on_wall(mode, j)
+            and abs(self.kern.surface_value(y, self.p, j)) <= SURFACE_TOLERANCE
+            and self.kern.normal_velocity_and_mass(y, self.p, j)[0] > 0.0
+        ]
+        if len(hitting) > 1 or mode != k.MODE_FREE:
+            return self.simultaneous_impact(raw, t, y, u, mode, hitting)
+        e = self.model.restitution[tank]
+        bit = 1 << tank
         if e > 0.0:  # the bounce, on a copy: kept unless it could not leave the wall by REST_BAND
             rebound = y.copy()
-            impulse, _, loss = self.kern.impact(rebound, self.p, e)
-            if e * w_n < max(m.rest_speed, self.kern.resting_rebound_speed(rebound, self.p, u, REST_BAND)):
+            impulse, _, loss = self.kern.impact(rebound, self.p, tank, e)
+            slowest = self.kern.resting_rebound_speed(
+                rebound, self.p, u, mode | bit, tank, REST_BAND, self.ws
+            )
+            if e * w_n < max(self.model.rest_speed[tank], slowest):
                 e = 0.0
             else:
                 y[:] = rebound
         if e == 0.0:
-            impulse, _, loss = self.kern.impact(y, self.p, 0.0)
+            impulse, _, loss = self.kern.impact(y, self.p, tank, 0.0)
         raw.energy_impacts += loss
+        raw.impacts_by_tank[tank] = raw.impacts_by_tank.get(tank, 0.0) + loss
         raw.events.append(
             {
                 "t": t,
                 "kind": "contact",
+                "tank": tank,
                 "impulse": impulse,
                 "normal_speed": w_n,
                 "energy_loss": loss,
@@ -150,24 +177,166 @@ class _Hybrid:
         )
         self.switched(raw, t)
         if e > 0.0:
-            self.kern.place_at_level(y, self.p, -FREE_START_MARGIN)
-            return k.MODE_FREE
-        raw.energy_projection += self.kern.project_to_wall(y, self.p)
-        return self.settle_on_wall(raw, t, y, u)
+            self.kern.place_at_level(y, self.p, tank, -FREE_START_MARGIN)
+            return mode
+        self.project(raw, y, tank)
+        return self.settle_on_wall(raw, t, y, u, mode | bit)
 
-    def settle_on_wall(self, raw: RawRun, t: float, y: np.ndarray, u: np.ndarray) -> int:
-        """The separation test on entering the wall (or at a breakpoint while on it)."""
-        if t < self.hold_until:
-            return k.MODE_WALL
-        if self.kern.release_indicator(y, self.p, u) > 0.0:
-            self.release(raw, t, y)
-            return k.MODE_FREE
-        return k.MODE_WALL
+    def simultaneous_impact(
+        self, raw: RawRun, t: float, y: np.ndarray, u: np.ndarray, mode: int, hitting: list[int]
+    ) -> int:
+        """The particles in `hitting` collide at once, while those on their walls stay there.
 
-    def release(self, raw: RawRun, t: float, y: np.ndarray) -> None:
-        raw.events.append({"t": t, "kind": "separation"})
+        The impulses P solve K P = w_n - w_n+, K_ij the coupling of `impulse_coupling`,
+        w_n+ = -e w_n for a colliding particle (e = 0 if its rebound would rest, as alone)
+        and 0 for one on its wall. A particle on its wall whose impulse would pull (P < 0)
+        leaves it instead, and the rest is solved again without it, unless it would
+        leave too slowly to get more than REST_BAND off its wall: that is resting contact
+        (as for a rebound), and it stays on.
+        """
+        p, kern, m = self.p, self.kern, self.model
+        before = y.copy()
+        w_n = {j: kern.normal_velocity_and_mass(y, p, j)[0] for j in range(m.n_tanks)}
+        on_walls = [j for j in range(m.n_tanks) if k.on_wall(mode, j)]
+        restitution = {j: m.restitution[j] for j in hitting}
+        after_mode = mode | sum(1 << j for j in hitting)
+        held: set[int] = set()  # pulled, but they would leave too slowly to get off their walls
+        while True:
+            active = hitting + on_walls
+            impulses = self.impulses(before, active, w_n, restitution)
+            pulling = [
+                j
+                for j, P in zip(active, impulses, strict=True)
+                if j in on_walls and j not in held and P < 0.0
+            ]
+            if pulling:
+                j = min(pulling, key=lambda j: impulses[active.index(j)])
+                rest = [i for i in active if i != j]
+                trial = before.copy()
+                for i, P in zip(rest, self.impulses(before, rest, w_n, restitution), strict=True):
+                    kern.apply_impulse(trial, p, i, P)
+                leaving = -kern.normal_velocity_and_mass(trial, p, j)[0]
+                if leaving < max(m.rest_speed[j], self.slowest(trial, u, after_mode, j)):
+                    held.add(j)  # resting contact, as a rebound too slow to leave is
+                else:
+                    on_walls.remove(j)
+                continue
+            y[:] = before
+            for j, P in zip(active, impulses, strict=True):
+                kern.apply_impulse(y, p, j, P)
+            resting = [
+                j
+                for j in hitting
+                if restitution[j] > 0.0
+                and restitution[j] * w_n[j] < max(m.rest_speed[j], self.slowest(y, u, mode, j))
+            ]
+            if not resting:
+                break
+            for j in resting:
+                restitution[j] = 0.0
         self.switched(raw, t)
-        self.kern.place_at_level(y, self.p, -FREE_START_MARGIN)
+        for j, P in zip(active, impulses, strict=True):
+            after = kern.normal_velocity_and_mass(y, p, j)[0]
+            loss = 0.5 * P * (w_n[j] + after)
+            raw.energy_impacts += loss
+            raw.impacts_by_tank[j] = raw.impacts_by_tank.get(j, 0.0) + loss
+            if j in hitting:
+                raw.events.append(
+                    {
+                        "t": t,
+                        "kind": "contact",
+                        "tank": j,
+                        "impulse": P,
+                        "normal_speed": w_n[j],
+                        "energy_loss": loss,
+                        "bounce": restitution[j] > 0.0,
+                    }
+                )
+        for j in hitting:
+            if restitution[j] > 0.0:
+                kern.place_at_level(y, p, j, -FREE_START_MARGIN)
+            else:
+                mode |= 1 << j
+                self.project(raw, y, j)
+        for j in range(m.n_tanks):  # on its wall before, and its impulse would have pulled
+            if k.on_wall(mode, j) and j not in active:
+                mode = self.release(raw, t, y, mode, j)
+        return self.settle_on_wall(raw, t, y, u, mode)
+
+    def impulses(self, y: np.ndarray, active: list[int], w_n: dict, restitution: dict) -> np.ndarray:
+        """The impulses at the walls of `active` that leave each colliding particle (in
+        `restitution`) at -e w_n and each other one at rest on its wall: K P = w_n - w_n+."""
+        K = np.array([[self.kern.impulse_coupling(y, self.p, i, j) for j in active] for i in active])
+        target = np.array([-restitution.get(j, 0.0) * w_n[j] for j in active])
+        return np.linalg.solve(K, np.array([w_n[j] for j in active]) - target)
+
+    def project(self, raw: RawRun, y: np.ndarray, tank: int) -> None:
+        """Particle `tank` exactly onto its wall (`project_to_wall`), its energy counted."""
+        loss = self.kern.project_to_wall(y, self.p, tank)
+        raw.energy_projection += loss
+        raw.projection_by_tank[tank] = raw.projection_by_tank.get(tank, 0.0) + loss
+
+    def slowest(self, y: np.ndarray, u: np.ndarray, mode: int, tank: int) -> float:
+        """The rebound speed below which particle `tank`'s bounce that left y rests."""
+        return self.kern.resting_rebound_speed(y, self.p, u, mode | (1 << tank), tank, REST_BAND, self.ws)
+
+    def settle_on_wall(self, raw: RawRun, t: float, y: np.ndarray, u: np.ndarray, mode: int) -> int:
+        """The separation test on entering a wall (or at a breakpoint while on one).
+
+        With several particles on their walls, the one whose release indicator is the
+        most positive leaves first (with any whose indicator equals it to RELEASE_TIE: the
+        mirror images of a symmetric vehicle), and the test is made again for the others
+        (their multipliers change when it leaves).
+        """
+        if t < self.hold_until:
+            return mode
+        while mode != k.MODE_FREE:
+            indicators = {
+                i: self.kern.release_indicator(y, self.p, u, mode, i, self.ws)
+                for i in range(self.model.n_tanks)
+                if k.on_wall(mode, i)
+            }
+            most = max(indicators.values())
+            if most <= 0.0:
+                break
+            group = [tank for tank, value in indicators.items() if value >= most * (1.0 - RELEASE_TIE)]
+            released = self.release_together(raw, t, y, u, mode, group)
+            if released == mode:
+                break
+            mode = released
+        return mode
+
+    def release_together(self, raw: RawRun, t: float, y: np.ndarray, u: np.ndarray, mode: int, group) -> int:
+        """The particles of `group` leave their walls at one instant; returns the mode after.
+
+        Each one's release test assumed the others stayed on their walls. Released
+        together, each must still move inward (d2C/dt2 < 0 with the whole group free,
+        `normal_acceleration`); if one would not, none leaves: they are held on their walls
+        with release off for CHATTER_HOLD (a chattering-guard trip, counted), after which
+        the separation test is made again.
+        """
+        if len(group) > 1:
+            freed = mode & ~sum(1 << tank for tank in group)
+            inward = (
+                self.kern.normal_acceleration(y, self.p, u, freed, tank, self.ws) < 0.0 for tank in group
+            )
+            if not all(inward):
+                raw.chatter_guard_trips += 1
+                raw.events.append(
+                    {"t": t, "kind": "chatter_guard", "hold": CHATTER_HOLD, "tanks": list(group)}
+                )
+                self.hold_until = t + CHATTER_HOLD
+                return mode
+        for tank in group:
+            mode = self.release(raw, t, y, mode, tank)
+        return mode
+
+    def release(self, raw: RawRun, t: float, y: np.ndarray, mode: int, tank: int) -> int:
+        """Particle `tank` leaves its wall; returns the mode after."""
+        raw.events.append({"t": t, "kind": "separation", "tank": tank})
+        self.switched(raw, t)
+        self.kern.place_at_level(y, self.p, tank, -FREE_START_MARGIN)
+        return mode & ~(1 << tank)
 
     def switched(self, raw: RawRun, t: float) -> None:
         recent = self.recent_switches
@@ -182,20 +351,23 @@ class _Hybrid:
 
     # --- the loop -----------------------------------------------------------------------
     def initial_mode(self, raw: RawRun, y: np.ndarray, u: np.ndarray) -> int:
-        if not self.model.has_particle:
-            return k.MODE_FREE
-        if abs(self.kern.surface_value(y, self.p)) > SURFACE_TOLERANCE:
-            return k.MODE_FREE
-        # On the wall at t = 0: moving outward it hits the wall, inward it is free,
-        # otherwise it rests on the wall and the separation test applies at once.
-        w_n, *_ = self.kern.normal_velocity_and_mass(y, self.p)
-        if w_n > self.model.rest_speed:
-            return self.contact(raw, 0.0, y, u)
-        if w_n < -self.model.rest_speed:
-            self.kern.place_at_level(y, self.p, -FREE_START_MARGIN)
-            return k.MODE_FREE
-        raw.energy_projection += self.kern.project_to_wall(y, self.p)
-        return self.settle_on_wall(raw, 0.0, y, u)
+        """Each particle on its wall at t = 0: moving outward it hits the wall, inward it is
+        free, otherwise it rests on the wall and the separation test applies at once."""
+        mode = k.MODE_FREE
+        resting = False
+        for i in range(self.model.n_tanks):
+            if abs(self.kern.surface_value(y, self.p, i)) > SURFACE_TOLERANCE:
+                continue
+            w_n, *_ = self.kern.normal_velocity_and_mass(y, self.p, i)
+            if w_n > self.model.rest_speed[i]:
+                mode = self.contact(raw, 0.0, y, u, mode, i)
+            elif w_n < -self.model.rest_speed[i]:
+                self.kern.place_at_level(y, self.p, i, -FREE_START_MARGIN)
+            else:
+                self.project(raw, y, i)
+                mode |= 1 << i
+                resting = True
+        return self.settle_on_wall(raw, 0.0, y, u, mode) if resting else mode
 
     def run(self) -> RawRun:
         m, p = self.model, self.p
@@ -249,9 +421,10 @@ class _Hybrid:
                     if index == len(segments):
                         break
                     u = segments[index].controls
-                if mode == k.MODE_WALL:
-                    mode = self.settle_on_wall(raw, t, y, u)
-                    if mode == k.MODE_FREE:
+                if mode != k.MODE_FREE:
+                    settled = self.settle_on_wall(raw, t, y, u, mode)
+                    if settled != mode:
+                        mode = settled
                         self.record(raw, np.array([t]), y[None, :], mode)
                 continue
             if result.terminal == STOP:
@@ -259,10 +432,11 @@ class _Hybrid:
                 raw.events.append({"t": t, "kind": "stop"})
                 break
             if result.terminal == CONTACT:
-                mode = self.contact(raw, t, y, u)
-            elif result.terminal == RELEASE:
-                self.release(raw, t, y)
-                mode = k.MODE_FREE
+                mode = self.contact(raw, t, y, u, mode, result.terminal_tank)
+            elif result.terminal == RELEASE:  # with the other particles leaving at that instant
+                mode = self.release_together(raw, t, y, u, mode, [result.terminal_tank, *result.tied_tanks])
+                if mode != k.MODE_FREE:
+                    mode = self.settle_on_wall(raw, t, y, u, mode)
             self.record(raw, np.array([t]), y[None, :], mode)
             if len(raw.events) >= MAX_EVENTS:
                 raw.terminated_by = EVENT_LIMIT
@@ -281,7 +455,7 @@ class _Hybrid:
         raise RunInterruptedError(self.interrupt.reason or "requested", t, self.model.duration, steps)
 
     def mark(self, t: float, kind: str, y: np.ndarray, p: np.ndarray, u: np.ndarray, mode: int) -> Mark:
-        d, sdot, sddot, _cos = self.kern.separation_observables(y, p, u, mode)
+        d, sdot, sddot, _cos = self.kern.separation_observables(y, p, u, mode, self.ws)
         return Mark(t, kind, d, sdot, _sign(sddot))
 
     def record(self, raw: RawRun, t: np.ndarray, y: np.ndarray, mode: int) -> None:

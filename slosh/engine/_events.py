@@ -39,9 +39,37 @@ from ._segment import CONTACT, FIRST_ONLY, OBSERVERS, RELEASE, STOP
 
 # Event kinds. Observer kinds are OBS_BASE + their index in separation_observables'
 # (d, sdot, d(sdot)/dt, cos theta); CONTACT_RATE (dC/dt while free) is no event of a
-# table, only what the graze check locates the maximum of C with.
+# table, only what the graze check locates the maximum of C with. A tank's events are
+# its kind + TANK_KIND * i (tank 0's are the kinds themselves): `event_tank` and
+# `event_base` take a kind apart.
 EV_CONTACT, EV_RELEASE, EV_STOP, EV_CONTACT_RATE, OBS_BASE = 0, 1, 2, 3, 4
+TANK_KIND = 16
 TERMINAL_NAMES = {EV_CONTACT: CONTACT, EV_RELEASE: RELEASE, EV_STOP: STOP}
+
+
+# Two terminal roots this close in time (s, relative to max(1, |t|)) are one instant: the
+# events of mirror-image tanks, whose event functions differ by round-off, are found that
+# close together, and their jump rules must apply together (docs/model.md, "Several tanks").
+TIE_TIME = 1e-12
+
+
+@jitable
+def tied(t_a, t_b):
+    """Whether two event times are the same instant (TIE_TIME)."""
+    return abs(t_a - t_b) <= TIE_TIME * max(1.0, abs(t_b))
+
+
+@jitable
+def event_tank(kind):
+    """The tank a contact, release or contact-rate kind is of (0 for the others)."""
+    return kind // TANK_KIND
+
+
+@jitable
+def event_base(kind):
+    """The kind without its tank: EV_CONTACT, EV_RELEASE, EV_STOP, EV_CONTACT_RATE or an observer."""
+    return kind % TANK_KIND
+
 
 # --- the nodes of a step: its start, DOP853's interior stage abscissae, its end ----------
 # Stages 1 .. 10 lie inside the step (stage 11 is at c = 1, a second estimate of the end,
@@ -72,34 +100,39 @@ class EventTable:
     terminal: np.ndarray
     first_only: np.ndarray
     names: tuple[str, ...]
-    contact_column: int  # the contact event's column, -1 if the segment does not watch it
+    contact: np.ndarray  # True in the columns of contact events (their rates are watched too)
+    tanks: tuple[int | None, ...]  # the tank of each column's event (None: stop, observers)
 
 
 _TABLES: dict[tuple, EventTable] = {}
 
 
 def event_table(model: Model, mode: int, release_enabled: bool, observers: tuple[str, ...]) -> EventTable:
-    """The segment's events: its terminal events first, then the observers named, in OBSERVERS order."""
-    has_particle, has_stop = model.has_particle, model.stop_radius is not None
-    key = (has_particle, has_stop, mode, release_enabled, observers)
+    """The segment's events: its terminal events first (each tank's contact while its particle
+    is free or release while on its wall, in tank order, then the stop radius), then the
+    observers named, in OBSERVERS order."""
+    n_tanks, has_stop = model.n_tanks, model.stop_radius is not None
+    key = (n_tanks, has_stop, mode, release_enabled, observers)
     table = _TABLES.get(key)
     if table is None:
-        rows: list[tuple[int, float, bool, str]] = []
-        if has_particle and mode == k.MODE_FREE:
-            rows.append((EV_CONTACT, 1.0, True, CONTACT))
-        if has_particle and mode == k.MODE_WALL and release_enabled:
-            rows.append((EV_RELEASE, 1.0, True, RELEASE))
+        rows: list[tuple[int, float, bool, str, int | None]] = []
+        for i in range(n_tanks):
+            if not k.on_wall(mode, i):
+                rows.append((EV_CONTACT + TANK_KIND * i, 1.0, True, CONTACT, i))
+            elif release_enabled:
+                rows.append((EV_RELEASE + TANK_KIND * i, 1.0, True, RELEASE, i))
         if has_stop:
-            rows.append((EV_STOP, -1.0, True, STOP))
+            rows.append((EV_STOP, -1.0, True, STOP, None))
         watched = [(name, i, direction) for name, i, direction in OBSERVERS if name in observers]
-        rows += [(OBS_BASE + i, direction, False, name) for name, i, direction in watched]
+        rows += [(OBS_BASE + i, direction, False, name, None) for name, i, direction in watched]
         table = EventTable(
             kinds=np.array([r[0] for r in rows], dtype=np.int64),
             directions=np.array([r[1] for r in rows], dtype=np.float64),
             terminal=np.array([r[2] for r in rows], dtype=np.bool_),
             first_only=np.array([r[3] in FIRST_ONLY for r in rows], dtype=np.bool_),
             names=tuple(r[3] for r in rows),
-            contact_column=next((j for j, r in enumerate(rows) if r[0] == EV_CONTACT), -1),
+            contact=np.array([r[3] == CONTACT for r in rows], dtype=np.bool_),
+            tanks=tuple(r[4] for r in rows),
         )
         _TABLES[key] = table
     return table
@@ -107,32 +140,34 @@ def event_table(model: Model, mode: int, release_enabled: bool, observers: tuple
 
 # --- the event functions ---------------------------------------------------------------
 @inlined
-def contact_rate(y, p):
-    """dC/dt = G . rhod_b: positive while the particle approaches its wall."""
-    rho_b, rhod_b, c = k.tank_geometry(y, p)
-    return k.dot(k.constraint_gradient(c, p), rhod_b)
+def contact_rate(y, p, i):
+    """dC/dt = G . rhod_b of tank i: positive while its particle approaches its wall."""
+    rho_b, rhod_b, c = k.tank_geometry(y, p, i)
+    return k.dot(k.constraint_gradient(c, p, i), rhod_b)
 
 
 @jitable
-def event_value(kind, y, p, u, mode, stop_radius):
-    """Event function `kind` at the state y, evaluated from scratch."""
-    if kind == EV_CONTACT:
-        return k.surface_value(y, p)
-    if kind == EV_RELEASE:
-        return k.release_indicator(y, p, u)
-    if kind == EV_STOP:
+def event_value(kind, y, p, u, mode, stop_radius, ws):
+    """Event function `kind` at the state y, evaluated from scratch (ws: the kernels' workspace)."""
+    base, i = event_base(kind), event_tank(kind)
+    if base == EV_CONTACT:
+        return k.surface_value(y, p, i)
+    if base == EV_RELEASE:
+        return k.release_indicator(y, p, u, mode, i, ws)
+    if base == EV_STOP:
         return k.stop_value(y, stop_radius)
-    if kind == EV_CONTACT_RATE:
-        return contact_rate(y, p)
-    return k.separation_observables(y, p, u, mode)[kind - OBS_BASE]
+    if base == EV_CONTACT_RATE:
+        return contact_rate(y, p, i)
+    return k.separation_observables(y, p, u, mode, ws)[base - OBS_BASE]
 
 
 @inlined
-def event_values_from(kinds, y, p, stop_radius, a_bm, lam, c_ddot_free, g_norm, out, row):
-    """Every event function at y into out[row], or a value of the same sign and zeros.
+def event_values_from(kinds, y, p, stop_radius, a_bm, ws, out, rates, row):
+    """Every event function at y into out[row], or a value of the same sign and zeros, and
+    each contact event's rate dC/dt into rates[row] (the graze check's).
 
-    (a_bm, lam, c_ddot_free, |G|) are what `rhs_into_and_wall` returned at this very y in
-    the segment's mode: the release indicator is the same expression of them as
+    a_bm and the workspace ws are what `rhs_into_and_wall` left at this very y in the
+    segment's mode: the release indicator is the same expression of them as
     `release_indicator` forms from its own `accelerations` call. Only the signs of node
     values are ever read (roots are located on the dense output with `event_value`), so
     the observers are given without their divisions by d: r.v for sdot and
@@ -143,10 +178,13 @@ def event_values_from(kinds, y, p, stop_radius, a_bm, lam, c_ddot_free, g_norm, 
     rv = k.dot(r, v)
     for j in range(kinds.size):
         kind = kinds[j]
-        if kind == EV_CONTACT:
-            out[row, j] = k.surface_value(y, p)
-        elif kind == EV_RELEASE:
-            out[row, j] = min(g_norm * lam - p[k.P_FADH], -c_ddot_free)
+        base, i = event_base(kind), event_tank(kind)
+        if base == EV_CONTACT:
+            out[row, j] = k.surface_value(y, p, i)
+            rates[row, j] = contact_rate(y, p, i)
+        elif base == EV_RELEASE:
+            excess = ws[i, k.WS_G_NORM] * ws[i, k.WS_LAM] - p[k.tank_param(i) + k.T_FADH]
+            out[row, j] = min(excess, -ws[i, k.WS_C_DDOT_FREE])
         elif kind == EV_STOP:
             out[row, j] = k.stop_value(y, stop_radius)
         elif kind == OBS_BASE + 3:
@@ -180,9 +218,11 @@ def sign_changes(values, column):
 
 @inlined
 def has_hump(c_values, column, rates):
-    """A maximum of C between two nodes (rate from + to -) with C below zero at both: a possible graze."""
-    for r in range(rates.size - 1):
-        peak = rates[r] > 0.0 and rates[r + 1] <= 0.0
+    """A maximum of C between two nodes (rate from + to -) with C below zero at both: a possible graze.
+
+    rates[:, column] are dC/dt at the nodes."""
+    for r in range(rates.shape[0] - 1):
+        peak = rates[r, column] > 0.0 and rates[r + 1, column] <= 0.0
         if peak and c_values[r, column] < 0.0 and c_values[r + 1, column] < 0.0:
             return True
     return False

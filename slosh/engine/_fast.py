@@ -61,7 +61,7 @@ from ._segment import OBSERVER_NAMES, SegmentResult
 # which invalidates the cache; an edit of either without it turns the cache off rather
 # than loading stale physics.
 PHYSICS_SOURCES = (Path(k.__file__), Path(ev.__file__))
-PHYSICS_SHA256 = "c4003aa5e9662a9fe2edb50bd8b8e22f4f15f13d5226e17355e11180ae1ac87e"
+PHYSICS_SHA256 = "e16e44d37c03a5846adcb3ca53b45910d28bfc5c07b2741e6cc9659bc0a6c90c"
 _CACHE = hashlib.sha256(b"".join(path.read_bytes() for path in PHYSICS_SOURCES)).hexdigest() == PHYSICS_SHA256
 
 # --- DOP853 tables (numba freezes global arrays as constants) -------------------------
@@ -98,11 +98,16 @@ ST_T, ST_H_ABS, ST_T_END, ST_MAX_C, ST_MAX_TENSION = range(5)
 IS_STEPS, IS_NFEV, IS_N_OUT, IS_N_ROOT, IS_T_EVAL_I, IS_TERMINAL_EV, IS_Y, IS_Y_OLD, IS_Y_NEW = range(9)
 N_WORK = 12  # rows of the work array: ytmp, ybuf, three state rows, f, two spare, err5, err3
 
-N = k.N_STATE
-# The stepping buffers are NP = 32 wide: the unrolled combinations then run in whole
-# SIMD vectors with no scalar remainder. Column 31 stays 0 throughout (f never writes
-# it, combinations of zeros are zeros, its atol is 1) and no norm or result reads it.
-NP = 32
+# The stepping buffers are `padded_width(n)` wide, n the state's length rounded up to
+# whole SIMD vectors (32 for one tank's 31): the unrolled combinations then run with no
+# scalar remainder. The padding columns stay 0 throughout (f never writes them,
+# combinations of zeros are zeros, their atol is 1) and no norm or result reads them.
+SIMD_WIDTH = 4
+
+
+def padded_width(n: int) -> int:
+    """The width of the stepping buffers for a state of length n."""
+    return -(-n // SIMD_WIDTH) * SIMD_WIDTH
 
 
 @intrinsic
@@ -145,12 +150,12 @@ def _raw(a):
 
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
-def _norm(x):
-    """scipy's RMS norm over the N state components: np.linalg.norm(x) / sqrt(n)."""
+def _norm(x, n):
+    """scipy's RMS norm over the n state components: np.linalg.norm(x) / sqrt(n)."""
     s = 0.0
-    for i in range(N):
+    for i in range(n):
         s += x[i] * x[i]
-    return math.sqrt(s) / math.sqrt(N)
+    return math.sqrt(s) / math.sqrt(n)
 
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
@@ -162,7 +167,7 @@ def _dense_eval(t, t_old, h, y_old, F, out):
     """
     x = (t - t_old) / h
     x1 = 1 - x
-    for i in range(N):
+    for i in range(out.size):
         v = 0.0
         v = (v + F[6, i]) * x
         v = (v + F[5, i]) * x1
@@ -175,13 +180,13 @@ def _dense_eval(t, t_old, h, y_old, F, out):
 
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
-def _brent_fun(t, kind, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius):
+def _brent_fun(t, kind, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius, ws):
     _dense_eval(t, t_old, h, y_old, F, ybuf)
-    return ev.event_value(kind, ybuf, p, u, mode, stop_radius)
+    return ev.event_value(kind, ybuf, p, u, mode, stop_radius, ws)
 
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
-def _brentq(kind, xa, xb, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius):
+def _brentq(kind, xa, xb, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius, ws):
     """scipy.optimize.brentq (its C implementation), xtol = rtol = 4 eps, 100 iterations."""
     xtol = BRENT_TOL
     rtol = BRENT_TOL
@@ -191,8 +196,8 @@ def _brentq(kind, xa, xb, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius):
     fblk = 0.0
     spre = 0.0
     scur = 0.0
-    fpre = _brent_fun(xpre, kind, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius)
-    fcur = _brent_fun(xcur, kind, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius)
+    fpre = _brent_fun(xpre, kind, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius, ws)
+    fcur = _brent_fun(xcur, kind, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius, ws)
     if fpre == 0.0:
         return xpre
     if fcur == 0.0:
@@ -242,7 +247,7 @@ def _brentq(kind, xa, xb, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius):
             xcur += scur
         else:
             xcur += delta if sbis > 0 else -delta
-        fcur = _brent_fun(xcur, kind, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius)
+        fcur = _brent_fun(xcur, kind, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius, ws)
     return xcur
 
 
@@ -253,12 +258,12 @@ def _combine(K, table, row, n_terms, out):
     Zero coefficients are skipped: adding an exact zero leaves every sum unchanged.
     Rows are indexed, never sliced: array views cost reference counting in the loop.
     """
-    for i in range(N):
+    for i in range(out.size):
         out[i] = 0.0
     for j in range(n_terms):
         c = table[row, j]
         if c != 0.0:
-            for i in range(N):
+            for i in range(out.size):
                 out[i] += K[j, i] * c
 
 
@@ -268,7 +273,7 @@ def _combine(K, table, row, n_terms, out):
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_1(K, h, y, ytmp):
     """ytmp = y + (K[:1]^T A[1, :1]) h."""
-    for i in range(NP):
+    for i in range(ytmp.size):
         a = 0.0
         a += K[0, i] * 0.05260015195876773
         ytmp[i] = y[i] + a * h
@@ -277,7 +282,7 @@ def _stage_state_1(K, h, y, ytmp):
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_2(K, h, y, ytmp):
     """ytmp = y + (K[:2]^T A[2, :2]) h."""
-    for i in range(NP):
+    for i in range(ytmp.size):
         a = 0.0
         a += K[0, i] * 0.0197250569845379
         a += K[1, i] * 0.0591751709536137
@@ -287,7 +292,7 @@ def _stage_state_2(K, h, y, ytmp):
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_3(K, h, y, ytmp):
     """ytmp = y + (K[:3]^T A[3, :3]) h."""
-    for i in range(NP):
+    for i in range(ytmp.size):
         a = 0.0
         a += K[0, i] * 0.02958758547680685
         a += K[2, i] * 0.08876275643042054
@@ -297,7 +302,7 @@ def _stage_state_3(K, h, y, ytmp):
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_4(K, h, y, ytmp):
     """ytmp = y + (K[:4]^T A[4, :4]) h."""
-    for i in range(NP):
+    for i in range(ytmp.size):
         a = 0.0
         a += K[0, i] * 0.2413651341592667
         a += K[2, i] * -0.8845494793282861
@@ -308,7 +313,7 @@ def _stage_state_4(K, h, y, ytmp):
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_5(K, h, y, ytmp):
     """ytmp = y + (K[:5]^T A[5, :5]) h."""
-    for i in range(NP):
+    for i in range(ytmp.size):
         a = 0.0
         a += K[0, i] * 0.037037037037037035
         a += K[3, i] * 0.17082860872947386
@@ -319,7 +324,7 @@ def _stage_state_5(K, h, y, ytmp):
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_6(K, h, y, ytmp):
     """ytmp = y + (K[:6]^T A[6, :6]) h."""
-    for i in range(NP):
+    for i in range(ytmp.size):
         a = 0.0
         a += K[0, i] * 0.037109375
         a += K[3, i] * 0.17025221101954405
@@ -331,7 +336,7 @@ def _stage_state_6(K, h, y, ytmp):
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_7(K, h, y, ytmp):
     """ytmp = y + (K[:7]^T A[7, :7]) h."""
-    for i in range(NP):
+    for i in range(ytmp.size):
         a = 0.0
         a += K[0, i] * 0.03709200011850479
         a += K[3, i] * 0.17038392571223998
@@ -344,7 +349,7 @@ def _stage_state_7(K, h, y, ytmp):
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_8(K, h, y, ytmp):
     """ytmp = y + (K[:8]^T A[8, :8]) h."""
-    for i in range(NP):
+    for i in range(ytmp.size):
         a = 0.0
         a += K[0, i] * 0.6241109587160757
         a += K[3, i] * -3.3608926294469414
@@ -358,7 +363,7 @@ def _stage_state_8(K, h, y, ytmp):
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_9(K, h, y, ytmp):
     """ytmp = y + (K[:9]^T A[9, :9]) h."""
-    for i in range(NP):
+    for i in range(ytmp.size):
         a = 0.0
         a += K[0, i] * 0.47766253643826434
         a += K[3, i] * -2.4881146199716677
@@ -373,7 +378,7 @@ def _stage_state_9(K, h, y, ytmp):
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_10(K, h, y, ytmp):
     """ytmp = y + (K[:10]^T A[10, :10]) h."""
-    for i in range(NP):
+    for i in range(ytmp.size):
         a = 0.0
         a += K[0, i] * -0.9371424300859873
         a += K[3, i] * 5.186372428844064
@@ -389,7 +394,7 @@ def _stage_state_10(K, h, y, ytmp):
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_11(K, h, y, ytmp):
     """ytmp = y + (K[:11]^T A[11, :11]) h."""
-    for i in range(NP):
+    for i in range(ytmp.size):
         a = 0.0
         a += K[0, i] * 2.273310147516538
         a += K[3, i] * -10.53449546673725
@@ -406,7 +411,7 @@ def _stage_state_11(K, h, y, ytmp):
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_13(K, h, y, ytmp):
     """ytmp = y + (K[:13]^T A[13, :13]) h."""
-    for i in range(NP):
+    for i in range(ytmp.size):
         a = 0.0
         a += K[0, i] * 0.056167502283047954
         a += K[6, i] * 0.25350021021662483
@@ -422,7 +427,7 @@ def _stage_state_13(K, h, y, ytmp):
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_14(K, h, y, ytmp):
     """ytmp = y + (K[:14]^T A[14, :14]) h."""
-    for i in range(NP):
+    for i in range(ytmp.size):
         a = 0.0
         a += K[0, i] * 0.03183464816350214
         a += K[5, i] * 0.028300909672366776
@@ -438,7 +443,7 @@ def _stage_state_14(K, h, y, ytmp):
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _stage_state_15(K, h, y, ytmp):
     """ytmp = y + (K[:15]^T A[15, :15]) h."""
-    for i in range(NP):
+    for i in range(ytmp.size):
         a = 0.0
         a += K[0, i] * -0.42889630158379194
         a += K[5, i] * -4.697621415361164
@@ -452,58 +457,58 @@ def _stage_state_15(K, h, y, ytmp):
 
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
-def _rk_stages(K, h, y, ytmp, p, u, mode, kinds, stop_radius, node_g, node_rate, contact_col):
+def _rk_stages(K, h, y, ytmp, p, u, mode, ws, kinds, stop_radius, node_g, node_rate):
     """Stages 1 .. 11 of rk_step into K (K[0] = f(y) already there).
 
     At each interior stage (a node of the step, _events.NODE_ROW) the event functions are
     evaluated from the stage's own right-hand side into its row of node_g."""
     _stage_state_1(K, h, y, ytmp)
-    k.rhs_into_and_wall(ytmp, p, u, mode, K[1])
+    k.rhs_into_and_wall(ytmp, p, u, mode, K[1], ws)
     _stage_state_2(K, h, y, ytmp)
-    k.rhs_into_and_wall(ytmp, p, u, mode, K[2])
+    k.rhs_into_and_wall(ytmp, p, u, mode, K[2], ws)
     _stage_state_3(K, h, y, ytmp)
-    a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[3])
-    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 1)
+    a_bm = k.rhs_into_and_wall(ytmp, p, u, mode, K[3], ws)
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, ws, node_g, node_rate, 1)
     _stage_state_4(K, h, y, ytmp)
-    a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[4])
-    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 3)
+    a_bm = k.rhs_into_and_wall(ytmp, p, u, mode, K[4], ws)
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, ws, node_g, node_rate, 3)
     _stage_state_5(K, h, y, ytmp)
-    a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[5])
-    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 5)
+    a_bm = k.rhs_into_and_wall(ytmp, p, u, mode, K[5], ws)
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, ws, node_g, node_rate, 5)
     _stage_state_6(K, h, y, ytmp)
-    a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[6])
-    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 2)
+    a_bm = k.rhs_into_and_wall(ytmp, p, u, mode, K[6], ws)
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, ws, node_g, node_rate, 2)
     _stage_state_7(K, h, y, ytmp)
-    a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[7])
-    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 4)
+    a_bm = k.rhs_into_and_wall(ytmp, p, u, mode, K[7], ws)
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, ws, node_g, node_rate, 4)
     _stage_state_8(K, h, y, ytmp)
-    a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[8])
-    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 7)
+    a_bm = k.rhs_into_and_wall(ytmp, p, u, mode, K[8], ws)
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, ws, node_g, node_rate, 7)
     _stage_state_9(K, h, y, ytmp)
-    a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[9])
-    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 6)
+    a_bm = k.rhs_into_and_wall(ytmp, p, u, mode, K[9], ws)
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, ws, node_g, node_rate, 6)
     _stage_state_10(K, h, y, ytmp)
-    a_bm, lam, c_ddot, c_val, g_norm = k.rhs_into_and_wall(ytmp, p, u, mode, K[10])
-    _node_values(kinds, ytmp, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, 8)
+    a_bm = k.rhs_into_and_wall(ytmp, p, u, mode, K[10], ws)
+    _node_values(kinds, ytmp, p, stop_radius, a_bm, ws, node_g, node_rate, 8)
     _stage_state_11(K, h, y, ytmp)
-    k.rhs_into_and_wall(ytmp, p, u, mode, K[11])
+    k.rhs_into_and_wall(ytmp, p, u, mode, K[11], ws)
 
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
-def _dense_stages(K, h, y_old, ytmp, p, u, mode):
+def _dense_stages(K, h, y_old, ytmp, p, u, mode, ws):
     """The dense output's extra stages 13 .. 15 into K."""
     _stage_state_13(K, h, y_old, ytmp)
-    k.rhs_into_and_wall(ytmp, p, u, mode, K[13])
+    k.rhs_into_and_wall(ytmp, p, u, mode, K[13], ws)
     _stage_state_14(K, h, y_old, ytmp)
-    k.rhs_into_and_wall(ytmp, p, u, mode, K[14])
+    k.rhs_into_and_wall(ytmp, p, u, mode, K[14], ws)
     _stage_state_15(K, h, y_old, ytmp)
-    k.rhs_into_and_wall(ytmp, p, u, mode, K[15])
+    k.rhs_into_and_wall(ytmp, p, u, mode, K[15], ws)
 
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _rk_solution(K, h, y, y_new):
     """y_new = y + h K[:12]^T B."""
-    for i in range(NP):
+    for i in range(y_new.size):
         b = 0.0
         b += K[0, i] * 0.054293734116568765
         b += K[5, i] * 4.450312892752409
@@ -517,12 +522,12 @@ def _rk_solution(K, h, y, y_new):
 
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
-def _rk_error_sums(K, y, y_new, atol, rtol, e5, e3):
+def _rk_error_sums(K, y, y_new, atol, rtol, e5, e3, n):
     """sum (err5 / scale)^2 and sum (err3 / scale)^2 of _estimate_error_norm, i ascending.
 
-    The scaled errors first, all NP columns into e5 and e3 (a loop the compiler
-    vectorizes), then the two sums over the N state components in index order."""
-    for i in range(NP):
+    The scaled errors first, all padded columns into e5 and e3 (a loop the compiler
+    vectorizes), then the two sums over the n state components in index order."""
+    for i in range(e5.size):
         sc = atol[i] + max(abs(y[i]), abs(y_new[i])) * rtol
         a5 = 0.0
         a5 += K[0, i] * 0.01312004499419488
@@ -546,7 +551,7 @@ def _rk_error_sums(K, y, y_new, atol, rtol, e5, e3):
         e3[i] = a3 / sc
     s5 = 0.0
     s3 = 0.0
-    for i in range(N):
+    for i in range(n):
         s5 += e5[i] * e5[i]
         s3 += e3[i] * e3[i]
     return s5, s3
@@ -555,7 +560,7 @@ def _rk_error_sums(K, y, y_new, atol, rtol, e5, e3):
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _dense_rows(K, h, F):
     """F[3 + r] = h K^T D[r], r = 0 .. 3."""
-    for i in range(NP):
+    for i in range(F.shape[1]):
         d0 = 0.0
         d0 += K[0, i] * -8.428938276109013
         d0 += K[5, i] * 0.5667149535193777
@@ -619,33 +624,31 @@ def _dense_rows(K, h, F):
 
 # --- one step: RungeKutta._step_impl, rk_step, _estimate_error_norm --------------------
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False, inline="always")
-def _node_values(kinds, y, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, node_rate, contact_col, row):
-    """The event functions at node `row` of the step (and dC/dt while free), from f(y)'s own values."""
-    ev.event_values_from(kinds, y, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, row)
-    if contact_col >= 0:
-        node_rate[row] = ev.contact_rate(y, p)
+def _node_values(kinds, y, p, stop_radius, a_bm, ws, node_g, node_rate, row):
+    """The event functions at node `row` of the step (and each free particle's dC/dt), from f(y)'s values."""
+    ev.event_values_from(kinds, y, p, stop_radius, a_bm, ws, node_g, node_rate, row)
 
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False, inline="always")
-def _rk_step(K, h, y, y_new, ytmp, f, p, u, mode, kinds, stop_radius, node_g, node_rate, contact_col):
-    """rk_step: the twelve stages, y_new, and f(y_new) into K[12]; returns what f(y_new) found there."""
-    for i in range(N):
+def _rk_step(K, h, y, y_new, ytmp, f, p, u, mode, ws, kinds, stop_radius, node_g, node_rate):
+    """rk_step: the twelve stages, y_new, and f(y_new) into K[12]; returns a_bm at y_new (ws: the rest)."""
+    for i in range(f.size):
         K[0, i] = f[i]
-    _rk_stages(K, h, y, ytmp, p, u, mode, kinds, stop_radius, node_g, node_rate, contact_col)
+    _rk_stages(K, h, y, ytmp, p, u, mode, ws, kinds, stop_radius, node_g, node_rate)
     _rk_solution(K, h, y, y_new)
-    return k.rhs_into_and_wall(y_new, p, u, mode, K[N_STAGES])
+    return k.rhs_into_and_wall(y_new, p, u, mode, K[N_STAGES], ws)
 
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False, inline="always")
-def _estimate_error_norm(K, h, y, y_new, atol, rtol, err5, err3):
+def _estimate_error_norm(K, h, y, y_new, atol, rtol, err5, err3, n):
     """DOP853._estimate_error_norm: the 5th-order error, corrected by the 3rd-order one."""
-    s5, s3 = _rk_error_sums(K, y, y_new, atol, rtol, err5, err3)
+    s5, s3 = _rk_error_sums(K, y, y_new, atol, rtol, err5, err3, n)
     err5_norm_2 = math.sqrt(s5) ** 2
     err3_norm_2 = math.sqrt(s3) ** 2
     if err5_norm_2 == 0 and err3_norm_2 == 0:
         return 0.0
     denom = err5_norm_2 + 0.01 * err3_norm_2
-    return abs(h) * err5_norm_2 / math.sqrt(denom * N)
+    return abs(h) * err5_norm_2 / math.sqrt(denom * n)
 
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False, inline="always")
@@ -660,11 +663,12 @@ def _step_factor(error_norm, rejected):
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False, inline="always")
 def _step_impl(
     t, h_abs, t1, max_step, rtol, atol, K, y, y_new, ytmp, f, err5, err3,
-    p, u, mode, kinds, stop_radius, node_g, node_rate, contact_col,
+    p, u, mode, ws, kinds, stop_radius, node_g, node_rate, n,
 ):  # fmt: skip
     """RungeKutta._step_impl: attempts until one is accepted.
 
-    Returns (accepted, t_new, h, next h_abs, attempts, what f(y_new) found at y_new).
+    Returns (accepted, t_new, h, next h_abs, attempts, a_bm at y_new); ws holds the rest
+    of what f(y_new) found there.
     """
     min_step = 10 * abs(np.nextafter(t, np.inf) - t)
     if h_abs > max_step:
@@ -675,28 +679,26 @@ def _step_impl(
     attempts = 0
     while True:
         if h_abs < min_step:
-            return False, t, 0.0, h_abs, attempts, (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0
+            return False, t, 0.0, h_abs, attempts, (0.0, 0.0, 0.0)
         t_new = t + h_abs
         if t_new - t1 > 0:
             t_new = t1
         h = t_new - t
         h_abs = abs(h)
-        a_bm, lam, c_ddot, c_val, g_norm = _rk_step(
-            K, h, y, y_new, ytmp, f, p, u, mode, kinds, stop_radius, node_g, node_rate, contact_col
-        )
+        a_bm = _rk_step(K, h, y, y_new, ytmp, f, p, u, mode, ws, kinds, stop_radius, node_g, node_rate)
         attempts += 1
-        error_norm = _estimate_error_norm(K, h, y, y_new, atol, rtol, err5, err3)
+        error_norm = _estimate_error_norm(K, h, y, y_new, atol, rtol, err5, err3, n)
         h_abs *= _step_factor(error_norm, rejected)
         if error_norm < 1:
-            return True, t_new, h, h_abs, attempts, a_bm, lam, c_ddot, c_val, g_norm
+            return True, t_new, h, h_abs, attempts, a_bm
         rejected = True
 
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
-def _dense_table(K, h, y, y_old, f, ytmp, F, p, u, mode):
+def _dense_table(K, h, y, y_old, f, ytmp, F, p, u, mode, ws):
     """Dop853._dense_output_impl: three extra stages, then the interpolant's F table."""
-    _dense_stages(K, h, y_old, ytmp, p, u, mode)
-    for i in range(N):
+    _dense_stages(K, h, y_old, ytmp, p, u, mode, ws)
+    for i in range(F.shape[1]):
         dyi = y[i] - y_old[i]
         F[0, i] = dyi
         F[1, i] = h * K[0, i] - dyi
@@ -705,20 +707,16 @@ def _dense_table(K, h, y, y_old, f, ytmp, F, p, u, mode):
 
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False, inline="always")
-def _monitor_wall(max_c, max_tension, c_val, lam, c_ddot, g_norm, f_adh):
-    """The reference's monitor at an accepted step's end on the wall: largest |C| and held tension."""
-    max_c = max(max_c, abs(c_val))
-    excess = g_norm * lam - f_adh
-    if excess > 0.0 and c_ddot >= 0.0:
-        max_tension = max(max_tension, excess + f_adh)
-    return max_c, max_tension
+def _monitor_wall(max_c, max_tension, ws, p, mode):
+    """The reference's monitor at an accepted step's end: the largest |C| and held tension."""
+    return k.wall_monitor(max_c, max_tension, ws, p, mode)
 
 
 # --- events of an accepted step: find_active_events, with the interior nodes ----------------
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _close_look(
     j, kind, direction, only_first, is_contact, node_g, node_rate, dense_g, dense_rate, node_y,
-    t_old, t, h, y_old, F, ybuf, p, u, mode, stop_radius, step_j, step_t, n_step,
+    t_old, t, h, y_old, F, ybuf, p, u, mode, stop_radius, ws, step_j, step_t, n_step,
 ):  # fmt: skip
     """The event on the dense output at the step's nodes: a root in every bracket with a sign change.
 
@@ -730,29 +728,31 @@ def _close_look(
     dense_g[0, j] = node_g[0, j]
     dense_g[LAST_NODE, j] = node_g[LAST_NODE, j]
     for r in range(1, LAST_NODE):
-        dense_g[r, j] = ev.event_value(kind, node_y[r], p, u, mode, stop_radius)
+        dense_g[r, j] = ev.event_value(kind, node_y[r], p, u, mode, stop_radius, ws)
     if is_contact:
-        dense_rate[0] = node_rate[0]
-        dense_rate[LAST_NODE] = node_rate[LAST_NODE]
+        tank = ev.event_tank(kind)
+        dense_rate[0, j] = node_rate[0, j]
+        dense_rate[LAST_NODE, j] = node_rate[LAST_NODE, j]
         for r in range(1, LAST_NODE):
-            dense_rate[r] = ev.contact_rate(node_y[r], p)
+            dense_rate[r, j] = ev.contact_rate(node_y[r], p, tank)
     for r in range(LAST_NODE):
         t_a = t_old + NODE_C[r] * h
         t_b = t if r + 1 == LAST_NODE else t_old + NODE_C[r + 1] * h
         root = math.nan
         if ev.crosses(dense_g[r, j], dense_g[r + 1, j], direction):
-            root = _brentq(kind, t_a, t_b, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius)
+            root = _brentq(kind, t_a, t_b, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius, ws)
         elif (
             is_contact
-            and dense_rate[r] > 0.0
-            and dense_rate[r + 1] <= 0.0
+            and dense_rate[r, j] > 0.0
+            and dense_rate[r + 1, j] <= 0.0
             and dense_g[r, j] < 0.0
             and dense_g[r + 1, j] < 0.0
         ):
-            t_peak = _brentq(ev.EV_CONTACT_RATE, t_a, t_b, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius)
-            c_peak = _brent_fun(t_peak, kind, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius)
+            rate = ev.EV_CONTACT_RATE + ev.TANK_KIND * ev.event_tank(kind)
+            t_peak = _brentq(rate, t_a, t_b, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius, ws)
+            c_peak = _brent_fun(t_peak, kind, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius, ws)
             if c_peak >= p[k.P_GRAZE_MIN]:
-                root = _brentq(kind, t_a, t_peak, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius)
+                root = _brentq(kind, t_a, t_peak, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius, ws)
         if root == root:
             step_j[n_step] = j
             step_t[n_step] = root
@@ -764,8 +764,8 @@ def _close_look(
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _find_active_events(
-    kinds, directions, terminal, first_only, watching, contact_col, node_g, node_rate, dense_g,
-    dense_rate, node_y, t_old, t, h, y, y_old, f, K, ytmp, F, ybuf, p, u, mode, stop_radius,
+    kinds, directions, terminal, first_only, watching, contact, node_g, node_rate, dense_g,
+    dense_rate, node_y, t_old, t, h, y, y_old, f, K, ytmp, F, ybuf, p, u, mode, ws, stop_radius,
     dense, step_j, step_t,
 ):  # fmt: skip
     """The roots of the watched events in the accepted step [t_old, t], into step_j/step_t.
@@ -780,10 +780,10 @@ def _find_active_events(
     for j in range(kinds.size):
         if not watching[j]:
             continue
-        is_contact = j == contact_col
+        is_contact = contact[j]
         if ev.needs_close_look(node_g, j, is_contact, node_rate):
             if not dense:
-                _dense_table(K, h, y, y_old, f, ytmp, F, p, u, mode)
+                _dense_table(K, h, y, y_old, f, ytmp, F, p, u, mode, ws)
                 dense = True
             if not nodes_ready:
                 for r in range(1, LAST_NODE):
@@ -791,26 +791,28 @@ def _find_active_events(
                 nodes_ready = True
             n_step = _close_look(
                 j, kinds[j], directions[j], terminal[j] or first_only[j], is_contact, node_g, node_rate,
-                dense_g, dense_rate, node_y, t_old, t, h, y_old, F, ybuf, p, u, mode, stop_radius,
+                dense_g, dense_rate, node_y, t_old, t, h, y_old, F, ybuf, p, u, mode, stop_radius, ws,
                 step_j, step_t, n_step,
             )  # fmt: skip
         elif ev.crosses(node_g[0, j], node_g[LAST_NODE, j], directions[j]):
             if not dense:
-                _dense_table(K, h, y, y_old, f, ytmp, F, p, u, mode)
+                _dense_table(K, h, y, y_old, f, ytmp, F, p, u, mode, ws)
                 dense = True
             step_j[n_step] = j
-            step_t[n_step] = _brentq(kinds[j], t_old, t, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius)
+            step_t[n_step] = _brentq(
+                kinds[j], t_old, t, t_old, h, y_old, F, ybuf, p, u, mode, stop_radius, ws
+            )
             n_step += 1
     return n_step, dense
 
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False, inline="always")
-def _any_event(kinds, directions, watching, contact_col, node_g, node_rate):
+def _any_event(kinds, directions, watching, contact, node_g, node_rate):
     """Whether any watched event may have a root in the step: the cheap test, every step."""
     for j in range(kinds.size):
         if watching[j] and (
             ev.crosses(node_g[0, j], node_g[LAST_NODE, j], directions[j])
-            or ev.needs_close_look(node_g, j, j == contact_col, node_rate)
+            or ev.needs_close_look(node_g, j, contact[j], node_rate)
         ):
             return True
     return False
@@ -834,7 +836,7 @@ def _sort_by_time(step_t, n_step, order):
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _march(
     p, u, mode, t1, rtol, atol, max_step, t_eval, kinds, directions, terminal, first_only,
-    contact_col, stop_radius, wall, K, F, W, node_g, node_rate, dense_g, dense_rate, node_y,
+    contact, stop_radius, ws, K, F, W, node_g, node_rate, dense_g, dense_rate, node_y,
     step_j, step_t, order_buf, watching, out_t, out_y, root_ev, root_t, root_y, y_end, st, ist,
     stop_flag, max_steps,
 ):  # fmt: skip
@@ -849,6 +851,8 @@ def _march(
     """
     n_ev = kinds.size
     n_eval = t_eval.size
+    n = y_end.size
+    wall = mode != k.MODE_FREE
     t = st[ST_T]
     h_abs = st[ST_H_ABS]
     t_end = st[ST_T_END]
@@ -879,16 +883,16 @@ def _march(
         if steps >= max_steps or _load_acquire(stop_flag) != 0:
             status = STEP_LIMIT if steps >= max_steps else STOP_REQUESTED
             t_end = t
-            for i in range(N):
+            for i in range(n):
                 y_end[i] = y[i]
             break
-        accepted, t_new, h, h_abs, attempts, a_bm_new, lam_new, c_ddot_new, c_new, g_norm_new = _step_impl(
+        accepted, t_new, h, h_abs, attempts, a_bm_new = _step_impl(
             t, h_abs, t1, max_step, rtol, atol, K, y, y_new, ytmp, f, err5, err3,
-            p, u, mode, kinds, stop_radius, node_g, node_rate, contact_col,
+            p, u, mode, ws, kinds, stop_radius, node_g, node_rate, n,
         )  # fmt: skip
         nfev += N_STAGES * attempts
         if not accepted:
-            for i in range(N):
+            for i in range(n):
                 y_end[i] = y[i]
             status = FAILED
             break
@@ -896,7 +900,7 @@ def _march(
         # y_old <- y <- y_new by passing the three buffers round, no copies
         y_old, y, y_new = y, y_new, y_old
         iy, iold, inew = inew, iy, iold
-        for i in range(N):
+        for i in range(f.size):
             f[i] = K[N_STAGES, i]
         t = t_new
         finished = t - t1 >= 0
@@ -904,26 +908,21 @@ def _march(
         # --- the monitor and the step end's event values, from f(y)'s own evaluation -----
         steps += 1
         if wall:
-            max_c, max_tension = _monitor_wall(
-                max_c, max_tension, c_new, lam_new, c_ddot_new, g_norm_new, p[k.P_FADH]
-            )
+            max_c, max_tension = _monitor_wall(max_c, max_tension, ws, p, mode)
         # the attitude back onto the rotations first, so that the step end's event values
         # are those of the state the dense output ends at and the next step starts from
         k.orthonormalize_attitude(y)
-        _node_values(
-            kinds, y, p, stop_radius, a_bm_new, lam_new, c_ddot_new, g_norm_new,
-            node_g, node_rate, contact_col, LAST_NODE,
-        )  # fmt: skip
+        _node_values(kinds, y, p, stop_radius, a_bm_new, ws, node_g, node_rate, LAST_NODE)
 
         # --- events (find_active_events, handle_events) -------------------------------
         t_stop = t
         terminate = False
         dense = False
-        if _any_event(kinds, directions, watching, contact_col, node_g, node_rate):
+        if _any_event(kinds, directions, watching, contact, node_g, node_rate):
             n_step, dense = _find_active_events(
-                kinds, directions, terminal, first_only, watching, contact_col, node_g, node_rate,
+                kinds, directions, terminal, first_only, watching, contact, node_g, node_rate,
                 dense_g, dense_rate, node_y, t_old, t, h, y, y_old, f, K, ytmp, F, ybuf, p, u, mode,
-                stop_radius, dense, step_j, step_t,
+                ws, stop_radius, dense, step_j, step_t,
             )  # fmt: skip
             if dense:
                 nfev += N_STAGES_EXTENDED - N_STAGES - 1
@@ -936,7 +935,7 @@ def _march(
                 _dense_eval(t_root, t_old, h, y_old, F, root_y[n_root])
                 k.orthonormalize_attitude(root_y[n_root])
                 if wall:
-                    max_c = max(max_c, abs(k.surface_value(root_y[n_root], p)))
+                    max_c = k.wall_violation(max_c, root_y[n_root], p, mode)
                 n_root += 1
                 if first_only[j] and t_root > 0.0:
                     watching[j] = False
@@ -945,12 +944,21 @@ def _march(
                     terminal_ev = j
                     t_stop = t_root
                     t_end = t_root
-                    for i in range(N):
+                    for i in range(n):
                         y_end[i] = root_y[n_root - 1, i]
+                    # and the terminal roots at the same instant are kept beside it (ties)
+                    for b in range(a + 1, n_step):
+                        j_tie = step_j[order_buf[b]]
+                        if terminal[j_tie] and ev.tied(step_t[order_buf[b]], t_root):
+                            root_ev[n_root] = j_tie
+                            root_t[n_root] = step_t[order_buf[b]]
+                            for i in range(n):
+                                root_y[n_root, i] = y_end[i]
+                            n_root += 1
                     break
         for j in range(n_ev):
             node_g[0, j] = node_g[LAST_NODE, j]
-        node_rate[0] = node_rate[LAST_NODE]
+            node_rate[0, j] = node_rate[LAST_NODE, j]
 
         # --- t_eval points up to t_stop (searchsorted side="right") -------------------
         i_new = t_eval_i
@@ -958,7 +966,7 @@ def _march(
             i_new += 1
         if i_new > t_eval_i:
             if not dense:
-                _dense_table(K, h, y, y_old, f, ytmp, F, p, u, mode)
+                _dense_table(K, h, y, y_old, f, ytmp, F, p, u, mode, ws)
                 nfev += N_STAGES_EXTENDED - N_STAGES - 1
                 dense = True
             for q in range(t_eval_i, i_new):
@@ -966,14 +974,14 @@ def _march(
                 _dense_eval(t_eval[q], t_old, h, y_old, F, out_y[n_out])
                 k.orthonormalize_attitude(out_y[n_out])
                 if wall:  # the largest |C| counts every point of the solution the run reports
-                    max_c = max(max_c, abs(k.surface_value(out_y[n_out], p)))
+                    max_c = k.wall_violation(max_c, out_y[n_out], p, mode)
                 n_out += 1
             t_eval_i = i_new
 
         if terminate:
             break
         if finished:
-            for i in range(N):
+            for i in range(n):
                 y_end[i] = y[i]
             break
 
@@ -997,7 +1005,7 @@ def _march(
 @numba.njit(cache=_CACHE, error_model="numpy", nogil=True)
 def _integrate(
     p, u, mode, t0, y0, t1, rtol, atol, max_step, t_eval, kinds, directions, terminal, first_only,
-    contact_col, stop_radius, wall, K, F, work, stop_flag, max_steps,
+    contact, stop_radius, ws, K, F, work, stop_flag, max_steps,
 ):  # fmt: skip
     """One segment, as solve_ivp(method="DOP853", t_eval=..., events=...) integrates it.
 
@@ -1006,16 +1014,19 @@ def _integrate(
     (`_march`).
 
     An event flagged `first_only` is no longer watched once a root of it at t > 0 is
-    recorded (FIRST_ONLY observers; it never changes the steps). `contact_col` is the
-    contact event's column in the table, -1 if none.
+    recorded (FIRST_ONLY observers; it never changes the steps). `contact` flags the
+    table's contact events (one per free particle).
 
-    K (16 x NP), F (7 x NP) and work (N_WORK x NP), zeroed, are scratch arrays the caller
-    owns (and so keeps alive). This shell allocates and takes the first evaluations; the
-    step loop (`_march`) works on reference-count-free views of them and of p, u.
+    K (16 x w), F (7 x w) and work (N_WORK x w), zeroed, w = padded_width(n), and the
+    kernels' workspace ws are scratch arrays the caller owns (and so keeps alive). This
+    shell allocates and takes the first evaluations; the step loop (`_march`) works on
+    reference-count-free views of them and of p, u.
     """
     n_ev = kinds.size
+    n = y0.size
     p = _raw(p)
     u = _raw(u)
+    ws = _raw(ws)
     atol = _raw(atol)
     K = _raw(K)
     F = _raw(F)
@@ -1026,28 +1037,28 @@ def _integrate(
     y_old = W[3]
     f = W[5]
     scale = W[7]
-    for i in range(N):
+    for i in range(n):
         y[i] = y0[i]
         y_old[i] = y0[i]
     node_g = np.empty((N_NODES, n_ev))
     dense_g = np.empty((N_NODES, n_ev))
-    node_rate = np.zeros(N_NODES)
-    dense_rate = np.zeros(N_NODES)
-    node_y = np.zeros((N_NODES, N))
+    node_rate = np.zeros((N_NODES, n_ev))
+    dense_rate = np.zeros((N_NODES, n_ev))
+    node_y = np.zeros((N_NODES, n))
     step_j = np.empty(n_ev * LAST_NODE, dtype=np.int64)
     step_t = np.empty(n_ev * LAST_NODE)
     order_buf = np.empty(n_ev * LAST_NODE, dtype=np.int64)
     n_eval = t_eval.size
     out_t = np.empty(n_eval)
-    out_y = np.empty((n_eval, N))
+    out_y = np.empty((n_eval, n))
     cap = 16 + n_ev * LAST_NODE
     root_ev = np.empty(cap, dtype=np.int64)
     root_t = np.empty(cap)
-    root_y = np.empty((cap, N))
+    root_y = np.empty((cap, n))
     watching = np.ones(n_ev, dtype=np.bool_)
     y_end = y0.copy()
 
-    k.rhs_into_and_wall(y, p, u, mode, f)
+    k.rhs_into_and_wall(y, p, u, mode, f, ws)
     nfev = 1
     t = t0
     if t1 == t0:
@@ -1055,36 +1066,36 @@ def _integrate(
 
     # --- select_initial_step ---------------------------------------------------------
     interval = abs(t1 - t0)
-    for i in range(N):
+    for i in range(n):
         scale[i] = atol[i] + abs(y[i]) * rtol
-    for i in range(N):
+    for i in range(n):
         ytmp[i] = y[i] / scale[i]
-    d0 = _norm(ytmp)
-    for i in range(N):
+    d0 = _norm(ytmp, n)
+    for i in range(n):
         ytmp[i] = f[i] / scale[i]
-    d1 = _norm(ytmp)
+    d1 = _norm(ytmp, n)
     h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
     h0 = min(h0, interval)
-    for i in range(N):
+    for i in range(n):
         ytmp[i] = y[i] + h0 * f[i]
-    k.rhs_into_and_wall(ytmp, p, u, mode, ybuf)
+    k.rhs_into_and_wall(ytmp, p, u, mode, ybuf, ws)
     nfev += 1
-    for i in range(N):
+    for i in range(n):
         ytmp[i] = (ybuf[i] - f[i]) / scale[i]
-    d2 = _norm(ytmp) / h0
+    d2 = _norm(ytmp, n) / h0
     h1 = max(1e-6, h0 * 1e-3) if d1 <= 1e-15 and d2 <= 1e-15 else (0.01 / max(d1, d2)) ** (1 / (7 + 1))
     h_abs = min(100 * h0, h1, interval, max_step)
 
     for j in range(n_ev):
-        node_g[0, j] = ev.event_value(kinds[j], y, p, u, mode, stop_radius)
-    if contact_col >= 0:
-        node_rate[0] = ev.contact_rate(y, p)
+        node_g[0, j] = ev.event_value(kinds[j], y, p, u, mode, stop_radius, ws)
+        if contact[j]:
+            node_rate[0, j] = ev.contact_rate(y, p, ev.event_tank(kinds[j]))
     st = np.array([t, h_abs, t1, 0.0, 0.0])
     ist = np.array([0, nfev, 0, 0, 0, -1, 2, 3, 4], dtype=np.int64)
     while True:
         status = _march(
             p, u, mode, t1, rtol, atol, max_step, t_eval, kinds, directions, terminal, first_only,
-            contact_col, stop_radius, wall, K, F, W, node_g, node_rate, dense_g, dense_rate, node_y,
+            contact, stop_radius, ws, K, F, W, node_g, node_rate, dense_g, dense_rate, node_y,
             step_j, step_t, order_buf, watching, out_t, out_y, root_ev, root_t, root_y, y_end, st, ist,
             stop_flag, max_steps,
         )  # fmt: skip
@@ -1094,7 +1105,7 @@ def _integrate(
         cap = 2 * root_t.size
         new_ev = np.empty(cap, dtype=np.int64)
         new_t = np.empty(cap)
-        new_y = np.empty((cap, N))
+        new_y = np.empty((cap, n))
         new_ev[:n_root] = root_ev[:n_root]
         new_t[:n_root] = root_t[:n_root]
         new_y[:n_root] = root_y[:n_root]
@@ -1120,9 +1131,9 @@ def _integrate(
 
 
 def _padded_atol(atol: np.ndarray) -> np.ndarray:
-    """atol, NP wide: the padding column gets 1 (its scaled errors are then 0 / 1)."""
-    out = np.ones(NP)
-    out[:N] = atol
+    """atol, padded_width wide: the padding columns get 1 (their scaled errors are then 0 / 1)."""
+    out = np.ones(padded_width(atol.size))
+    out[: atol.size] = atol
     return out
 
 
@@ -1152,6 +1163,7 @@ def integrate_segment(
     t_eval = np.append(output_times, t1) if appended else output_times
     stop_radius = model.stop_radius if model.stop_radius is not None else 0.0
     u = np.asarray(u, dtype=np.float64)
+    width = padded_width(model.y0.size)
     (
         status,
         terminal_ev,
@@ -1181,12 +1193,12 @@ def integrate_segment(
         table.directions,
         table.terminal,
         table.first_only,
-        table.contact_column,
+        table.contact,
         float(stop_radius),
-        bool(mode == k.MODE_WALL),
-        np.zeros((N_STAGES_EXTENDED, NP)),
-        np.zeros((INTERPOLATOR_POWER, NP)),
-        np.zeros((N_WORK, NP)),
+        k.workspace(model.n_tanks),
+        np.zeros((N_STAGES_EXTENDED, width)),
+        np.zeros((INTERPOLATOR_POWER, width)),
+        np.zeros((N_WORK, width)),
         stop_flag,
         model.max_steps if max_steps is None else int(max_steps),
     )
@@ -1199,7 +1211,13 @@ def integrate_segment(
         raise RuntimeError(
             f"fast DOP853 failed in [{t0}, {t1}]: required step size is less than spacing between numbers."
         )
-    terminal_name = ev.TERMINAL_NAMES[int(kinds[terminal_ev])] if terminal_ev >= 0 else None
+    terminal_name = ev.TERMINAL_NAMES[ev.event_base(int(kinds[terminal_ev]))] if terminal_ev >= 0 else None
+    terminal_tank = table.tanks[terminal_ev] if terminal_ev >= 0 else None
+    tied = [
+        table.tanks[j]
+        for j in root_ev[table.terminal[root_ev] & (root_ev != terminal_ev)].tolist()
+        if table.names[j] == terminal_name and table.tanks[j] is not None
+    ]
 
     # Observer roots in time order, ties in table order (one copy of all their states).
     roots, observed = [], None
@@ -1219,6 +1237,8 @@ def integrate_segment(
         t_end=float(t_end),
         y_end=y_end,
         terminal=terminal_name,
+        terminal_tank=terminal_tank,
+        tied_tanks=tuple(tied),
         roots=roots,
         output_t=out_t[keep],
         output_y=out_y[keep],
@@ -1234,8 +1254,9 @@ def integrate_segment(
 def _observe_all(states, p, u, mode):
     """(d, sdot, d(sdot)/dt) at each root state: the driver's marks, without a Python call per root."""
     out = np.empty((states.shape[0], 3))
+    ws = np.zeros((max(int(p[k.P_N_TANKS]), 1), k.WS_COLS))
     for i in range(states.shape[0]):
-        d, sdot, sddot, cos_theta = k.separation_observables(states[i], p, u, mode)
+        d, sdot, sddot, cos_theta = k.separation_observables(states[i], p, u, mode, ws)
         out[i, 0] = d
         out[i, 1] = sdot
         out[i, 2] = sddot
@@ -1249,6 +1270,9 @@ KERNELS = SimpleNamespace(
     resting_rebound_speed=numba.njit(cache=_CACHE)(k.resting_rebound_speed),
     normal_velocity_and_mass=numba.njit(cache=_CACHE)(k.normal_velocity_and_mass),
     impact=numba.njit(cache=_CACHE)(k.impact),
+    impulse_coupling=numba.njit(cache=_CACHE)(k.impulse_coupling),
+    apply_impulse=numba.njit(cache=_CACHE)(k.apply_impulse),
+    normal_acceleration=numba.njit(cache=_CACHE)(k.normal_acceleration),
     project_to_wall=numba.njit(cache=_CACHE)(k.project_to_wall),
     place_at_level=numba.njit(cache=_CACHE)(k.place_at_level),
     separation_observables=numba.njit(cache=_CACHE)(k.separation_observables),

@@ -56,10 +56,14 @@ class Model:
     atol: np.ndarray
     max_step: float
     max_steps: int
-    has_particle: bool
-    restitution: float
-    rest_speed: float
+    n_tanks: int
+    restitution: tuple[float, ...]  # per tank
+    rest_speed: tuple[float, ...]  # per tank
     stop_radius: float | None
+
+    @property
+    def has_particle(self) -> bool:
+        return self.n_tanks > 0
 
 
 def _control_segments(scenario: Scenario) -> list[ControlSegment]:
@@ -98,7 +102,7 @@ def build_model(scenario: Scenario, default_rtol: float = DEFAULT_RTOL["referenc
     passes the engine's own default)."""
     sc = scenario.to_si()
     craft = sc.spacecraft
-    p = np.zeros(k.N_PARAM)
+    p = np.zeros(k.param_size(len(sc.tanks)))
     p[k.P_MB] = craft.mass
     J = np.asarray(craft.inertia, dtype=float)
     p[k.P_J : k.P_J + 9] = J.reshape(9)
@@ -108,57 +112,65 @@ def build_model(scenario: Scenario, default_rtol: float = DEFAULT_RTOL["referenc
     C_bi = np.asarray(craft.attitude, dtype=float)
     p[k.P_XB0 : k.P_XB0 + 3] = C_bi[0]
 
-    y0 = np.zeros(k.N_STATE)
+    y0 = np.zeros(k.state_size(len(sc.tanks)))
     y0[k.R_M : k.R_M + 3] = craft.position
     y0[k.V_M : k.V_M + 3] = craft.velocity
     y0[k.OMEGA : k.OMEGA + 3] = craft.angular_velocity
     y0[k.DCM : k.DCM + 9] = C_bi.reshape(9)
 
+    n_tanks = len(sc.tanks)
+    p[k.P_N_TANKS] = n_tanks
     length = float(np.linalg.norm(craft.position)) or 1.0
-    restitution, rest_speed = 0.0, 0.0
-    if sc.tanks:
-        tank = sc.tanks[0]
+    if sc.tanks:  # the largest tank's size, for the bus's position relative to the CM
+        length = max(max(tank.semi_axes) for tank in sc.tanks)
+    omega = np.asarray(craft.angular_velocity, dtype=float)
+    for i, tank in enumerate(sc.tanks):
+        pt, ys = k.tank_param(i), k.tank_state(i)
         a1, a2 = tank.semi_axes
         C_tb = np.asarray(tank.orientation, dtype=float)
-        p[k.P_MP] = tank.particle.mass
-        p[k.P_RCB : k.P_RCB + 3] = tank.center
-        p[k.P_CTB : k.P_CTB + 9] = C_tb.reshape(9)
-        p[k.P_W : k.P_W + 3] = (1.0 / a1**2, 1.0 / a2**2, 1.0 / a2**2)
-        p[k.P_Q : k.P_Q + 9] = (C_tb.T @ np.diag(p[k.P_W : k.P_W + 3]) @ C_tb).reshape(9)
-        p[k.P_CF] = tank.friction_coefficient
-        p[k.P_E] = tank.restitution
-        p[k.P_FADH] = tank.adhesion_force
-        p[k.P_HAS_PARTICLE] = 1.0
+        p[pt + k.T_MP] = tank.particle.mass
+        p[pt + k.T_RCB : pt + k.T_RCB + 3] = tank.center
+        p[pt + k.T_CTB : pt + k.T_CTB + 9] = C_tb.reshape(9)
+        p[pt + k.T_W : pt + k.T_W + 3] = (1.0 / a1**2, 1.0 / a2**2, 1.0 / a2**2)
+        p[pt + k.T_Q : pt + k.T_Q + 9] = (C_tb.T @ np.diag(p[pt + k.T_W : pt + k.T_W + 3]) @ C_tb).reshape(9)
+        p[pt + k.T_CF] = tank.friction_coefficient
+        p[pt + k.T_E] = tank.restitution
+        p[pt + k.T_FADH] = tank.adhesion_force
         s0 = np.asarray(tank.particle_position(), dtype=float)
         rho_b = C_tb.T @ s0 + np.asarray(tank.center)
         rhod_b = C_tb.T @ np.asarray(tank.particle.velocity, dtype=float)
-        omega = np.asarray(craft.angular_velocity, dtype=float)
-        y0[k.RHO : k.RHO + 3] = C_bi.T @ rho_b
-        y0[k.W_REL : k.W_REL + 3] = C_bi.T @ (rhod_b + np.cross(omega, rho_b))
-        length = max(a1, a2)
-        restitution = tank.restitution
-        rest_speed = REST_SPEED_PER_LENGTH * a1
-    else:
+        y0[ys : ys + 3] = C_bi.T @ rho_b
+        y0[ys + 3 : ys + 6] = C_bi.T @ (rhod_b + np.cross(omega, rho_b))
+    if not sc.tanks:
         p[k.P_MP] = 1.0  # unused without a particle; keeps every expression finite
+    restitution = tuple(float(tank.restitution) for tank in sc.tanks)
+    rest_speed = tuple(REST_SPEED_PER_LENGTH * tank.semi_axes[0] for tank in sc.tanks)
     rtol = sc.solver.rtol if sc.solver.rtol is not None else default_rtol
     p[k.P_GRAZE_MIN] = GRAZE_RESOLUTION * rtol
     p[k.P_INV_MB] = 1.0 / p[k.P_MB]
-    p[k.P_INV_MASS] = 1.0 / p[k.P_MP] + 1.0 / p[k.P_MB]
+    p[k.P_M_TOTAL] = p[k.P_MB]
+    for i in range(max(n_tanks, 1)):
+        pt = k.tank_param(i)
+        p[pt + k.T_INV_MASS] = 1.0 / p[pt + k.T_MP] + 1.0 / p[k.P_MB]
+        if i < n_tanks:
+            p[k.P_M_TOTAL] = p[pt + k.T_MP] + p[k.P_M_TOTAL]
 
     # Absolute tolerances in natural scales: tank length for relative positions (so the
     # bus-CM distance and the particle in the tank are held to the same precision in any
     # unit system), radians for angles, and the orbit radius for the CM's own position.
     orbit = float(np.linalg.norm(craft.position)) or length
-    atol = np.empty(k.N_STATE)
+    atol = np.empty(k.state_size(n_tanks))
     atol[k.R_M : k.R_M + 3] = rtol * orbit
     atol[k.V_M : k.V_M + 3] = rtol * (float(np.linalg.norm(craft.velocity)) or length)
     atol[k.R_BM : k.R_BM + 3] = rtol * length
     atol[k.V_BM : k.V_BM + 3] = rtol * length
     atol[k.OMEGA : k.OMEGA + 3] = rtol
     atol[k.DCM : k.DCM + 9] = rtol
-    atol[k.RHO : k.RHO + 3] = rtol * length
-    atol[k.W_REL : k.W_REL + 3] = rtol * length
-    atol[k.E_FRICTION] = rtol * max(1.0, 0.5 * float(p[k.P_MP]) * length**2)
+    for i in range(max(n_tanks, 1)):  # each particle to its own tank's size
+        ys, pt = k.tank_state(i), k.tank_param(i)
+        size = max(sc.tanks[i].semi_axes) if sc.tanks else length
+        atol[ys : ys + 6] = rtol * size
+        atol[ys + 6] = rtol * max(1.0, 0.5 * float(p[pt + k.T_MP]) * size**2)
 
     return Model(
         params=p,
@@ -170,7 +182,7 @@ def build_model(scenario: Scenario, default_rtol: float = DEFAULT_RTOL["referenc
         atol=atol,
         max_step=sc.solver.max_step,
         max_steps=sc.solver.max_steps,
-        has_particle=bool(sc.tanks),
+        n_tanks=n_tanks,
         restitution=restitution,
         rest_speed=rest_speed,
         stop_radius=sc.stop.radius_below,

@@ -35,14 +35,14 @@ class _RecordedRhs:
     the node values come from the very evaluations the step was made of.
     """
 
-    def __init__(self, p: np.ndarray, u: np.ndarray, mode: int) -> None:
-        self.p, self.u, self.mode = p, u, mode
+    def __init__(self, p: np.ndarray, u: np.ndarray, mode: int, ws: np.ndarray) -> None:
+        self.p, self.u, self.mode, self.ws = p, u, mode, ws
         self.calls: deque = deque(maxlen=STAGE_CALLS)
 
     def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
-        dy = np.empty(k.N_STATE)
-        found = k.rhs_into_and_wall(y, self.p, self.u, self.mode, dy)
-        self.calls.append((np.array(y, dtype=float), found))
+        dy = np.empty(y.size)
+        a_bm = k.rhs_into_and_wall(y, self.p, self.u, self.mode, dy, self.ws)
+        self.calls.append((np.array(y, dtype=float), (a_bm, self.ws.copy())))
         return dy
 
 
@@ -54,17 +54,16 @@ def _rotation_kept(y: np.ndarray) -> np.ndarray:
 
 def _node_values(table: ev.EventTable, call: tuple, p, stop_radius: float, node_g, node_rate, row: int):
     """`_fast._node_values`: the events at node `row`, from a recorded right-hand-side call."""
-    y, (a_bm, lam, c_ddot, _c, g_norm) = call
-    ev.event_values_from(table.kinds, y, p, stop_radius, a_bm, lam, c_ddot, g_norm, node_g, row)
-    if table.contact_column >= 0:
-        node_rate[row] = ev.contact_rate(y, p)
+    y, (a_bm, ws) = call
+    ev.event_values_from(table.kinds, y, p, stop_radius, a_bm, ws, node_g, node_rate, row)
 
 
 class _Step:
     """One accepted step's dense output, built on first need, and event functions on it."""
 
-    def __init__(self, solver: DOP853, p, u, mode: int, stop_radius: float) -> None:
+    def __init__(self, solver: DOP853, p, u, mode: int, stop_radius: float, ws: np.ndarray) -> None:
         self.solver, self.p, self.u, self.mode, self.stop_radius = solver, p, u, mode, stop_radius
+        self.ws = ws
         self.t_old, self.t = solver.t_old, solver.t
         self.h = self.t - self.t_old
         self._sol = None
@@ -75,7 +74,7 @@ class _Step:
         return self._sol
 
     def value(self, kind: int, t: float) -> float:
-        return ev.event_value(kind, self.sol()(t), self.p, self.u, self.mode, self.stop_radius)
+        return ev.event_value(kind, self.sol()(t), self.p, self.u, self.mode, self.stop_radius, self.ws)
 
     def root(self, kind: int, t_a: float, t_b: float) -> float:
         """Brent's root of event `kind` in [t_a, t_b]; t_b if the dense output shows no sign change.
@@ -102,13 +101,14 @@ def _close_look(
     p = step.p
     dense_g = np.array(
         [node_g[0, j]]
-        + [ev.event_value(kind, y, p, step.u, step.mode, step.stop_radius) for y in node_y]
+        + [ev.event_value(kind, y, p, step.u, step.mode, step.stop_radius, step.ws) for y in node_y]
         + [node_g[LAST_NODE, j]]
     )
     dense_rate = None
+    tank = ev.event_tank(kind)
     if is_contact:
-        inside = [ev.contact_rate(y, p) for y in node_y]
-        dense_rate = np.array([node_rate[0], *inside, node_rate[LAST_NODE]])
+        inside = [ev.contact_rate(y, p, tank) for y in node_y]
+        dense_rate = np.array([node_rate[0, j], *inside, node_rate[LAST_NODE, j]])
     roots = []
     for r in range(LAST_NODE):
         t_a, t_b = step.node_time(r), step.node_time(r + 1)
@@ -122,7 +122,7 @@ def _close_look(
             and dense_g[r] < 0.0
             and dense_g[r + 1] < 0.0
         ):
-            t_peak = step.root(ev.EV_CONTACT_RATE, t_a, t_b)
+            t_peak = step.root(ev.EV_CONTACT_RATE + ev.TANK_KIND * tank, t_a, t_b)
             if step.value(kind, t_peak) >= p[k.P_GRAZE_MIN]:
                 root = step.root(kind, t_a, t_peak)
         if root is not None:
@@ -138,12 +138,11 @@ def _find_active_events(
     """`_fast._find_active_events`: the step's roots (time, column), in time order."""
     roots: list[tuple[float, int]] = []
     node_y = None
-    contact_col = table.contact_column
     for j, kind in enumerate(table.kinds.tolist()):
         if not watching[j]:
             continue
         direction = float(table.directions[j])
-        is_contact = j == contact_col
+        is_contact = bool(table.contact[j])
         if ev.needs_close_look(node_g, j, is_contact, node_rate):
             if node_y is None:
                 node_y = [step.sol()(step.node_time(r)) for r in range(1, LAST_NODE)]
@@ -179,7 +178,7 @@ def integrate_segment(
     p = model.params
     table = ev.event_table(model, mode, release_enabled, observers)
     n_ev = table.kinds.size
-    contact_col = table.contact_column
+    ws = k.workspace(model.n_tanks)
     stop_radius = model.stop_radius if model.stop_radius is not None else 0.0
     output_times = np.asarray(output_times, dtype=float)
     appended = not (output_times.size and output_times[-1] == t1)
@@ -187,19 +186,20 @@ def integrate_segment(
 
     y = np.array(y0, dtype=float)
     node_g = np.empty((LAST_NODE + 1, n_ev))
-    node_rate = np.zeros(LAST_NODE + 1)
+    node_rate = np.zeros((LAST_NODE + 1, n_ev))
     for j, kind in enumerate(table.kinds.tolist()):
-        node_g[0, j] = ev.event_value(kind, y, p, u, mode, stop_radius)
-    if contact_col >= 0:
-        node_rate[0] = ev.contact_rate(y, p)
+        node_g[0, j] = ev.event_value(kind, y, p, u, mode, stop_radius, ws)
+        if table.contact[j]:
+            node_rate[0, j] = ev.contact_rate(y, p, table.tanks[j])
     watching = np.ones(n_ev, dtype=bool)
 
-    rhs = _RecordedRhs(p, u, mode)
+    rhs = _RecordedRhs(p, u, mode, ws)
     out_t: list[float] = []
     out_y: list[np.ndarray] = []
     roots: list[tuple[str, float, np.ndarray]] = []
     steps, max_c, max_tension = 0, 0.0, 0.0
     terminal, t_end, y_end = None, t1, y
+    terminal_tank, tied = None, []
     nfev = 1
     if t1 > t0:
         solver = DOP853(rhs, t0, y, t1, rtol=model.rtol, atol=model.atol, max_step=model.max_step)
@@ -217,29 +217,32 @@ def integrate_segment(
                 raise RuntimeError(f"DOP853 failed in [{t0}, {t1}]: {message}")
             steps += 1
             calls = list(rhs.calls)
-            a_bm, lam, c_ddot, c_val, g_norm = calls[-1][1]
-            if mode == k.MODE_WALL:
-                max_c = max(max_c, abs(c_val))
-                excess = g_norm * lam - p[k.P_FADH]
-                if excess > 0.0 and c_ddot >= 0.0:
-                    max_tension = max(max_tension, excess + p[k.P_FADH])
+            if mode != k.MODE_FREE:
+                max_c, max_tension = k.wall_monitor(max_c, max_tension, calls[-1][1][1], p, mode)
             for s in NODE_STAGES:
                 _node_values(table, calls[s - 1], p, stop_radius, node_g, node_rate, int(ev.NODE_ROW[s]))
             # the attitude back onto the rotations first, as _fast does, then the step end
             k.orthonormalize_attitude(solver.y)
             _node_values(table, (solver.y, calls[-1][1]), p, stop_radius, node_g, node_rate, LAST_NODE)
 
-            step = _Step(solver, p, u, mode, stop_radius)
+            step = _Step(solver, p, u, mode, stop_radius, ws)
             t_stop = step.t
-            for t_root, j in _find_active_events(step, table, watching, node_g, node_rate):
+            found = _find_active_events(step, table, watching, node_g, node_rate)
+            for n_found, (t_root, j) in enumerate(found):
                 y_root = _rotation_kept(step.sol()(t_root))
-                if mode == k.MODE_WALL:
-                    max_c = max(max_c, abs(k.surface_value(y_root, p)))
+                if mode != k.MODE_FREE:
+                    max_c = k.wall_violation(max_c, y_root, p, mode)
                 if table.first_only[j] and t_root > 0.0:
                     watching[j] = False
                 if table.terminal[j]:
-                    terminal = ev.TERMINAL_NAMES[int(table.kinds[j])]
+                    terminal = ev.TERMINAL_NAMES[ev.event_base(int(table.kinds[j]))]
+                    terminal_tank = table.tanks[j]
                     t_end, y_end, t_stop = t_root, y_root, t_root
+                    tied = [  # the same event of other tanks at the same instant
+                        table.tanks[i]
+                        for t_other, i in found[n_found + 1 :]
+                        if table.terminal[i] and ev.tied(t_other, t_root) and table.names[i] == terminal
+                    ]
                     break
                 roots.append((table.names[j], float(t_root), y_root))
             node_g[0] = node_g[LAST_NODE]
@@ -249,8 +252,8 @@ def integrate_segment(
             for t_out in t_eval[t_eval_i:t_eval_new]:
                 out_t.append(float(t_out))
                 out_y.append(_rotation_kept(step.sol()(t_out)))
-                if mode == k.MODE_WALL:  # the largest |C| counts every point the run reports
-                    max_c = max(max_c, abs(k.surface_value(out_y[-1], p)))
+                if mode != k.MODE_FREE:  # the largest |C| counts every point the run reports
+                    max_c = k.wall_violation(max_c, out_y[-1], p, mode)
             t_eval_i = t_eval_new
             if terminal is not None:
                 break
@@ -261,7 +264,7 @@ def integrate_segment(
 
     roots = [root for root in roots if 0.0 < root[1] <= t_end]
     out_t_arr = np.asarray(out_t, dtype=float)
-    out_y_arr = np.asarray(out_y, dtype=float).reshape(out_t_arr.size, k.N_STATE)
+    out_y_arr = np.asarray(out_y, dtype=float).reshape(out_t_arr.size, y0.size)
     keep = out_t_arr <= t_end
     if appended and terminal is None and keep.size:
         keep[-1] = False
@@ -269,6 +272,8 @@ def integrate_segment(
         t_end=float(t_end),
         y_end=np.array(y_end, dtype=float),
         terminal=terminal,
+        terminal_tank=terminal_tank,
+        tied_tanks=tuple(t for t in tied if t is not None),
         roots=sorted(roots, key=lambda root: root[1]),
         output_t=out_t_arr[keep],
         output_y=out_y_arr[keep],

@@ -50,6 +50,18 @@ SUMMARY_FIELDS: dict[str, str | None] = {
     "engine_version": None,
 }
 
+# per-tank summary field (the summary's `tanks`, one entry per tank) -> quantity kind;
+# the totals over the tanks are the summary's own fields of these names
+TANK_SUMMARY_FIELDS: dict[str, str | None] = {
+    "contacts": None,
+    "separations": None,
+    "grazes": None,
+    "last_contact_time": "time",
+    "energy_dissipated_friction": "energy",
+    "energy_dissipated_impacts": "energy",
+    "energy_dissipated_projection": "energy",
+}
+
 # history channel -> (quantity kind, number of columns)
 HISTORY_CHANNELS: dict[str, tuple[str, int]] = {
     "separation_distance": ("length", 1),
@@ -62,6 +74,22 @@ HISTORY_CHANNELS: dict[str, tuple[str, int]] = {
     "energy": ("energy", 1),
 }
 PARTICLE_CHANNELS = ("particle_s", "contact")
+
+
+def channel_kind(name: str) -> str:
+    """The quantity kind of a channel; `particle_s[1]` is tank 1's `particle_s`."""
+    return HISTORY_CHANNELS[name.split("[")[0]][0]
+
+
+def _channel_order(names) -> list[str]:
+    """HISTORY_CHANNELS' order, each tank's channels after tank 0's of the same name."""
+    order = {name: i for i, name in enumerate(HISTORY_CHANNELS)}
+
+    def key(name: str) -> tuple[int, int]:
+        base, _, tank = name.partition("[")
+        return order[base], int(tank[:-1]) if tank else 0
+
+    return sorted(names, key=key)
 
 
 def _first(marks: list[Mark], predicate) -> Mark | None:
@@ -121,6 +149,14 @@ def relative_motion_summary(marks: list[Mark], t_end: float) -> dict:
     return out
 
 
+def friction_total(raw: RawRun) -> float:
+    """The energy friction dissipated in all the tanks (one tank: its own E_f, as it always was)."""
+    total = float(raw.y_end[k.E_FRICTION])
+    for i in range(1, raw.model.n_tanks):
+        total += float(raw.y_end[k.tank_state(i) + 6])
+    return total
+
+
 def summarize(raw: RawRun, engine: str, engine_version: str, wall_time: float) -> dict:
     """The run summary in SI (see `convert_summary` for the scenario's units)."""
     contacts = [e for e in raw.events if e["kind"] == "contact"]
@@ -130,7 +166,7 @@ def summarize(raw: RawRun, engine: str, engine_version: str, wall_time: float) -
         separations=sum(e["kind"] == "separation" for e in raw.events),
         grazes=sum(e["kind"] == "graze" for e in raw.events),
         last_contact_time=contacts[-1]["t"] if contacts else None,
-        energy_dissipated_friction=float(raw.y_end[k.E_FRICTION]),
+        energy_dissipated_friction=friction_total(raw),
         energy_dissipated_impacts=raw.energy_impacts,
         energy_dissipated_projection=raw.energy_projection,
         max_constraint_violation=raw.max_constraint_violation,
@@ -145,20 +181,49 @@ def summarize(raw: RawRun, engine: str, engine_version: str, wall_time: float) -
         engine=engine,
         engine_version=engine_version,
     )
-    return {name: summary[name] for name in SUMMARY_FIELDS}
+    out = {name: summary[name] for name in SUMMARY_FIELDS}
+    out["tanks"] = [tank_summary(raw, i) for i in range(raw.model.n_tanks)]
+    return out
 
 
-def convert_summary(summary: dict, system: UnitSystem) -> dict:
-    """Summary values in `system`, with a `units` map naming each field's unit."""
+def tank_summary(raw: RawRun, tank: int) -> dict:
+    """Tank `tank`'s own events and energies, in SI (TANK_SUMMARY_FIELDS)."""
+    events = [e for e in raw.events if e.get("tank") == tank]
+    contacts = [e for e in events if e["kind"] == "contact"]
+    return {
+        "contacts": len(contacts),
+        "separations": sum(e["kind"] == "separation" for e in events),
+        "grazes": sum(e["kind"] == "graze" for e in events),
+        "last_contact_time": contacts[-1]["t"] if contacts else None,
+        "energy_dissipated_friction": float(raw.y_end[k.tank_state(tank) + 6]),
+        "energy_dissipated_impacts": raw.impacts_by_tank.get(tank, 0.0),
+        "energy_dissipated_projection": raw.projection_by_tank.get(tank, 0.0),
+    }
+
+
+def _converted(values: dict, fields: dict[str, str | None], system: UnitSystem) -> dict:
     out = {}
-    for name, kind in SUMMARY_FIELDS.items():
-        value = summary[name]
+    for name, kind in fields.items():
+        value = values[name]
         if kind is not None and isinstance(value, float):
             value = value * from_si_factor(kind, system)
         out[name] = _plain(value)
+    return out
+
+
+def convert_summary(summary: dict, system: UnitSystem) -> dict:
+    """Summary values in `system`, with a `units` map naming each field's unit.
+
+    A per-tank field's unit is under `tanks.<field>`.
+    """
+    out = _converted(summary, SUMMARY_FIELDS, system)
+    out["tanks"] = [_converted(tank, TANK_SUMMARY_FIELDS, system) for tank in summary.get("tanks", [])]
     out["units"] = {
         name: unit_name(kind, system) for name, kind in SUMMARY_FIELDS.items() if kind is not None
     }
+    out["units"].update(
+        {f"tanks.{name}": unit_name(kind, system) for name, kind in TANK_SUMMARY_FIELDS.items() if kind}
+    )
     return out
 
 
@@ -249,19 +314,29 @@ def build_history(raw: RawRun, system: UnitSystem) -> History:
         "hill_r": hill,
         "omega": omega,
     }
-    if raw.model.has_particle:
-        rho_b = np.einsum("nij,nj->ni", C, Y[:, k.RHO : k.RHO + 3])
-        C_tb = p[k.P_CTB : k.P_CTB + 9].reshape(3, 3)
-        channels_si["particle_s"] = (rho_b - p[k.P_RCB : k.P_RCB + 3]) @ C_tb.T
-        channels_si["contact"] = mode
+    n_tanks = raw.model.n_tanks
+    for i in range(n_tanks):  # tank 0's channels by their one-tank names, then particle_s[1] ...
+        ys, pt = k.tank_state(i), k.tank_param(i)
+        rho_b = np.einsum("nij,nj->ni", C, Y[:, ys : ys + 3])
+        C_tb = p[pt + k.T_CTB : pt + k.T_CTB + 9].reshape(3, 3)
+        suffix = f"[{i}]" if i else ""
+        channels_si["particle_s" + suffix] = (rho_b - p[pt + k.T_RCB : pt + k.T_RCB + 3]) @ C_tb.T
+        channels_si["contact" + suffix] = np.floor(mode / 2**i) % 2
+    if n_tanks == 1:
         reduced = p[k.P_MB] * p[k.P_MP] / (p[k.P_MB] + p[k.P_MP])
         w = Y[:, k.W_REL : k.W_REL + 3]
         energy = energy + 0.5 * reduced * np.einsum("ij,ij->i", w, w)
+    elif n_tanks > 1:  # the particles' kinetic energy about the system's centre of mass
+        masses = np.array([p[k.tank_param(i) + k.T_MP] for i in range(n_tanks)])
+        w = np.stack([Y[:, k.tank_state(i) + 3 : k.tank_state(i) + 6] for i in range(n_tanks)], axis=1)
+        momentum = np.einsum("i,nij->nj", masses, w)
+        energy = energy + 0.5 * np.einsum("i,nij,nij->n", masses, w, w)
+        energy = energy - 0.5 * np.einsum("nj,nj->n", momentum, momentum) / p[k.P_M_TOTAL]
     channels_si["energy"] = energy
+    channels_si = {name: channels_si[name] for name in _channel_order(channels_si)}
 
     channels = {
-        name: values * from_si_factor(HISTORY_CHANNELS[name][0], system)
-        for name, values in channels_si.items()
+        name: values * from_si_factor(channel_kind(name), system) for name, values in channels_si.items()
     }
-    units = {name: unit_name(HISTORY_CHANNELS[name][0], system) for name in channels}
+    units = {name: unit_name(channel_kind(name), system) for name in channels}
     return History(t=t, channels=channels, units=units, events=_events_in(raw.events, system))

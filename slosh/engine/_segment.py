@@ -53,6 +53,8 @@ class SegmentResult:
     t_end: float
     y_end: np.ndarray
     terminal: str | None
+    terminal_tank: int | None = None  # the tank of a contact or release ending the segment
+    tied_tanks: tuple[int, ...] = ()  # other tanks whose event of that kind is at the same instant
     roots: list[tuple[str, float, np.ndarray]] = field(default_factory=list)
     output_t: np.ndarray = field(default_factory=lambda: np.empty(0))
     output_y: np.ndarray = field(default_factory=lambda: np.empty((0, k.N_STATE)))

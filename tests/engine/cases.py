@@ -145,3 +145,78 @@ def apollo(duration: float, **changes) -> dict:
             node = node[int(key)] if key.isdigit() else node[key]
         node[int(keys[-1]) if keys[-1].isdigit() else keys[-1]] = value
     return data
+
+
+# Four different tanks for the several-tank cases: centre (body), orientation, semi-axes,
+# particle mass, its start in tank coordinates and its velocity relative to the tank.
+_TANKS = (
+    ([0.4, 1.1, -0.3], ([1.0, 2.0, -0.5], 0.4), [1.6, 0.7], 900.0, [0.3, -0.2, 0.1], [0.6, 0.25, -0.4]),
+    ([-0.8, -1.2, 0.5], ([0.2, -1.0, 0.7], 1.1), [1.1, 0.9], 450.0, [-0.4, 0.3, -0.2], [-0.5, 0.4, 0.3]),
+    ([1.5, -0.2, 1.0], ([-0.6, 0.3, 1.0], 2.0), [0.8, 0.5], 300.0, [0.1, 0.2, 0.1], [0.3, -0.6, 0.2]),
+    ([-1.4, 0.6, -1.1], ([1.0, 0.0, 0.3], 0.9), [1.3, 0.6], 650.0, [0.5, 0.0, -0.2], [-0.2, -0.3, 0.5]),
+)
+
+
+def several_tanks(n: int, duration: float = 40.0, friction: float = 0.0, restitution: float = 0.0) -> dict:
+    """`isolated` with n of four different tanks: no gravity, no thrust, a tumbling bus.
+
+    Each particle starts free and moving, hits its wall, slides (with e > 0 bounces), while
+    the others do the same in their own tanks: the conservation checks see several
+    particles free, on their walls and in between at once.
+    """
+    data = isolated(duration, friction, restitution)
+    data["tanks"] = [
+        {
+            "center": center,
+            "orientation": rotation(*orientation),
+            "semi_axes": semi_axes,
+            "friction_coefficient": friction,
+            "restitution": restitution,
+            "adhesion_force": 0.0,
+            "particle": {"mass": mass, "position": position, "velocity": velocity},
+        }
+        for center, orientation, semi_axes, mass, position, velocity in _TANKS[:n]
+    ]
+    return data
+
+
+def mirrored_pair(duration: float = 30.0, friction: float = 80.0, restitution: float = 0.0) -> dict:
+    """Two identical tanks placed mirror-symmetrically about the bus's x-z plane.
+
+    The bus's inertia and every initial condition share that symmetry (spin about body y
+    only, velocities in the plane, the particles each other's mirror images), and the
+    thrust lies in the plane, so the motion keeps it: r_bm,y = 0, omega_x = omega_z = 0, and
+    each particle the mirror image of the other, both hitting and leaving their walls at
+    the same instants.
+    """
+
+    def tank(side: float) -> dict:
+        return {
+            "center": [0.3, side * 1.4, 0.2],
+            "semi_axes": [1.2, 0.6],
+            "friction_coefficient": friction,
+            "restitution": restitution,
+            "particle": {
+                "mass": 600.0,
+                "position": [0.2, side * 0.1, -0.1],
+                "velocity": [-0.3, side * 0.4, 0.2],
+            },
+        }
+
+    return {
+        "units": "si",
+        "duration": duration,
+        "gravity": {"mu": 0.0},
+        "spacecraft": {
+            "mass": 5000.0,
+            "inertia": [[12000.0, 0.0, 500.0], [0.0, 18000.0, 0.0], [500.0, 0.0, 16000.0]],
+            "position": [100.0, 0.0, 20.0],
+            "velocity": [1.5, 0.0, 0.2],
+            "attitude": IDENTITY,
+            "angular_velocity": [0.0, 0.2, 0.0],
+        },
+        "tanks": [tank(1.0), tank(-1.0)],
+        "thrusters": [{"name": "aft", "force": [-800.0, 0.0, 0.0], "torque": [0.0, 150.0, 0.0]}],
+        "schedule": [{"thruster": "aft", "on": 0.0, "off": 8.0}],
+        "output": {"interval": 0.1},
+    }

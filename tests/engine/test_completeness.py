@@ -56,7 +56,7 @@ def test_every_graze_of_a_free_flight_is_found(engine, rtol):
         t, Y = states(raw)
         order = np.argsort(np.concatenate(raw.rows_t), kind="stable")
         free = np.concatenate(raw.rows_mode)[order] == k.MODE_FREE
-        C = np.array([k.surface_value(y, model.params) for y in Y[free]])
+        C = np.array([k.surface_value(y, model.params, 0) for y in Y[free]])
         assert np.max(C) <= 0.0, depth
 
 
@@ -140,10 +140,10 @@ def test_the_attitude_stays_a_rotation_and_the_particle_on_its_wall_between_step
     assert np.abs(C_end @ C_end.T - np.eye(3)).max() < 1e-12
     order = np.argsort(np.concatenate(raw.rows_t), kind="stable")
     wall = np.concatenate(raw.rows_mode)[order] == k.MODE_WALL
-    C = np.abs([k.surface_value(y, model.params) for y in Y[wall]])
+    C = np.abs([k.surface_value(y, model.params, 0) for y in Y[wall]])
     assert C.max() < 1e-6
     assert raw.max_constraint_violation >= C.max()
     # the normal velocity relative to the wall stays below 1e-6 tank lengths a1 per second
-    w_n = np.abs([k.normal_velocity_and_mass(y, model.params)[0] for y in Y[wall]])
+    w_n = np.abs([k.normal_velocity_and_mass(y, model.params, 0)[0] for y in Y[wall]])
     a1 = 1.0 / math.sqrt(model.params[k.P_W])
     assert w_n.max() < 1e-6 * a1, w_n.max()

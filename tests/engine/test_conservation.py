@@ -71,13 +71,13 @@ def test_each_impact_removes_exactly_its_computed_loss_and_keeps_both_momenta(en
             y = model.y0.copy()
             y[k.OMEGA : k.OMEGA + 3] = rng.normal(0.0, 0.3, 3)
             y[k.W_REL : k.W_REL + 3] = rng.normal(0.0, 1.0, 3)
-            kern.project_to_wall(y, p)  # on the wall, normal relative velocity removed
-            w_n, kk, n_i, rho_b, nb = kern.normal_velocity_and_mass(y, p)
-            k.apply_impulse(y, p, -rng.uniform(0.5, 2.0) / kk)  # make it move outward
-            w_n, *_ = kern.normal_velocity_and_mass(y, p)
+            kern.project_to_wall(y, p, 0)  # on the wall, normal relative velocity removed
+            w_n, kk, n_i, rho_b, nb = kern.normal_velocity_and_mass(y, p, 0)
+            k.apply_impulse(y, p, 0, -rng.uniform(0.5, 2.0) / kk)  # make it move outward
+            w_n, *_ = kern.normal_velocity_and_mass(y, p, 0)
             assert w_n > 0.0
             before = y.copy()
-            impulse, w_n, loss = kern.impact(y, p, e)
+            impulse, w_n, loss = kern.impact(y, p, 0, e)
             drop = kinetic_energy(before, p) - kinetic_energy(y, p)
             if e == 1.0:
                 assert abs(drop) < 1e-10 * kinetic_energy(before, p)
@@ -91,7 +91,7 @@ def test_each_impact_removes_exactly_its_computed_loss_and_keeps_both_momenta(en
             )
             H0 = angular_momentum(before, p)
             np.testing.assert_allclose(angular_momentum(y, p), H0, rtol=0, atol=1e-12 * np.linalg.norm(H0))
-            w_after, *_ = kern.normal_velocity_and_mass(y, p)
+            w_after, *_ = kern.normal_velocity_and_mass(y, p, 0)
             assert w_after == pytest.approx(-e * w_n, abs=1e-12 * abs(w_n))
 
 

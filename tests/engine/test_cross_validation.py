@@ -132,6 +132,11 @@ def _compiled():
 
 
 def _close(name: str, a, b) -> bool:
+    if isinstance(a, list) and isinstance(b, list):  # the per-tank entries, field by field
+        pairs = zip(a, b, strict=True) if len(a) == len(b) else []
+        return len(a) == len(b) and all(
+            x.keys() == y.keys() and all(_close(key, x[key], y[key]) for key in y) for x, y in pairs
+        )
     if isinstance(a, bool) or isinstance(b, bool) or a is None or b is None or isinstance(a, (str, dict)):
         return a == b
     floor = ABSOLUTE_FLOORS.get(name, 0.0)

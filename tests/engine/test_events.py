@@ -97,7 +97,7 @@ def test_a_bouncing_particle_never_leaves_its_tank(engine):
         t, Y = states(raw)
         order = np.argsort(np.concatenate(raw.rows_t), kind="stable")
         free = np.concatenate(raw.rows_mode)[order] == k.MODE_FREE
-        C = np.array([k.surface_value(y, model.params) for y in Y])
+        C = np.array([k.surface_value(y, model.params, 0) for y in Y])
         bounces = [e.get("bounce", False) for e in raw.events if e["kind"] == "contact"]
         assert sum(bounces) >= 8
         assert not bounces[-1]  # the cascade ends in resting contact (REST_BAND), not in Zeno

@@ -24,6 +24,7 @@ from slosh.scenario import Scenario
 from . import _dop853_source, cases
 
 N = k.N_STATE
+NP = fast.padded_width(N)  # 32: the stepper's buffers for one tank
 
 
 def test_the_generated_source_in_fast_is_current():
@@ -50,13 +51,13 @@ def test_unrolled_combinations_equal_the_generic_sums():
     rng = np.random.default_rng(11)
     for trial in range(300):
         # NP wide as the stepper's buffers, the padding column zero
-        K = np.zeros((fast.N_STAGES_EXTENDED, fast.NP))
+        K = np.zeros((fast.N_STAGES_EXTENDED, NP))
         K[:, :N] = rng.normal(0.0, 1.0, (fast.N_STAGES_EXTENDED, N)) * 10.0 ** rng.uniform(-8, 8, (1, N))
-        y = np.zeros(fast.NP)
+        y = np.zeros(NP)
         y[:N] = rng.normal(0.0, 1.0, N) * 10.0 ** rng.uniform(-6, 6, N)
-        y_new = y + rng.normal(0.0, 1e-3, fast.NP) * np.abs(y)
+        y_new = y + rng.normal(0.0, 1e-3, NP) * np.abs(y)
         h = 10.0 ** rng.uniform(-6, 1)
-        ytmp = np.empty(fast.NP)
+        ytmp = np.empty(NP)
         for s in range(1, fast.N_STAGES_EXTENDED):
             if s == fast.N_STAGES:
                 assert not hasattr(fast, f"_stage_state_{s}")  # stage 12's state is _rk_solution's
@@ -68,7 +69,7 @@ def test_unrolled_combinations_equal_the_generic_sums():
                 expected[i] = y[i] + expected[i] * h
             assert np.array_equal(ytmp[:N], expected), (trial, s)
             assert ytmp[N] == 0.0
-        got = np.empty(fast.NP)
+        got = np.empty(NP)
         fast._rk_solution(K, h, y, got)
         assert got[N] == 0.0
         got = got[:N]
@@ -77,7 +78,7 @@ def test_unrolled_combinations_equal_the_generic_sums():
         assert np.array_equal(got, np.array([y[i] + h * acc[i] for i in range(N)]))
         atol = fast._padded_atol(10.0 ** rng.uniform(-12, -6, N))
         rtol = 10.0 ** rng.uniform(-10, -6)
-        s5, s3 = fast._rk_error_sums(K, y, y_new, atol, rtol, np.empty(fast.NP), np.empty(fast.NP))
+        s5, s3 = fast._rk_error_sums(K, y, y_new, atol, rtol, np.empty(NP), np.empty(NP), N)
         err5 = np.empty(N)
         err3 = np.empty(N)
         fast._combine(K, fast.E5_ROW, 0, fast.N_STAGES + 1, err5)
@@ -91,7 +92,7 @@ def test_unrolled_combinations_equal_the_generic_sums():
             e5_sum += e5 * e5
             e3_sum += e3 * e3
         assert (s5, s3) == (e5_sum, e3_sum)
-        F = np.zeros((fast.INTERPOLATOR_POWER, fast.NP))
+        F = np.zeros((fast.INTERPOLATOR_POWER, NP))
         fast._dense_rows(K, h, F)
         for r in range(fast.INTERPOLATOR_POWER - 3):
             fast._combine(K, fast.D, r, fast.N_STAGES_EXTENDED, acc)
@@ -101,15 +102,19 @@ def test_unrolled_combinations_equal_the_generic_sums():
 
 @numba.njit(cache=False)
 def _fused_and_separate(kinds, y, p, u, mode, stop_radius, dy, g_fused, g_separate):
-    a_bm, lam, c_ddot_free, c_val, g_norm = k.rhs_into_and_wall(y, p, u, mode, dy)
+    ws = np.zeros((1, k.WS_COLS))
+    a_bm = k.rhs_into_and_wall(y, p, u, mode, dy, ws)
+    c_val, g_norm = ws[0, k.WS_C], ws[0, k.WS_G_NORM]
+    lam, c_ddot_free = ws[0, k.WS_LAM], ws[0, k.WS_C_DDOT_FREE]
     node = np.empty((1, kinds.size))
-    ev.event_values_from(kinds, y, p, stop_radius, a_bm, lam, c_ddot_free, g_norm, node, 0)
+    rates = np.zeros((1, kinds.size))
+    ev.event_values_from(kinds, y, p, stop_radius, a_bm, ws, node, rates, 0)
     for j in range(kinds.size):
         g_fused[j] = node[0, j]
-        g_separate[j] = ev.event_value(kinds[j], y, p, u, mode, stop_radius)
-    rho_b, rhod_b, c = k.tank_geometry(y, p)
-    c_separate = k.constraint_value(c, p)
-    excess, c_ddot_separate = k.wall_release(y, p, u)
+        g_separate[j] = ev.event_value(kinds[j], y, p, u, mode, stop_radius, ws)
+    rho_b, rhod_b, c = k.tank_geometry(y, p, 0)
+    c_separate = k.constraint_value(c, p, 0)
+    excess, c_ddot_separate = k.wall_release(y, p, u, mode, 0, ws)
     return c_val, c_separate, g_norm * lam - p[k.P_FADH], excess, c_ddot_free, c_ddot_separate
 
 
@@ -122,7 +127,7 @@ def _random_states(model, rng, n, on_wall):
         y[k.R_BM : k.R_BM + 3] = rng.normal(0.0, 5.0, 3)
         y[k.V_BM : k.V_BM + 3] = rng.normal(0.0, 0.5, 3)
         if on_wall:
-            k.project_to_wall(y, model.params)
+            k.project_to_wall(y, model.params, 0)
             y[k.RHO : k.RHO + 3] *= 1.0 + rng.normal(0.0, 1e-9)  # |C| ~ 1e-9, as in a run
         yield y
 
@@ -198,7 +203,7 @@ def test_a_segment_with_more_roots_than_the_first_buffer_keeps_every_root():
     data["spacecraft"]["angular_velocity"] = [1.5, -0.8, 2.2]
     model = build_model(Scenario.model_validate(data), default_rtol=1e-10)
     y0 = model.y0.copy()
-    k.project_to_wall(y0, model.params)
+    k.project_to_wall(y0, model.params, 0)
     u = np.zeros(k.N_CONTROL)
     args = (model, k.MODE_WALL, 0.0, y0, 20.0, u, np.empty(0))
     observers = ("sdot_up", "speed_trough")

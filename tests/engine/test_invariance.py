@@ -64,8 +64,14 @@ def test_si_and_english_give_the_same_summary(engine):
     b = simulate(Scenario.model_validate(si), history=False, engine=engine).summary
     assert a["contacts"] >= 2 and a["separations"] >= 2  # the run has events to compare
     assert a["units"]["closest_approach"] == "ft" and b["units"]["closest_approach"] == "m"
+    _same_in_either_unit_system(a, b)
+    assert len(a["tanks"]) == 1
+    _same_in_either_unit_system(a["tanks"][0], b["tanks"][0])
+
+
+def _same_in_either_unit_system(a: dict, b: dict) -> None:
     for name, value in a.items():
-        if name in NOT_COMPARED:
+        if name in NOT_COMPARED or name == "tanks":
             continue
         other = b[name]
         if isinstance(value, float):

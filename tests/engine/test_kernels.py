@@ -22,7 +22,7 @@ def _random_state(model, rng, on_wall: bool):
     y[k.OMEGA : k.OMEGA + 3] = rng.normal(0.0, 0.4, 3)
     y[k.W_REL : k.W_REL + 3] = rng.normal(0.0, 0.8, 3)
     if on_wall:
-        k.project_to_wall(y, model.params)
+        k.project_to_wall(y, model.params, 0)
     return y
 
 
@@ -42,8 +42,8 @@ def _c_dot(y, p):
 
 
 def _lambda_dot_nu(y, p):
-    rho_b, rhod_b, c = k.tank_geometry(y, p)
-    return k.lambda_dot_nu(y, p, rho_b, rhod_b, k.constraint_gradient(c, p))
+    rho_b, rhod_b, c = k.tank_geometry(y, p, 0)
+    return k.lambda_dot_nu(y, p, rho_b, rhod_b, k.constraint_gradient(c, p, 0), 0)
 
 
 def test_the_body_axes_quadric_is_the_tank_axes_ellipsoid():
@@ -56,11 +56,11 @@ def test_the_body_axes_quadric_is_the_tank_axes_ellipsoid():
         y = _random_state(model, rng, on_wall=False)
         y[k.RHO : k.RHO + 3] += rng.normal(0.0, 0.3, 3)
         s, sd, W = _tank_axes(y, p)
-        rho_b, rhod_b, c = k.tank_geometry(y, p)
+        rho_b, rhod_b, c = k.tank_geometry(y, p, 0)
         C_tb = p[k.P_CTB : k.P_CTB + 9].reshape(3, 3)
-        assert k.constraint_value(c, p) == pytest.approx(s @ W @ s - 1.0, rel=1e-14, abs=1e-15)
+        assert k.constraint_value(c, p, 0) == pytest.approx(s @ W @ s - 1.0, rel=1e-14, abs=1e-15)
         gradient = C_tb.T @ (2.0 * W @ s)
-        np.testing.assert_allclose(k.constraint_gradient(c, p), gradient, rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(k.constraint_gradient(c, p, 0), gradient, rtol=1e-14, atol=1e-15)
 
 
 @pytest.mark.parametrize("mode", [k.MODE_FREE, k.MODE_WALL])
@@ -79,8 +79,8 @@ def test_lambda_dot_nu_matches_a_finite_difference_of_lambda_nu(mode):
         dy = k.rhs(y, p, u, mode)
         h = 1e-5
         fd = (_c_dot(y + h * dy, p) - _c_dot(y - h * dy, p)) / (2 * h)
-        rho_b, rhod_b, c = k.tank_geometry(y, p)
-        n_i, lam_w = k.constraint_jacobian(y, p, rho_b, k.constraint_gradient(c, p))
+        rho_b, rhod_b, c = k.tank_geometry(y, p, 0)
+        n_i, lam_w = k.constraint_jacobian(y, p, rho_b, k.constraint_gradient(c, p, 0))
         lambda_nu_dot = k.dot(n_i, dy[k.W_REL : k.W_REL + 3]) + k.dot(lam_w, dy[k.OMEGA : k.OMEGA + 3])
         analytic = _lambda_dot_nu(y, p)
         assert abs(analytic) > 1e-2
@@ -113,9 +113,9 @@ def test_impulse_matches_a_direct_solve_of_the_momentum_balance():
     J = p[k.P_J : k.P_J + 9].reshape(3, 3)
     for e in (0.0, 0.6):
         y = _random_state(model, rng, on_wall=True)
-        w_n0, kk, n_i, rho_b, nb = k.normal_velocity_and_mass(y, p)
-        k.apply_impulse(y, p, -1.3 / kk)
-        w_n, kk, n_i, rho_b, nb = k.normal_velocity_and_mass(y, p)
+        w_n0, kk, n_i, rho_b, nb = k.normal_velocity_and_mass(y, p, 0)
+        k.apply_impulse(y, p, 0, -1.3 / kk)
+        w_n, kk, n_i, rho_b, nb = k.normal_velocity_and_mass(y, p, 0)
         n_i, rho_b = np.asarray(n_i), np.asarray(rho_b)
         C = y[k.DCM : k.DCM + 9].reshape(3, 3)
         rho_i = y[k.RHO : k.RHO + 3]
@@ -142,7 +142,7 @@ def test_impulse_matches_a_direct_solve_of_the_momentum_balance():
         dv_b, dom, dv_p = np.split(np.linalg.solve(A, b), 3)
 
         before = y.copy()
-        k.impact(y, p, e)
+        k.impact(y, p, 0, e)
         v_b_change = y[k.V_BM : k.V_BM + 3] - before[k.V_BM : k.V_BM + 3]
         v_p_change = v_b_change + y[k.W_REL : k.W_REL + 3] - before[k.W_REL : k.W_REL + 3]
         np.testing.assert_allclose(v_b_change, dv_b, rtol=1e-10, atol=1e-14)

@@ -1,0 +1,55 @@
+"""One tank through the several-tank engine is the run it was before (docs/model.md, "Several tanks").
+
+`data/one_tank_before_several.json` holds what the one-tank engine (before several tanks,
+commit c41c629) returned for six cases on each engine: every summary field, the step and
+right-hand-side counts, every event's time and kind, the number of history samples and each
+channel's last sample. The engine today must give the same: the same steps and events, and
+every number to 1e-12 relative (measured: identical, bit for bit).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from slosh.engine import simulate
+from slosh.scenario import Scenario
+
+from . import cases
+
+BEFORE = json.loads((Path(__file__).parent / "data" / "one_tank_before_several.json").read_text())
+CASES = {
+    "isolated_slide": lambda: cases.isolated(duration=30.0, friction=40.0),
+    "isolated_bounce": lambda: cases.isolated(duration=30.0, restitution=0.6),
+    "thrust_from_rest": lambda: cases.thrust_from_rest(),
+    "loop": lambda: cases.loop_the_loop(),
+    "apollo_60": lambda: cases.apollo(60.0),
+    "apollo_base": lambda: cases.apollo(600.0),
+}
+NOT_COMPARED = {"wall_time"}
+
+
+def _close(a, b) -> bool:
+    if isinstance(a, float) and isinstance(b, float):
+        return abs(a - b) <= 1e-12 * max(abs(a), abs(b))
+    return a == b
+
+
+@pytest.mark.parametrize("key", sorted(BEFORE))
+def test_a_one_tank_run_is_the_run_it_was(key):
+    name, engine = key.split("/")
+    before = BEFORE[key]
+    result = simulate(Scenario.model_validate(CASES[name]()), history=True, engine=engine)
+    summary = result.summary
+    for field, value in before["summary"].items():
+        if field not in NOT_COMPARED:
+            assert _close(summary[field], value), (field, summary[field], value)
+    events = [(e["t"], e["kind"]) for e in result.history.events]
+    assert [kind for _, kind in events] == [kind for _, kind in before["events"]]
+    assert all(_close(t, t0) for (t, _), (t0, _) in zip(events, before["events"], strict=True))
+    assert result.history.t.size == before["samples"]
+    for channel, last in before["final"].items():
+        np.testing.assert_allclose(result.history.channels[channel][-1], last, rtol=1e-12, atol=0)
