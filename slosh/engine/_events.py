@@ -43,7 +43,8 @@ from ._segment import CONTACT, FIRST_ONLY, OBSERVERS, RELEASE, STOP
 # its kind + TANK_KIND * i (tank 0's are the kinds themselves): `event_tank` and
 # `event_base` take a kind apart.
 EV_CONTACT, EV_RELEASE, EV_STOP, EV_CONTACT_RATE, OBS_BASE = 0, 1, 2, 3, 4
-TANK_KIND = 16
+TANK_KIND_BITS = 4  # the low bits of a kind are its base kind, the high bits its tank
+TANK_KIND = 1 << TANK_KIND_BITS
 TERMINAL_NAMES = {EV_CONTACT: CONTACT, EV_RELEASE: RELEASE, EV_STOP: STOP}
 
 
@@ -62,13 +63,13 @@ def tied(t_a, t_b):
 @jitable
 def event_tank(kind):
     """The tank a contact, release or contact-rate kind is of (0 for the others)."""
-    return kind // TANK_KIND
+    return kind >> TANK_KIND_BITS
 
 
 @jitable
 def event_base(kind):
     """The kind without its tank: EV_CONTACT, EV_RELEASE, EV_STOP, EV_CONTACT_RATE or an observer."""
-    return kind % TANK_KIND
+    return kind & (TANK_KIND - 1)
 
 
 # --- the nodes of a step: its start, DOP853's interior stage abscissae, its end ----------
