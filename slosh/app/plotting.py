@@ -78,7 +78,14 @@ def _label(factors: dict) -> str:
 
 
 def _plot_history(
-    store: Store, run_id: str, name: str, end: float | None, *, bands: bool = False, span: float | None = None
+    store: Store,
+    run_id: str,
+    name: str,
+    end: float | None,
+    *,
+    bands: bool = False,
+    span: float | None = None,
+    tank: int = 0,
 ) -> StoredHistory:
     """One run's history, cut down to what plot `name` draws: its channels, bounded points.
 
@@ -86,8 +93,9 @@ def _plot_history(
     (decode_from over the store's blob handle), and reduced to a few points per pixel
     column (slosh.plots.downsample) before the next is read: a plot of 200 runs of 600,000
     samples holds one run's `t` and channel at a time, never a whole blob. For bands, the
-    samples at the times of a grid every run shares (downsample.on_grid over `span`)."""
-    channels = plots.TRACE_CHANNELS[name]
+    samples at the times of a grid every run shares (downsample.on_grid over `span`). `tank`:
+    the tank whose channel a plot of plots.TANK_PLOTS draws (tank i's `particle_s[i]`)."""
+    channels = plots.plot_channels(name, tank)
     with store.open_history(run_id) as handle:
         if handle is None:  # deleted between the list and this read
             return StoredHistory(t=np.zeros(0), channels={})
@@ -125,6 +133,7 @@ def _traces(
     nominal: bool,
     end,
     style: str = "lines",
+    tank: int = 0,
 ):
     runs = store.plot_runs(row["seq"], nominal=False, levels=levels, retrograde=retrograde, limit=limit)
     bands = style == "bands"
@@ -132,7 +141,7 @@ def _traces(
     traces = [
         plots.Trace(
             _label(r["factors"]),
-            _plot_history(store, r["id"], name, end, bands=bands, span=span),
+            _plot_history(store, r["id"], name, end, bands=bands, span=span, tank=tank),
             retrograde=r["retrograde"],
             incomplete=r["incomplete"],
             closest_approach=_closest_approach(r["summary"]),
@@ -141,16 +150,17 @@ def _traces(
     ]
     if nominal:  # baselines stay lines, whatever the style
         for r in store.plot_runs(row["seq"], nominal=True, levels=levels, limit=limit):
-            history = _plot_history(store, r["id"], name, end)
+            history = _plot_history(store, r["id"], name, end, tank=tank)
             label = "nominal " + _label(r["factors"])
             traces.append(plots.Trace(label, history, nominal=True, incomplete=r["incomplete"]))
     return traces
 
 
-def _stored_channels(spec: dict | None, sweep_id: str, name: str) -> None:
-    """409 when the sweep's history spec left out the channel this plot draws."""
+def _stored_channels(spec: dict | None, sweep_id: str, name: str, tank: int = 0) -> None:
+    """409 when the sweep's history spec left out the channel this plot draws (a spec naming
+    `particle_s` keeps every tank's: `particle_s[1]` is kept with it)."""
     kept = (spec or {}).get("channels")
-    missing = [c for c in plots.TRACE_CHANNELS[name] if kept is not None and c not in kept]
+    missing = [c for c in plots.plot_channels(name, tank) if kept is not None and c.split("[")[0] not in kept]
     if missing:
         raise ApiError(
             409,
@@ -159,7 +169,25 @@ def _stored_channels(spec: dict | None, sweep_id: str, name: str) -> None:
         )
 
 
-def _title(name: str, levels: dict[int, int], row: dict, retrograde, shown: int, limit: int) -> str:
+def _tank_plot(name: str, tank: int | None) -> None:
+    """422 at `tank` for a plot that draws no tank's channel (tank= is never ignored)."""
+    if tank is not None and name not in plots.TANK_PLOTS:
+        raise _invalid(
+            "tank",
+            f"plot {name!r} draws no tank's channel; tank= is for {list(plots.TANK_PLOTS)}: leave it out",
+        )
+
+
+def _tank_in(tank: int | None, tanks: int, what: str) -> None:
+    """422 at `tank` for a tank `what` (the sweep's or run's scenario) does not have."""
+    if tank is not None and tank >= tanks:
+        have = "no tank" if tanks == 0 else f"{tanks} tank{'s' if tanks != 1 else ''} (0 to {tanks - 1})"
+        raise _invalid("tank", f"no tank {tank}: {what} has {have}")
+
+
+def _title(
+    name: str, levels: dict[int, int], row: dict, retrograde, shown: int, limit: int, tank: int = 0
+) -> str:
     base = {
         "separation_distance": "Separation distance",
         "separation_speed": "Separation speed (below 0: retrograde)",
@@ -170,6 +198,8 @@ def _title(name: str, levels: dict[int, int], row: dict, retrograde, shown: int,
     parts = [f"{row['factors'][p]['name']}={row['factors'][p]['levels'][j]}" for p, j in levels.items()]
     if retrograde is not None:
         parts.append("retrograde" if retrograde else "not retrograde")
+    if tank:
+        base += f", tank {tank}"
     text = base + (f" — {', '.join(parts)}" if parts else "")
     if shown >= limit:
         text += f" (first {limit} runs)"
@@ -195,9 +225,11 @@ def sweep_plot(
     style: str = "lines",
     radius: float | None = None,
     keep_out: float | None = None,
+    tank: int | None = None,
 ) -> bytes:
     if name not in plots.SWEEP_PLOTS:
         raise unknown_plot(name, plots.SWEEP_PLOTS)
+    _tank_plot(name, tank)
     if style != "lines" and name not in plots.BAND_PLOTS:
         raise _invalid(
             "style",
@@ -206,6 +238,8 @@ def sweep_plot(
         )
     row = find_sweep(store, sweep_id)
     levels = level_selection(row, factor_levels)
+    if tank is not None:
+        _tank_in(tank, store.tank_count(row["seq"]), f"sweep {sweep_id}'s scenario")
     _finished(row)
     limit = min(max_runs or settings.plot_max_runs, settings.plot_max_runs)
     names = [f["name"] for f in row["factors"]]
@@ -253,11 +287,12 @@ def sweep_plot(
         raise ApiError(
             409, f"sweep {sweep_id} was submitted with history 'summary': nothing to plot over time"
         )
-    _stored_channels(row["history"], sweep_id, name)
-    traces = _traces(store, row, name, levels, retrograde, limit, nominal, end, style)
+    tank = tank or 0
+    _stored_channels(row["history"], sweep_id, name, tank)
+    traces = _traces(store, row, name, levels, retrograde, limit, nominal, end, style, tank)
     shown = sum(1 for t in traces if not t.nominal)
-    title = _title(name, levels, row, retrograde, shown, limit)
-    options = {"radius": radius, "keep_out": keep_out} if name == "hill" else {"style": style}
+    title = _title(name, levels, row, retrograde, shown, limit, tank)
+    options = {"radius": radius, "keep_out": keep_out} if name == "hill" else {"style": style, "tank": tank}
     return plots.render_traces(name, traces, fmt=fmt, title=title, end=end, **options)
 
 
@@ -285,23 +320,29 @@ def run_plot(
     end: float | None,
     radius: float | None = None,
     keep_out: float | None = None,
+    tank: int | None = None,
 ) -> bytes:
     if name not in plots.RUN_PLOTS:
         raise unknown_plot(name, plots.RUN_PLOTS)
+    _tank_plot(name, tank)
     run = store.get_run(run_id)
     if run is None:
         raise ApiError(404, f"no run {run_id!r}")
+    if tank is not None:
+        what = f"run {run_id}'s scenario" + (" (a nominal baseline: no particle)" if run["nominal"] else "")
+        _tank_in(tank, len((run.get("scenario") or {}).get("tanks") or []), what)
     if run["status"] in RunStatus.ACTIVE:
         raise ApiError(409, f"run {run_id} is {run['status']}; its plots come when it has finished")
     if not run["has_history"]:
         raise ApiError(
             404, f"run {run_id} has no stored history (status {run['status']}, or history 'summary')"
         )
+    tank = tank or 0
     row = find_sweep(store, run["sweep_id"])
-    _stored_channels(row["history"], row["id"], name)
+    _stored_channels(row["history"], row["id"], name, tank)
     summary = run["summary"] or {}
     retro, incomplete = bool(summary.get("retrograde")), bool(summary.get("incomplete"))
-    history = _plot_history(store, run_id, name, end)
+    history = _plot_history(store, run_id, name, end, tank=tank)
     traces = [
         plots.Trace(
             _label(run["factors"]) or "run",
@@ -320,11 +361,12 @@ def run_plot(
                 levels[pos] = j
         baseline = _own_baseline(store, row, levels, run.get("sample"))
         if baseline is not None:
-            traces.append(plots.Trace("nominal", _plot_history(store, baseline, name, end), nominal=True))
-    title = f"{name.replace('_', ' ')} — run {run['index']}" + (
+            baseline_history = _plot_history(store, baseline, name, end, tank=tank)
+            traces.append(plots.Trace("nominal", baseline_history, nominal=True))
+    title = f"{name.replace('_', ' ')}{f', tank {tank}' if tank else ''} — run {run['index']}" + (
         f" ({_label(run['factors'])})" if run["factors"] else ""
     )
     if incomplete:
         title += f" — ended early: {summary.get('terminated_by')}"
-    options = {"radius": radius, "keep_out": keep_out} if name == "hill" else {}
+    options = {"radius": radius, "keep_out": keep_out} if name == "hill" else {"tank": tank}
     return plots.render_traces(name, traces, fmt=fmt, title=title, end=end, **options)

@@ -14,7 +14,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, create_model
 
-from slosh.engine import SUMMARY_FIELDS
+from slosh.engine import SUMMARY_FIELDS, TANK_SUMMARY_FIELDS
 from slosh.scenario.units import with_unit
 
 # field -> (JSON type, what it is); the unit comes from SUMMARY_FIELDS' kind ("count" or
@@ -38,17 +38,20 @@ MEANINGS: dict[str, tuple[type, str]] = {
         float,
         "When cos(theta) (relative position against relative velocity) first went below zero.",
     ),
-    "contacts": (int, "Times the particle reached its wall."),
-    "separations": (int, "Times the particle left its wall."),
+    "contacts": (int, "Times a particle reached its wall (all tanks: `tanks` has each)."),
+    "separations": (int, "Times a particle left its wall (all tanks)."),
     "grazes": (int, "Contacts located with no approaching velocity (an exact tangency): no impulse."),
-    "last_contact_time": (float, "When the particle last reached its wall; null if never."),
+    "last_contact_time": (float, "When a particle last reached its wall; null if never."),
     "energy_dissipated_friction": (float, "Energy lost to wall friction (the integrated C_f |u|^2)."),
     "energy_dissipated_impacts": (float, "Energy lost in impacts (the sum of the exact losses)."),
     "energy_dissipated_projection": (
         float,
-        "Energy removed by projecting the particle onto its wall (numerical).",
+        "Energy removed by projecting the particles onto their walls (numerical).",
     ),
-    "max_constraint_violation": (float, "The largest |C| of the wall constraint while on the wall."),
+    "max_constraint_violation": (
+        float,
+        "The largest |C| of a wall constraint while its particle is on the wall.",
+    ),
     "max_held_tension": (float, "The largest pull of the wall on a particle that stayed on it."),
     "chatter_guard_trips": (int, "Times the chattering guard held the particle on its wall."),
     "terminated_by": (str, "How the run ended: duration, stop_radius or event_limit."),
@@ -78,14 +81,51 @@ class _Summary(BaseModel):
     model_config = ConfigDict(extra="allow")
 
 
+# the per-tank entries' fields: the totals' meanings, for that tank alone
+TANK_MEANINGS = {name: MEANINGS[name] for name in TANK_SUMMARY_FIELDS}
+
+
+def _tank_field(name: str) -> tuple[Any, Any]:
+    kind, (json_type, meaning) = TANK_SUMMARY_FIELDS[name], TANK_MEANINGS[name]
+    meaning = f"{meaning} This tank's alone."
+    if json_type in (int, float):
+        meaning = with_unit(kind or ("count" if json_type is int else "dimensionless"), meaning)
+    return json_type | None, Field(default=None, description=meaning)
+
+
+TankSummary = create_model(
+    "TankSummary",
+    __base__=_Summary,
+    __doc__="One tank's part of a run: its events and energies (units under `tanks.<field>`).",
+    **{name: _tank_field(name) for name in TANK_SUMMARY_FIELDS},
+    sizing=(
+        dict[str, Any] | None,
+        Field(
+            default=None,
+            description="A tank given by geometry and fill: fill_ratio, semi_axes, particle_mass, "
+            "density, volumes and liquid heights, `computed` (what was not given) and their `units`; "
+            "null for a tank given by semi_axes.",
+        ),
+    ),
+)
+
+
 RunSummary = create_model(
     "RunSummary",
     __base__=_Summary,
     __doc__="What a run returned, in the scenario's units (`units` names each field's unit).",
     **{name: _field(name) for name in SUMMARY_FIELDS},
+    tanks=(
+        list[TankSummary] | None,
+        Field(default=None, description="Per tank, in the scenario's order: its own events and energies."),
+    ),
     units=(
         dict[str, str] | None,
-        Field(default=None, description="The unit of each dimensional field, by field name."),
+        Field(
+            default=None,
+            description="The unit of each dimensional field, by field name (`tanks.<field>` for the "
+            "per-tank entries).",
+        ),
     ),
     provenance=(
         dict[str, Any] | None,

@@ -374,6 +374,30 @@ TRACE_CHANNELS = {
     "hill": ("hill_r",),
 }
 DEFAULT_END = {"cos_theta": 60.0}
+# The plots that draw one tank's channel (`tank=`: tank i's `particle_s[i]`, tank 0's
+# `particle_s`); the engine names tank i's particle channels so (slosh.engine._results).
+TANK_PLOTS = ("particle_x",)
+TANK_CHANNELS = ("particle_s", "contact")
+
+
+def tank_channel(channel: str, tank: int) -> str:
+    """The history channel of tank `tank` for one of TANK_CHANNELS: `particle_s` for tank 0,
+    `particle_s[1]` for tank 1, ...; other channels are the vehicle's, the same for every tank."""
+    if tank < 0:
+        raise ValueError(f"tank {tank}: tanks are numbered from 0")
+    return f"{channel}[{tank}]" if tank and channel in TANK_CHANNELS else channel
+
+
+def plot_channels(name: str, tank: int = 0) -> tuple[str, ...]:
+    """The channels plot `name` draws for tank `tank` (what the service loads); a ValueError
+    for a tank other than 0 on a plot not of TANK_PLOTS."""
+    if name not in TRACE_CHANNELS:
+        raise ValueError(f"unknown plot {name!r}; known: {list(TRACE_CHANNELS)}")
+    if tank and name not in TANK_PLOTS:
+        raise ValueError(f"plot {name!r} draws no tank's channel; tank= is for {list(TANK_PLOTS)}")
+    return tuple(tank_channel(c, tank) for c in TRACE_CHANNELS[name])
+
+
 # What each plot of one channel against time draws (channel_figure's arguments).
 CHANNEL_PLOTS = {
     "separation_distance": {
@@ -789,12 +813,14 @@ def trace_figure(
     style: str = "lines",
     radius: float | None = None,
     keep_out: float | None = None,
+    tank: int = 0,
 ) -> Figure:
     """One of TRACE_PLOTS over the given traces: `style` for the plots of BAND_PLOTS (a
     ValueError for bands of another), `radius` and `keep_out` for the Hill plot (others
-    ignore them)."""
-    if name not in TRACE_CHANNELS:
-        raise ValueError(f"unknown plot {name!r}; known: {list(TRACE_CHANNELS)}")
+    ignore them), `tank` for the plots of TANK_PLOTS (tank i's channel, `particle_s[i]`; the
+    y label and the default title name the tank when it is not tank 0; a ValueError for a
+    tank other than 0 on another plot)."""
+    plot_channels(name, tank)  # an unknown plot, or a tank it does not draw: ValueError
     if style not in STYLES:
         raise ValueError(f"unknown style {style!r}; known: {list(STYLES)}")
     if end is None:
@@ -805,6 +831,10 @@ def trace_figure(
         return hill_figure(traces, title=title, end=end, radius=radius, keep_out=keep_out)
     spec = dict(CHANNEL_PLOTS[name])
     default = spec.pop("title").format(end=end or 0.0)
+    if tank:
+        spec["channel"] = tank_channel(spec["channel"], tank)
+        spec["ylabel"] = f"tank {tank}: {spec['ylabel']}"
+        default += f" (tank {tank})"
     return channel_figure(traces, **spec, title=title or default, end=end, style=style)
 
 
@@ -833,7 +863,7 @@ DESCRIPTIONS = {
     "separation_distance": "separation distance vs time, slosh runs over the nominal baselines",
     "separation_speed": "separation speed vs time (below zero: retrograde)",
     "cos_theta": "cos θ over the first 60 s (end= to change)",
-    "particle_x": "particle x along the tank axis vs time (the slosh)",
+    "particle_x": "particle x along the tank axis vs time (the slosh); tank= picks the tank (default 0)",
     "hill": "SM trajectory relative to the CM, Hill frame forward/left/up projections; radius= zooms"
     " on the CM, keep_out= draws the keep-out sphere",
     "retrograde_heatmap": "retrograde counts for two factors (x=, y=), counts, fractions and Wilson"

@@ -66,6 +66,8 @@ GET_RUN = (
 )
 # Every run's output interval (its scenario's output.interval), by run id.
 OUTPUT_INTERVALS = "SELECT id, json_extract(scenario, '$.output.interval') FROM runs WHERE sweep_seq = ?"
+# The most tanks any run of a sweep has (its resolved scenario's `tanks`; a nominal run has none).
+TANK_COUNT = "SELECT MAX(json_array_length(scenario, '$.tanks')) FROM runs WHERE sweep_seq = ?"
 # Every stored result of a sweep, in run order.
 RESULT_ROWS = """
     SELECT r.id, res.attempt, res.worker_id, res.summary FROM results res
@@ -275,6 +277,12 @@ class ReportQueries(Database):
         """Each run's output interval (the spacing of its history's uniform grid), by run id."""
         with self._read() as conn:
             return {row[0]: float(row[1]) for row in conn.execute(OUTPUT_INTERVALS, (sweep_seq,))}
+
+    def tank_count(self, sweep_seq: int) -> int:
+        """The most tanks a run of the sweep has in its resolved scenario (0: none, or no runs)."""
+        with self._read() as conn:
+            (count,) = conn.execute(TANK_COUNT, (sweep_seq,)).fetchone()
+        return int(count or 0)
 
     def result_rows(self, sweep_seq: int) -> list[dict]:
         """Every stored result of a sweep (tests and exports): run id, attempt, worker, summary."""

@@ -125,12 +125,13 @@ def reduce_history(
 
     `{}` returns the inputs unchanged. `channels` keeps the named channels present in this
     run (in the history's order; a nominal run has no particle channels); `units` keeps
-    `t` and the kept channels; `interval` keeps the samples on its multiples and the final
+    `t` and the kept channels (tank i's `particle_s[i]` and `contact[i]` with `particle_s` and
+    `contact`); `interval` keeps the samples on its multiples and the final
     sample. Events are returned whole.
     """
     wanted = spec.get("channels")
-    if wanted is not None:
-        channels = {name: values for name, values in channels.items() if name in wanted}
+    if wanted is not None:  # a particle channel named keeps every tank's (particle_s[1] ...)
+        channels = {name: values for name, values in channels.items() if name.split("[")[0] in wanted}
         units = {name: unit for name, unit in units.items() if name == "t" or name in channels}
     interval = spec.get("interval")
     if interval is not None:

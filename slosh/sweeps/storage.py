@@ -34,7 +34,7 @@ from collections.abc import Iterable
 
 from slosh.provenance import run_provenance
 
-from .history import HISTORY_CHANNELS, stored_channels
+from .history import HISTORY_CHANNELS, PARTICLE_CHANNELS, stored_channels
 
 RUN_ROW_BYTES = 3 * 1024  # run row + result row + summary JSON + index entries (2.76 kB measured)
 HISTORY_ROW_BYTES = 4 * 1024  # the blob's row, its header and its last, partly filled page
@@ -43,10 +43,13 @@ EVENT_JSON_BYTES = 160  # a contact event with its impulse, speed and energy los
 VALUE_BYTES = 8
 
 
-def history_values(spec: dict | None, *, has_particle: bool) -> int:
-    """Values per stored sample: `t` plus every column of the stored channels (0: no history)."""
+def history_values(spec: dict | None, *, has_particle: bool, tanks: int = 1) -> int:
+    """Values per stored sample: `t` plus every column of the stored channels (0: no history);
+    a particle channel is stored once per tank (`particle_s`, `particle_s[1]`, ...)."""
     channels = stored_channels(spec, has_particle=has_particle)
-    return 1 + sum(HISTORY_CHANNELS[c] for c in channels) if channels else 0
+    per_tank = max(tanks, 1)
+    widths = (HISTORY_CHANNELS[c] * (per_tank if c in PARTICLE_CHANNELS else 1) for c in channels)
+    return 1 + sum(widths) if channels else 0
 
 
 def history_samples(scenario: dict, spec: dict | None) -> int:
@@ -65,7 +68,8 @@ def provenance_bytes() -> int:
 def run_bytes(scenario: dict, spec: dict | None) -> int:
     """Estimated bytes one run stores: its rows, its summary and its history under `spec`."""
     total = len(json.dumps(scenario)) + RUN_ROW_BYTES + provenance_bytes()
-    values = history_values(spec, has_particle=bool(scenario.get("tanks")))
+    tanks = len(scenario.get("tanks") or [])
+    values = history_values(spec, has_particle=tanks > 0, tanks=tanks)
     if values:
         total += HISTORY_ROW_BYTES + history_samples(scenario, spec) * values * VALUE_BYTES
         total += EVENT_SAMPLES * EVENT_JSON_BYTES  # the event list is kept in every mode

@@ -56,6 +56,16 @@ Style = Annotated[
         " only (another plot with bands is a 422 naming `style`). Nominal baselines stay lines.",
     ),
 ]
+Tank = Annotated[
+    int | None,
+    Query(
+        ge=0,
+        description="particle_x: the index of the tank whose particle is drawn, from 0 (the default)"
+        " to the scenario's number of tanks less one: tank i's history channel `particle_s[i]`,"
+        " tank 0's `particle_s`. A tank the scenario does not have, or tank= on another plot, is a"
+        " 422 naming `tank`.",
+    ),
+]
 
 
 def _image(body: bytes, fmt: str) -> Response:
@@ -70,7 +80,7 @@ def _image(body: bytes, fmt: str) -> Response:
     + ". Select runs by factor level with the factor's name as a query parameter"
     " (`?fill=3&sequence=original`). `style=bands` draws the time histories as median and 5–95 %"
     " envelope per group; `radius=` and `keep_out=` (length unit) zoom the Hill plot on the CM and"
-    " draw the keep-out sphere.",
+    " draw the keep-out sphere; `tank=` picks the tank `particle_x` draws.",
 )
 def sweep_plot(
     sweep_id: str,
@@ -99,6 +109,7 @@ def sweep_plot(
     style: Style = "lines",
     radius: Radius = None,
     keep_out: KeepOut = None,
+    tank: Tank = None,
 ) -> Response:
     """One figure of a finished sweep; 409 while it runs, 422 naming a bad plot, factor or level."""
     fmt = plotting.media_type(format, request.headers.get("accept", ""))
@@ -120,6 +131,7 @@ def sweep_plot(
         style=style,
         radius=radius,
         keep_out=keep_out,
+        tank=tank,
     )
     return _image(body, fmt)
 
@@ -127,7 +139,9 @@ def sweep_plot(
 @router.get(
     "/v1/runs/{run_id}/plots/{name}",
     responses={**IMAGES, **problem_responses(404, 409, 422)},
-    description="Plot names: " + "; ".join(f"`{n}`: {plots.DESCRIPTIONS[n]}" for n in plots.RUN_PLOTS) + ".",
+    description="Plot names: "
+    + "; ".join(f"`{n}`: {plots.DESCRIPTIONS[n]}" for n in plots.RUN_PLOTS)
+    + ". `tank=` picks the tank `particle_x` draws.",
 )
 def run_plot(
     run_id: str,
@@ -139,10 +153,11 @@ def run_plot(
     end: End = None,
     radius: Radius = None,
     keep_out: KeepOut = None,
+    tank: Tank = None,
 ) -> Response:
     """One figure of one finished run, over its nominal baseline."""
     fmt = plotting.media_type(format, request.headers.get("accept", ""))
     body = plotting.run_plot(
-        store, run_id, name, fmt=fmt, nominal=nominal, end=end, radius=radius, keep_out=keep_out
+        store, run_id, name, fmt=fmt, nominal=nominal, end=end, radius=radius, keep_out=keep_out, tank=tank
     )
     return _image(body, fmt)

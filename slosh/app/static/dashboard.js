@@ -317,6 +317,8 @@ async function showSweep(id) {
     s.dataset.sweep = id;
   }
   renderPlotFilters(sweep);
+  await loadTanks(sweep);
+  if (current !== id) return;
   await Promise.all([drawTally(sweep), drawPlots(sweep), drawRuns(sweep)]);
 }
 
@@ -420,8 +422,42 @@ function statsTable(stats) {
 
 function redrawPlots() { if (shown) drawPlots(shown); }
 
+// The tank picker of particle_x (`tank=`): tanks 0 .. n-1 of a sweep or run with n > 1, shown
+// while particle_x is the plot picked (the other plots draw no tank's channel and refuse it).
+function fillTanks(select, n, keep) {
+  const pick = keep && Number(select.value) < n ? select.value : "0";
+  select.replaceChildren(...Array.from({ length: n }, (_, i) => el("option", { value: String(i) }, String(i))));
+  select.value = pick;
+  select.dataset.tanks = String(n);
+}
+
+function tankParam(select, box, plot) {
+  box.hidden = !(Number(select.dataset.tanks) > 1 && plot === "particle_x");
+  return box.hidden ? {} : { tank: select.value };
+}
+
+// How many tanks a sweep has: the per-tank entries (`tanks`) of a succeeded run's summary
+// (a summary without them is one tank's). Asked once per sweep, once a run has succeeded.
+async function loadTanks(sweep) {
+  const box = $("#plot-tank-box");
+  if (box.dataset.sweep === sweep.id) return;
+  let summary = null;
+  try {
+    const page = await api(withQuery(`/v1/sweeps/${sweep.id}/runs`, { status: "succeeded", page_size: 1 }));
+    summary = page.runs.length ? page.runs[0].summary : null;
+  } catch (err) {
+    // no picker then; the plots still draw tank 0
+  }
+  if (current !== sweep.id) return;
+  const keep = box.dataset.picked === sweep.id;
+  if (summary) box.dataset.sweep = sweep.id;
+  box.dataset.picked = sweep.id;
+  fillTanks($("#plot-tank"), summary ? (Array.isArray(summary.tanks) ? summary.tanks.length : 1) : 0, keep);
+}
+
 function drawPlots(sweep) {
   const img = $("#sweep-plot");
+  const tank = tankParam($("#plot-tank"), $("#plot-tank-box"), $("#plot-name").value);
   if (!TERMINAL.includes(sweep.status)) { hideImage(img, "plots: once the sweep has finished"); return; }
   const params = { retrograde: $("#plot-retro").value, max_runs: $("#plot-max").value };
   document.querySelectorAll("#plot-filters select").forEach((s) => { params[s.dataset.factor] = s.value; });
@@ -429,6 +465,7 @@ function drawPlots(sweep) {
     delete params.max_runs;
     params.threshold = $("#plot-threshold").value;  // a distance in the scenario's length unit; "" leaves it out
   }
+  Object.assign(params, tank);
   showImage(img, withQuery(`/v1/sweeps/${sweep.id}/plots/${$("#plot-name").value}`, params));
 }
 
@@ -614,6 +651,8 @@ async function showRun(id) {
   $("#run-detail").hidden = false;
   $("#run-title").textContent = `Run ${run.index} — ${Object.entries(run.factors).map(([k, v]) => `${k}=${fmt(v)}`).join(", ")}`;
   $("#run-plot").dataset.run = id;
+  const tanks = run.summary ? (Array.isArray(run.summary.tanks) ? run.summary.tanks.length : 1) : 0;
+  fillTanks($("#run-plot-tank"), tanks, true);
   drawRunPlot();
   const units = (run.summary && run.summary.units) || {};
   $("#run-summary tbody").replaceChildren(...Object.entries(run.summary || {}).filter(([k]) => k !== "units")
@@ -622,7 +661,9 @@ async function showRun(id) {
 
 function drawRunPlot() {
   const img = $("#run-plot");
-  showImage(img, `/v1/runs/${img.dataset.run}/plots/${$("#run-plot-name").value}`);
+  const name = $("#run-plot-name").value;
+  const tank = tankParam($("#run-plot-tank"), $("#run-plot-tank-box"), name);
+  showImage(img, withQuery(`/v1/runs/${img.dataset.run}/plots/${name}`, tank));
 }
 
 // ----- wiring -----------------------------------------------------------------------------
@@ -678,13 +719,13 @@ async function init() {
   $("#back").addEventListener("click", () => current && showSweep(current));
   $("#plot-name").replaceChildren(...SWEEP_PLOTS.map((n) => el("option", {}, n)));
   $("#run-plot-name").replaceChildren(...RUN_PLOTS.map((n) => el("option", {}, n)));
-  ["#plot-name", "#plot-retro", "#plot-max", "#plot-threshold"].forEach((s) => $(s).addEventListener("change", redrawPlots));
+  ["#plot-name", "#plot-tank", "#plot-retro", "#plot-max", "#plot-threshold"].forEach((s) => $(s).addEventListener("change", redrawPlots));
   ["#tally-a", "#tally-b", "#tally-method", "#tally-confidence"].forEach((s) => $(s).addEventListener("change", () => shown && drawTally(shown)));
   ["#runs-retro", "#runs-incomplete", "#runs-status", "#runs-page-size"].forEach((s) => $(s).addEventListener("change", restartRuns));
   $("#runs-prev").addEventListener("click", previousRunsPage);
   $("#runs-next").addEventListener("click", nextRunsPage);
   DOWNLOADS.forEach(([sel]) => $(sel).addEventListener("click", download));
-  $("#run-plot-name").addEventListener("change", drawRunPlot);
+  ["#run-plot-name", "#run-plot-tank"].forEach((s) => $(s).addEventListener("change", drawRunPlot));
   await loadData();
 }
 
