@@ -17,6 +17,12 @@ PRESETS = {
         "grid": apollo.sequence_fill_grid,
         "dispersions": apollo.mc_dispersions,
     },
+    "apollo-sm-two-tank": {
+        "title": "Apollo SM jettison with two particles, oxidizer 850 lbm and fuel 370 lbm (the one-tank "
+        "study's fill 1 split), each in an assumed capsule tank: sequence x position x C_f",
+        "scenario": apollo.two_tank_scenario,
+        "grid": apollo.two_tank_grid,
+    },
 }
 
 

@@ -190,3 +190,58 @@ def mc_dispersions() -> dict:
             },
         ],
     }
+
+
+# --- the two-tank variant (docs/apollo.md, "Two particles: oxidizer and fuel") ----------
+# The 1971 analysis lumped oxidizer and fuel into one particle; its fill 1 is their sum,
+# 850 lbm of oxidizer (N2O4) and 370 lbm of fuel (Aerozine 50). Here each is a particle of
+# its own. ASSUMED, not from the source: both tanks are capsules of radius 2.125 ft
+# (51 in across) with a 10 ft cylinder, the oxidizer tank where the one-tank case puts its
+# ellipsoid, the fuel tank its mirror image across the bus's x-z plane; the propellants'
+# densities are nominal room-temperature values. The semi-axes then follow from the fill
+# (tank sizing, docs/model.md).
+TWO_TANK_GEOMETRY = {"kind": "capsule", "radius": 2.125, "cylinder_length": 10.0}
+TWO_TANK_PROPELLANTS = {  # name -> (mass lbm, density lbm/ft^3, tank centre y, in)
+    "oxidizer": (850.0, 90.1, 38.4),
+    "fuel": (370.0, 56.3, -38.4),
+}
+
+
+def two_tank_scenario() -> dict:
+    """The base scenario with the liquid in two particles: oxidizer 850 lbm, fuel 370 lbm."""
+    data = base_scenario()
+    tank = data["tanks"][0]
+    data["tanks"] = []
+    for mass, density, y_in in TWO_TANK_PROPELLANTS.values():
+        entry = {key: value for key, value in tank.items() if key != "semi_axes"}
+        entry["center"] = [0.0, y_in * IN_FT, 0.0]
+        entry["geometry"] = dict(TWO_TANK_GEOMETRY)
+        entry["density"] = density
+        entry["particle"] = {**tank["particle"], "mass": mass}
+        data["tanks"].append(entry)
+    return data
+
+
+def two_tank_grid() -> dict:
+    """Sequences x positions x C_f as in the one-tank study (2 x 35 x 6 = 420 runs); both
+    particles start at the same place in their tanks and both walls have the same C_f."""
+    names = range(len(TWO_TANK_PROPELLANTS))
+    return {
+        "factors": [
+            study_grid()["factors"][0],
+            {
+                "name": "position",
+                "levels": [
+                    {"label": label, "set": {f"tanks.{i}.particle.position_normalized": f for i in names}}
+                    for label, f in initial_positions().items()
+                ],
+            },
+            {
+                "name": "C_f",
+                "levels": [
+                    {"label": f"{c_f:g}", "set": {f"tanks.{i}.friction_coefficient": c_f for i in names}}
+                    for c_f in FRICTION_LBM_S
+                ],
+            },
+        ]
+    }
