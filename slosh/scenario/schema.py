@@ -686,7 +686,7 @@ class Scenario(_Strict):
     spacecraft: Spacecraft = Field(description="The bus at t = 0.")
     tanks: list[Tank] = Field(
         max_length=MAX_TANKS,
-        description=f"Up to {MAX_TANKS} tanks, each with its own particle; none is a rigid bus (a nominal run).",
+        description=f"Up to {MAX_TANKS} tanks, each with its particle; none is a rigid bus (a nominal run).",
     )
     thrusters: list[Thruster] = Field(default_factory=list, description="Thrusters fixed in the bus.")
     schedule: list[Firing] = Field(default_factory=list, description="When each thruster fires.")
