@@ -10,8 +10,8 @@ row, ft) and prints the fit, the residual of each row and what the fitted number
 several hypotheses:
 
 - capsule, one free density (the test of "one tank, one geometry, one density");
-- capsule, the density fixed at N2O4's, Aerozine-50's, or their mixture's at an assumed
-  oxidizer/fuel mass ratio of 1.6;
+- capsule, the density fixed at N2O4's, Aerozine-50's, or their mixture's at the two-tank
+  preset's oxidizer/fuel masses (850 / 370 lbm; the densities are that preset's assumed ones);
 - sphere (L = 0), one free density;
 - capsule with each row's fill free (not tied to its mass): whether the (a1, a2) pairs fit one
   capsule at all, whatever the masses.
@@ -29,15 +29,15 @@ import math
 import numpy as np
 from scipy.optimize import least_squares
 
-from slosh.presets.apollo import FILL_LEVELS
+from slosh.presets.apollo import FILL_LEVELS, TWO_TANK_PROPELLANTS
 from slosh.scenario import tank_sizing as ts
 
 ROWS = list(FILL_LEVELS.values())  # (m_P lbm, a1 ft, a2 ft)
 MASS = np.array([m for m, _, _ in ROWS])
 AXES = np.array([[a1, a2] for _, a1, a2 in ROWS])
 ROUNDING = 0.005  # ft: half the table's last digit
-N2O4, A50 = 90.0, 56.0  # lbm/ft^3, about (room temperature)
-OF_RATIO = 1.6  # assumed oxidizer / fuel mass ratio of the residuals
+(M_OX, N2O4, _), (M_FUEL, A50, _) = TWO_TANK_PROPELLANTS.values()  # lbm, lbm/ft^3 (assumed)
+OF_RATIO = M_OX / M_FUEL  # the oxidizer / fuel mass ratio of the residuals, 2.30
 MIXTURE = (1.0 + OF_RATIO) / (OF_RATIO / N2O4 + 1.0 / A50)  # one lbm of the mix over its volume
 TOL = {"xtol": 1e-14, "ftol": 1e-14, "gtol": 1e-14}
 STARTS = [(2.0, 8.0, 60.0), (3.0, 5.0, 30.0), (1.5, 12.0, 120.0), (4.0, 2.0, 90.0)]  # R ft, L ft, rho

@@ -53,7 +53,11 @@ MEANINGS: dict[str, tuple[type, str]] = {
         "The largest |C| of a wall constraint while its particle is on the wall.",
     ),
     "max_held_tension": (float, "The largest pull of the wall on a particle that stayed on it."),
-    "chatter_guard_trips": (int, "Times the chattering guard held the particle on its wall."),
+    "chatter_guard_trips": (
+        int,
+        "Times the chattering guard held particles on their walls (a fast chatter, or particles that "
+        "would leave together but not all inward).",
+    ),
     "terminated_by": (str, "How the run ended: duration, stop_radius or event_limit."),
     "incomplete": (bool, "The run ended before its duration (its not-retrograde answer is unknown)."),
     "t_end": (float, "The simulated time the run reached."),

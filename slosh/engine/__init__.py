@@ -28,6 +28,7 @@ import numpy as np
 from numba.core.registry import CPUDispatcher
 
 from slosh.scenario import DEFAULT_ENGINE, DEFAULT_RTOL, ENGINE_NAMES, Scenario, nominal_scenario
+from slosh.scenario.schema import MAX_TANKS as SCHEMA_MAX_TANKS
 
 from . import _fast, _kernels, _reference
 from ._driver import COMPLETE_ENDINGS, Integrator, run_hybrid
@@ -49,6 +50,8 @@ ENGINES = {
     "fast": Integrator("fast", _fast.integrate_segment, _fast.KERNELS),
 }
 assert tuple(sorted(ENGINES)) == tuple(sorted(ENGINE_NAMES)), "slosh.scenario.ENGINE_NAMES is out of date"
+# the kernels' workspace holds MAX_TANKS tanks: the schema must not allow more
+assert _kernels.MAX_TANKS == SCHEMA_MAX_TANKS, "slosh.scenario MAX_TANKS and _kernels.MAX_TANKS differ"
 
 __all__ = [
     "COMPLETE_ENDINGS",

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from itertools import combinations
 from typing import Any
 
 import numpy as np
@@ -185,59 +186,52 @@ class _Hybrid:
     def simultaneous_impact(
         self, raw: RawRun, t: float, y: np.ndarray, u: np.ndarray, mode: int, hitting: list[int]
     ) -> int:
-        """The particles in `hitting` collide at once, while those on their walls stay there.
+        """The particles in `hitting` collide at once, with those on their walls in contact.
 
-        The impulses P solve K P = w_n - w_n+, K_ij the coupling of `impulse_coupling`,
-        w_n+ = -e w_n for a colliding particle (e = 0 if its rebound would rest, as alone)
-        and 0 for one on its wall. A particle on its wall whose impulse would pull (P < 0)
-        leaves it instead, and the rest is solved again without it, unless it would
-        leave too slowly to get more than REST_BAND off its wall: that is resting contact
-        (as for a rebound), and it stays on.
+        The impulses are the solution of the impact's linear complementarity problem
+        (`impact_impulses`): each wall pushes (P >= 0), and either it takes an impulse and
+        its particle leaves at w_n+ = -e w_n (e = 0 for a wall in contact), or it takes none
+        and its particle moves away on its own. A particle on its wall that would then
+        leave too slowly to get REST_BAND off it stays on (resting contact, as for a
+        rebound: its wall may pull, by what resting needs); a colliding particle whose
+        rebound would rest takes e = 0, as alone.
         """
         p, kern, m = self.p, self.kern, self.model
         before = y.copy()
-        w_n = {j: kern.normal_velocity_and_mass(y, p, j)[0] for j in range(m.n_tanks)}
         on_walls = [j for j in range(m.n_tanks) if k.on_wall(mode, j)]
-        restitution = {j: m.restitution[j] for j in hitting}
+        walls = hitting + on_walls
+        w_n = np.array([kern.normal_velocity_and_mass(y, p, j)[0] for j in walls])
+        K = np.array([[kern.impulse_coupling(y, p, i, j) for j in walls] for i in walls])
+        restitution = np.array([m.restitution[j] if j in hitting else 0.0 for j in walls])
         after_mode = mode | sum(1 << j for j in hitting)
-        held: set[int] = set()  # pulled, but they would leave too slowly to get off their walls
+        held = np.zeros(len(walls), dtype=bool)  # in contact, leaving too slowly to get off
         while True:
-            active = hitting + on_walls
-            impulses = self.impulses(before, active, w_n, restitution)
-            pulling = [
-                j
-                for j, P in zip(active, impulses, strict=True)
-                if j in on_walls and j not in held and P < 0.0
-            ]
-            if pulling:
-                j = min(pulling, key=lambda j: impulses[active.index(j)])
-                rest = [i for i in active if i != j]
-                trial = before.copy()
-                for i, P in zip(rest, self.impulses(before, rest, w_n, restitution), strict=True):
-                    kern.apply_impulse(trial, p, i, P)
-                leaving = -kern.normal_velocity_and_mass(trial, p, j)[0]
-                if leaving < max(m.rest_speed[j], self.slowest(trial, u, after_mode, j)):
-                    held.add(j)  # resting contact, as a rebound too slow to leave is
-                else:
-                    on_walls.remove(j)
-                continue
+            impulses = impact_impulses(K, w_n, restitution, held)
             y[:] = before
-            for j, P in zip(active, impulses, strict=True):
+            for j, P in zip(walls, impulses, strict=True):
                 kern.apply_impulse(y, p, j, P)
-            resting = [
-                j
-                for j in hitting
-                if restitution[j] > 0.0
-                and restitution[j] * w_n[j] < max(m.rest_speed[j], self.slowest(y, u, mode, j))
+            after = np.array([kern.normal_velocity_and_mass(y, p, j)[0] for j in walls])
+            slow = [
+                a
+                for a, j in enumerate(walls)
+                if j in on_walls
+                and impulses[a] == 0.0
+                and not held[a]
+                and -after[a] < max(m.rest_speed[j], self.slowest(y, u, after_mode, j))
             ]
-            if not resting:
+            resting = [
+                a
+                for a, j in enumerate(walls)
+                if restitution[a] > 0.0
+                and restitution[a] * w_n[a] < max(m.rest_speed[j], self.slowest(y, u, after_mode, j))
+            ]
+            if not slow and not resting:
                 break
-            for j in resting:
-                restitution[j] = 0.0
+            held[slow] = True
+            restitution[resting] = 0.0
         self.switched(raw, t)
-        for j, P in zip(active, impulses, strict=True):
-            after = kern.normal_velocity_and_mass(y, p, j)[0]
-            loss = 0.5 * P * (w_n[j] + after)
+        for a, j in enumerate(walls):
+            loss = 0.5 * impulses[a] * (w_n[a] + after[a])
             raw.energy_impacts += loss
             raw.impacts_by_tank[j] = raw.impacts_by_tank.get(j, 0.0) + loss
             if j in hitting:
@@ -246,29 +240,22 @@ class _Hybrid:
                         "t": t,
                         "kind": "contact",
                         "tank": j,
-                        "impulse": P,
-                        "normal_speed": w_n[j],
-                        "energy_loss": loss,
-                        "bounce": restitution[j] > 0.0,
+                        "impulse": float(impulses[a]),
+                        "normal_speed": float(w_n[a]),
+                        "energy_loss": float(loss),
+                        "bounce": bool(restitution[a] > 0.0),
                     }
                 )
-        for j in hitting:
-            if restitution[j] > 0.0:
-                kern.place_at_level(y, p, j, -FREE_START_MARGIN)
-            else:
+        for a, j in enumerate(walls):
+            taken = impulses[a] != 0.0 or held[a]
+            if j in hitting and taken and restitution[a] == 0.0:
                 mode |= 1 << j
                 self.project(raw, y, j)
-        for j in range(m.n_tanks):  # on its wall before, and its impulse would have pulled
-            if k.on_wall(mode, j) and j not in active:
+            elif j in hitting:  # it bounced, or the others' impulses took it away from its wall
+                kern.place_at_level(y, p, j, -FREE_START_MARGIN)
+            elif not taken:  # on its wall before, and the impact took it off
                 mode = self.release(raw, t, y, mode, j)
         return self.settle_on_wall(raw, t, y, u, mode)
-
-    def impulses(self, y: np.ndarray, active: list[int], w_n: dict, restitution: dict) -> np.ndarray:
-        """The impulses at the walls of `active` that leave each colliding particle (in
-        `restitution`) at -e w_n and each other one at rest on its wall: K P = w_n - w_n+."""
-        K = np.array([[self.kern.impulse_coupling(y, self.p, i, j) for j in active] for i in active])
-        target = np.array([-restitution.get(j, 0.0) * w_n[j] for j in active])
-        return np.linalg.solve(K, np.array([w_n[j] for j in active]) - target)
 
     def project(self, raw: RawRun, y: np.ndarray, tank: int) -> None:
         """Particle `tank` exactly onto its wall (`project_to_wall`), its energy counted."""
@@ -320,7 +307,11 @@ class _Hybrid:
             inward = (
                 self.kern.normal_acceleration(y, self.p, u, freed, tank, self.ws) < 0.0 for tank in group
             )
-            if not all(inward):
+            if not all(inward):  # held on: the walls' pull counts as a held tension
+                for tank in group:
+                    self.kern.release_indicator(y, self.p, u, mode, tank, self.ws)
+                    tension = self.ws[tank, k.WS_G_NORM] * self.ws[tank, k.WS_LAM]
+                    raw.max_held_tension = max(raw.max_held_tension, tension)
                 raw.chatter_guard_trips += 1
                 raw.events.append(
                     {"t": t, "kind": "chatter_guard", "hold": CHATTER_HOLD, "tanks": list(group)}
@@ -464,6 +455,33 @@ class _Hybrid:
         raw.rows_t.append(np.asarray(t, dtype=float))
         raw.rows_y.append(np.asarray(y, dtype=float).copy())
         raw.rows_mode.append(np.full(len(t), float(mode)))
+
+
+def impact_impulses(K: np.ndarray, w_n: np.ndarray, restitution: np.ndarray, held: np.ndarray) -> np.ndarray:
+    """The impulses of an impact at several walls: the linear complementarity problem's solution.
+
+    With w_n+ = w_n - K P (w_n > 0: approaching), find P with, at each wall, either P > 0 and
+    w_n+ = -e w_n, or P = 0 and w_n+ <= -e w_n; at a `held` wall P takes any sign and
+    w_n+ = -e w_n. K is symmetric positive definite, so the solution is unique; it is found
+    by trying the sets of walls that take an impulse, the largest first (at most 2^8 small
+    solves, for an event that is rare).
+    """
+    n = len(w_n)
+    need = (1.0 + restitution) * w_n
+    slack = 1e-12 * max(float(np.max(np.abs(w_n))), 1e-300)
+    free = [a for a in range(n) if not held[a]]
+    for size in range(len(free), -1, -1):
+        for chosen in combinations(free, size):
+            active = sorted([a for a in range(n) if held[a]] + list(chosen))
+            impulses = np.zeros(n)
+            if active:
+                impulses[active] = np.linalg.solve(K[np.ix_(active, active)], need[active])
+            if any(impulses[a] < 0.0 for a in chosen):
+                continue
+            others = [a for a in range(n) if a not in active]
+            if all(K[a] @ impulses - need[a] >= -slack for a in others):
+                return impulses
+    return np.linalg.solve(K, need)  # not reached for a positive definite K
 
 
 def run_hybrid(

@@ -198,8 +198,8 @@ def mc_dispersions() -> dict:
 # its own. ASSUMED, not from the source: both tanks are capsules of radius 2.125 ft
 # (51 in across) with a 10 ft cylinder, the oxidizer tank where the one-tank case puts its
 # ellipsoid, the fuel tank its mirror image across the bus's x-z plane; the propellants'
-# densities are nominal room-temperature values. The semi-axes then follow from the fill
-# (tank sizing, docs/model.md).
+# densities are assumed nominal values (N2O4 90.1, Aerozine 50 56.3 lbm/ft^3). The semi-axes
+# then follow from the fill (tank sizing, docs/model.md).
 TWO_TANK_GEOMETRY = {"kind": "capsule", "radius": 2.125, "cylinder_length": 10.0}
 TWO_TANK_PROPELLANTS = {  # name -> (mass lbm, density lbm/ft^3, tank centre y, in)
     "oxidizer": (850.0, 90.1, 38.4),

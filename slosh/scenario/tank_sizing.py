@@ -219,6 +219,10 @@ def _check(R: float, L: float, f: float) -> float:
             f"fill_ratio must be in (0, 1) (got {f!r}): an empty tank has no liquid to move and a "
             "full one no room to move it (its ellipsoid shrinks to a point)",
         )
+    if f < sys.float_info.min:  # subnormal: its volumes lose their precision (a sphere's a1 > R)
+        raise SizingInputError(
+            "fill_ratio", f"fill_ratio {f!r} is below the smallest normal float ({sys.float_info.min!r})"
+        )
     return ell
 
 

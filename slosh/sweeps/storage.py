@@ -57,7 +57,12 @@ def history_samples(scenario: dict, spec: dict | None) -> int:
     interval = (spec or {}).get("interval")
     grid = float(interval if interval is not None else scenario["output"]["interval"])
     samples = math.floor(float(scenario["duration"]) / grid + 1e-9) + 2
-    return samples if interval is not None else samples + EVENT_SAMPLES
+    return samples if interval is not None else samples + EVENT_SAMPLES * _event_tanks(scenario)
+
+
+def _event_tanks(scenario: dict) -> int:
+    """The event allowance's multiple: each tank has its own events (at least one allowance)."""
+    return max(len(scenario.get("tanks") or []), 1)
 
 
 def provenance_bytes() -> int:
@@ -72,7 +77,7 @@ def run_bytes(scenario: dict, spec: dict | None) -> int:
     values = history_values(spec, has_particle=tanks > 0, tanks=tanks)
     if values:
         total += HISTORY_ROW_BYTES + history_samples(scenario, spec) * values * VALUE_BYTES
-        total += EVENT_SAMPLES * EVENT_JSON_BYTES  # the event list is kept in every mode
+        total += EVENT_SAMPLES * _event_tanks(scenario) * EVENT_JSON_BYTES  # kept in every mode
     return total
 
 

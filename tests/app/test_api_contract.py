@@ -110,9 +110,9 @@ def test_invalid_scenario_names_the_field(client):
     assert ["body", "scenario", "spacecraft", "mass"] in locs(problem)
 
 
-def test_second_tank_is_refused(client):
+def test_more_tanks_than_the_engine_holds_are_refused(client):
     scenario = short_scenario()
-    scenario["tanks"].append(copy.deepcopy(scenario["tanks"][0]))
+    scenario["tanks"] = [copy.deepcopy(scenario["tanks"][0]) for _ in range(9)]
     problem = assert_problem(client.post("/v1/sweeps", json={"scenario": scenario}), 422)
     assert any(loc[:3] == ["body", "scenario", "tanks"] for loc in locs(problem))
 

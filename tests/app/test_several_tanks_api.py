@@ -17,6 +17,7 @@ from slosh.app import create_app
 from slosh.presets import get_preset
 from slosh.scenario import Scenario
 from slosh.settings import Settings
+from slosh.sweeps import storage
 from tests.app.test_api_contract import assert_problem, locs
 from tests.app.test_dashboard_browser import LAUNCH_ARGS
 from tests.service_helpers import InProcess, Service, all_runs, wait_for
@@ -223,16 +224,23 @@ def test_the_storage_estimate_counts_the_second_tanks_channels(tmp_path):
     two = two_tank_scenario()
     one = copy.deepcopy(two)
     del one["tanks"][1]
-    # with no particle channel kept, the two differ only by the scenario's own JSON ...
+    events = storage.EVENT_SAMPLES  # the allowance for event samples and entries, per tank
+
+    def extra(values_one: int, values_two: int) -> int:
+        """What the second tank adds beside its JSON: the grid and the event allowance for it."""
+        grid = int(DURATION / INTERVAL) + 2
+        rows = (grid + 2 * events) * values_two - (grid + events) * values_one
+        return rows * storage.VALUE_BYTES + events * storage.EVENT_JSON_BYTES
+
+    # with no particle channel kept, the two differ by the scenario's own JSON and the events ...
     vehicle = {"channels": ["separation_distance"]}
-    scenario_bytes = _estimate(api, two, vehicle) - _estimate(api, one, vehicle)
+    scenario_bytes = _estimate(api, two, vehicle) - _estimate(api, one, vehicle) - extra(2, 2)
     assert 0 < scenario_bytes < 2000
     # ... with every channel, also by tank 1's particle_s[1] (3 columns) and contact[1] (1) at
-    # every sample: the 81 + 1 grid samples and the allowance of 50 at events, 8 bytes a value
-    samples = int(DURATION / INTERVAL) + 2 + 50
-    assert _estimate(api, two, "full") - _estimate(api, one, "full") == scenario_bytes + samples * 4 * 8
+    # every sample, 8 bytes a value
+    assert _estimate(api, two, "full") - _estimate(api, one, "full") == scenario_bytes + extra(15, 19)
     particle = {"channels": ["particle_s"]}
-    assert _estimate(api, two, particle) - _estimate(api, one, particle) == scenario_bytes + samples * 3 * 8
+    assert _estimate(api, two, particle) - _estimate(api, one, particle) == scenario_bytes + extra(4, 7)
     assert api.stored() == (0, 0)
 
 

@@ -180,6 +180,21 @@ def several_tanks(n: int, duration: float = 40.0, friction: float = 0.0, restitu
     return data
 
 
+def eight_tanks(duration: float = 10.0, friction: float = 60.0) -> dict:
+    """The cap: `several_tanks(4)`'s tanks and, opposite each through the bus's centre of mass,
+    a copy half as heavy whose particle moves the other way."""
+    data = several_tanks(4, duration, friction)
+    copies = []
+    for tank in data["tanks"]:
+        copy_ = copy.deepcopy(tank)
+        copy_["center"] = [-c for c in tank["center"]]
+        copy_["particle"]["mass"] = tank["particle"]["mass"] / 2
+        copy_["particle"]["velocity"] = [-v for v in tank["particle"]["velocity"]]
+        copies.append(copy_)
+    data["tanks"] += copies
+    return data
+
+
 def mirrored_pair(duration: float = 30.0, friction: float = 80.0, restitution: float = 0.0) -> dict:
     """Two identical tanks placed mirror-symmetrically about the bus's x-z plane.
 

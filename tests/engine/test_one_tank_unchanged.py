@@ -1,9 +1,10 @@
 """One tank through the several-tank engine is the run it was before (docs/model.md, "Several tanks").
 
 `data/one_tank_before_several.json` holds what the one-tank engine (before several tanks,
-commit c41c629) returned for six cases on each engine: every summary field, the step and
-right-hand-side counts, every event's time and kind, the number of history samples and each
-channel's last sample. The engine today must give the same: the same steps and events, and
+commit c41c629) returned for six cases on the fast engine and five on the reference (the
+600-s base case there takes 40 s): every summary field, the step and right-hand-side counts,
+every event's time and kind, the number of history samples and every channel at about 50
+of them, the last included. The engine today must give the same: the same steps and events, and
 every number to 1e-12 relative (measured: identical, bit for bit).
 """
 
@@ -51,5 +52,9 @@ def test_a_one_tank_run_is_the_run_it_was(key):
     assert [kind for _, kind in events] == [kind for _, kind in before["events"]]
     assert all(_close(t, t0) for (t, _), (t0, _) in zip(events, before["events"], strict=True))
     assert result.history.t.size == before["samples"]
-    for channel, last in before["final"].items():
-        np.testing.assert_allclose(result.history.channels[channel][-1], last, rtol=1e-12, atol=0)
+    index = before["sampled"]["index"]
+    np.testing.assert_allclose(result.history.t[index], before["sampled"]["t"], rtol=1e-12, atol=0)
+    for channel, values in before["sampled"]["channels"].items():
+        got, expected = result.history.channels[channel][index], np.asarray(values, dtype=float)
+        scale = np.nanmax(np.abs(expected)) or 1.0  # (hill_r is NaN without an orbit)
+        np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12 * scale, equal_nan=True)

@@ -44,9 +44,14 @@ def test_every_particle_is_free_on_its_wall_and_free_again(isolated_runs):
     assert any(bin(int(m)).count("1") >= 2 for m in modes), "never two particles on their walls at once"
     # no particle leaves its wall, comes back and leaves again within 10 ms: the signature of a
     # release test inconsistent with the motion after it (docs/model.md, "Several tanks")
+    separations = 0
     for tank in range(n):
         left = [e["t"] for e in raw.events if e["kind"] == "separation" and e.get("tank") == tank]
         assert all(b - a > 1e-2 for a, b in itertools.pairwise(left)), (tank, left)
+        separations += len(left)
+    # the chatter check has separations to look at with 4 tanks (with 2 both particles stay on
+    # their walls once there)
+    assert separations >= (3 if n == 4 else 0)
 
 
 def test_linear_momentum_is_conserved_to_round_off(isolated_runs):
@@ -73,6 +78,21 @@ def test_the_energy_lost_is_what_friction_and_the_impacts_took(isolated_runs):
     assert np.all(np.diff(E) <= 1e-10 * E[0])
     np.testing.assert_allclose(E[0] - E, took, rtol=0, atol=1e-8 * E[0])
     assert raw.energy_projection / E[0] < 1e-10
+
+
+def test_the_cap_of_eight_tanks_conserves_momentum_and_energy(engine):
+    model, raw = raw_run(cases.eight_tanks(), engine=engine)
+    assert model.n_tanks == 8
+    assert len({e["tank"] for e in raw.events if e["kind"] == "contact"}) >= 6
+    t, Y = states(raw)
+    p = model.params
+    P = np.array([linear_momentum(y, p) for y in Y])
+    H = np.array([angular_momentum(y, p) for y in Y])
+    E = np.array([kinetic_energy(y, p) for y in Y])
+    took = np.array([friction_dissipated(y, p) for y in Y]) + _impact_losses(raw, t)
+    assert np.max(np.linalg.norm(P - P[0], axis=1)) / np.linalg.norm(P[0]) < 1e-12
+    assert np.max(np.linalg.norm(H - H[0], axis=1)) / np.linalg.norm(H[0]) < 1e-8
+    np.testing.assert_allclose(E[0] - E, took, rtol=0, atol=1e-8 * E[0])
 
 
 def test_elastic_walls_keep_the_energy_with_several_bouncing_particles(engine):
@@ -233,3 +253,48 @@ def test_moving_one_particle_to_its_wall_keeps_the_system_centre_of_mass(engine)
         assert np.array_equal(y[ys : ys + 3], before[ys : ys + 3])
         assert kern.surface_value(y, p, other) == kern.surface_value(before, p, other)
     assert not np.array_equal(y[k.R_BM : k.R_BM + 3], before[k.R_BM : k.R_BM + 3])
+
+
+def test_impact_impulses_solve_the_complementarity_problem():
+    """Random impacts at 2-5 walls, some colliding and some in contact: every impulse pushes,
+    and each wall either takes one and leaves at -e w_n or takes none and separates on its own
+    (the LCP's conditions); no impact makes energy."""
+    from slosh.engine._driver import impact_impulses
+
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        n = int(rng.integers(2, 6))
+        L = rng.normal(size=(n, n))
+        K = L @ L.T + 0.05 * np.eye(n)
+        colliding = rng.random(n) < 0.6  # the others are in contact: at rest on their walls, e = 0
+        w_n = np.where(colliding, rng.uniform(0.01, 1.0, n), 0.0)
+        e = np.where(colliding, rng.choice([0.0, 0.3, 1.0], size=n), 0.0)
+        P = impact_impulses(K, w_n, e, np.zeros(n, dtype=bool))
+        after = w_n - K @ P
+        slack = 1e-9
+        assert np.all(P >= 0.0)
+        assert np.all(after <= -e * w_n + slack)
+        assert np.all((P == 0.0) | (np.abs(after + e * w_n) <= slack))
+        assert 0.5 * P @ (w_n + after) >= -slack
+
+
+def test_a_simultaneous_impact_with_mixed_restitution_never_pulls_nor_makes_energy(engine):
+    """Two particles hitting their walls at t = 0, one elastic and one plastic, through a light
+    bus: solved as one system with both impulses free in sign, the plastic one pulled and the
+    impact made energy (1.7 J); as the complementarity problem, neither."""
+    data = cases.mirrored_pair(duration=0.2, friction=0.0)
+    data["spacecraft"]["mass"] = 500.0
+    data["spacecraft"]["angular_velocity"] = [0.0, 0.0, 0.0]
+    data["thrusters"], data["schedule"] = [], []
+    for tank, e, speed in zip(data["tanks"], (1.0, 0.0), (1.0, 0.01), strict=True):
+        tank["restitution"] = e
+        tank["particle"]["position"] = [1.2, 0.0, 0.0]  # on the wall, at the +x pole
+        tank["particle"]["velocity"] = [speed, 0.0, 0.0]
+    model, raw = raw_run(data, engine=engine)
+    first = [e for e in raw.events if e["kind"] == "contact" and e["t"] == 0.0]
+    assert {e["tank"] for e in first} == {0, 1}  # one impact at both walls
+    assert all(e["impulse"] >= 0.0 for e in first)
+    t, Y = states(raw)
+    E = np.array([kinetic_energy(y, model.params) for y in Y])
+    assert raw.energy_impacts >= -1e-12 * E[0]  # (the elastic wall's share is zero but for round-off)
+    assert np.all(np.diff(E) <= 1e-12 * E[0])

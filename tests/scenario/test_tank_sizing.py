@@ -422,3 +422,14 @@ def test_a_grid_over_the_fill_ratio_resizes_each_run():
     runs = expand(doc, grid, include_nominal=False, max_runs=10).runs
     axes = [Scenario.model_validate(r.scenario).tanks[0].semi_axes for r in runs]
     assert axes == [list(ts.semi_axes(2.0, 8.0, f)) for f in (0.2, 0.6)]
+
+
+@pytest.mark.parametrize("fill", [5e-324, 1e-320, 1e-310])
+def test_a_subnormal_fill_is_refused_naming_it(fill):
+    """Below the smallest normal float the volumes lose their precision (a sphere's a1 came out
+    at 1.667 R at 5e-324): refused, not sized wrongly."""
+    from slosh.scenario.tank_sizing import SizingInputError, semi_axes
+
+    with pytest.raises(SizingInputError) as raised:
+        semi_axes(1.0, 0.0, fill)
+    assert raised.value.field == "fill_ratio"
