@@ -53,13 +53,16 @@ SUMMARY_FIELDS: dict[str, str | None] = {
 # per-tank summary field (the summary's `tanks`, one entry per tank) -> quantity kind;
 # the totals over the tanks are the summary's own fields of these names
 TANK_SUMMARY_FIELDS: dict[str, str | None] = {
-    "contacts": None,
-    "separations": None,
-    "grazes": None,
-    "last_contact_time": "time",
-    "energy_dissipated_friction": "energy",
-    "energy_dissipated_impacts": "energy",
-    "energy_dissipated_projection": "energy",
+    name: SUMMARY_FIELDS[name]
+    for name in (
+        "contacts",
+        "separations",
+        "grazes",
+        "last_contact_time",
+        "energy_dissipated_friction",
+        "energy_dissipated_impacts",
+        "energy_dissipated_projection",
+    )
 }
 
 # history channel -> (quantity kind, number of columns)

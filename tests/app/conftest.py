@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import shutil
+
 import pytest
 
 from tests.engine.test_relative_motion import _there_and_back
@@ -83,3 +85,34 @@ def there_and_back(service):
         sweep = wait_for(c, r.json()["id"])
     assert sweep["status"] == "succeeded", sweep
     return sweep
+
+
+LAUNCH_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-dev-shm-usage",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+
+
+@pytest.fixture(scope="module")
+def browser():
+    """Headless Chromium for the dashboard tests (skipped where it cannot start)."""
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError as error:
+        pytest.skip(f"the Python playwright package is not installed ({error}); pip install -e '.[test]'")
+    executable = shutil.which("chromium")
+    if executable is None:
+        pytest.skip("no `chromium` on PATH (Debian: apt-get install chromium); the browser test cannot run")
+    with sync_playwright() as p:
+        try:
+            b = p.chromium.launch(executable_path=executable, args=LAUNCH_ARGS, timeout=60_000)
+        except Exception as error:
+            pytest.skip(f"chromium at {executable} could not be launched: {error}")
+        yield b
+        b.close()

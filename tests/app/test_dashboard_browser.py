@@ -13,7 +13,6 @@ import contextlib
 import io
 import json
 import re
-import shutil
 import time
 from urllib.parse import parse_qs, urlsplit
 
@@ -21,35 +20,6 @@ import pytest
 
 from tests.app.conftest import API_KEY
 from tests.service_helpers import Service, short_scenario, small_grid
-
-LAUNCH_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-dev-shm-usage",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
-
-
-@pytest.fixture(scope="module")
-def browser():
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError as error:
-        pytest.skip(f"the Python playwright package is not installed ({error}); pip install -e '.[test]'")
-    executable = shutil.which("chromium")
-    if executable is None:
-        pytest.skip("no `chromium` on PATH (Debian: apt-get install chromium); the browser test cannot run")
-    with sync_playwright() as p:
-        try:
-            b = p.chromium.launch(executable_path=executable, args=LAUNCH_ARGS, timeout=60_000)
-        except Exception as error:
-            pytest.skip(f"chromium at {executable} could not be launched: {error}")
-        yield b
-        b.close()
 
 
 def test_dashboard_submits_a_sweep_and_shows_its_tally(service, browser):

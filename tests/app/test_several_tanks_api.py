@@ -8,7 +8,6 @@ import copy
 import csv
 import io
 import re
-import shutil
 import xml.etree.ElementTree as ET
 
 import pytest
@@ -19,7 +18,6 @@ from slosh.scenario import Scenario
 from slosh.settings import Settings
 from slosh.sweeps import storage
 from tests.app.test_api_contract import assert_problem, locs
-from tests.app.test_dashboard_browser import LAUNCH_ARGS
 from tests.service_helpers import InProcess, Service, all_runs, wait_for
 
 PRESET = "apollo-sm-two-tank"
@@ -376,25 +374,6 @@ def test_the_history_exports_carry_tank_1_channels(tc, sweep):
     ds = xr.open_dataset(io.BytesIO(r.content), engine="scipy")
     assert set(ds.data_vars) == {"particle_s[1]", "contact[1]"}
     assert ds["particle_s[1]"].shape[-1] == 3 and ds["particle_s[1]"].attrs["units"] == "ft"
-
-
-@pytest.fixture(scope="module")
-def browser():
-    """Headless Chromium, as tests/app/test_dashboard_browser.py starts it (skipped without)."""
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError as error:
-        pytest.skip(f"the Python playwright package is not installed ({error})")
-    executable = shutil.which("chromium")
-    if executable is None:
-        pytest.skip("no `chromium` on PATH: the dashboard test cannot run")
-    with sync_playwright() as p:
-        try:
-            b = p.chromium.launch(executable_path=executable, args=LAUNCH_ARGS, timeout=60_000)
-        except Exception as error:
-            pytest.skip(f"chromium at {executable} could not be launched: {error}")
-        yield b
-        b.close()
 
 
 def _shown(page, img: str) -> str:
