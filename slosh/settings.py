@@ -62,6 +62,17 @@ class Settings(BaseSettings):
         gt=0,
         description="Compute budget (CPU seconds) of one run: past it the run stops and fails (budget).",
     )
+    max_body_bytes: int = Field(
+        default=4_000_000,
+        ge=1,
+        description="Largest request body (bytes); a larger one is a 413 before any of it is parsed.",
+    )
+    max_expansion_values: int = Field(
+        default=20_000_000,
+        ge=1,
+        description="Largest expansion of one sweep (its scenario documents x their JSON values, estimated"
+        " from the request); above it POST is a 413 before any run is made.",
+    )
     max_sweep_bytes: int = Field(
         default=8_000_000_000,
         ge=1,

@@ -19,11 +19,12 @@ from slosh.provenance import environment
 from slosh.settings import Settings
 from slosh.store import IdempotencyMismatchError, NewRun, RunStatus, Store, TallyCounts
 from slosh.store.blobs import StoredHistory, decode
-from slosh.sweeps import Grid, GridError, SweepRequest, expand, intervals, sensitivity, storage
+from slosh.sweeps import Grid, GridError, SweepRequest, intervals, sensitivity, storage
 from slosh.sweeps import convergence as running
 from slosh.sweeps import dispersions as sampling
 from slosh.sweeps import history as history_modes
 from slosh.sweeps.dispersion_models import Dispersions
+from slosh.sweeps.grid import Plan
 from slosh.sweeps.verification import verify_runs
 
 from .deps import RunFilterTerms
@@ -134,8 +135,14 @@ def submit_sweep(
     The sweep keeps `submitted`, the request as the client wrote it (default: the validated
     one), so that posting it again is posting the same thing, whatever defaults a later
     version fills in differently.
+
+    What can be refused from the request alone is refused first (the run count, the
+    expansion's cost: SLOSH_MAX_EXPANSION_VALUES); then the runs are made one at a time
+    and streamed into the store inside the transaction that inserts the sweep (grid runs,
+    nominal baselines, verify re-runs, in that order), so memory does not grow with them.
+    An invalid run, an interval that does not suit a run, or the storage estimate
+    (checked once the last run is made) raises there, and the transaction stores nothing.
     """
-    digest = _request_hash(request)
     dispersions = request.dispersions
     if request.preset is not None:
         if request.preset not in preset_names():
@@ -160,46 +167,51 @@ def submit_sweep(
     _check_monte_carlo_parts(request, dispersions)
     _check_factor_names(grid, reserved_names)
     try:
-        expansion = expand(
+        plan = Plan(
             base,
             grid,
             include_nominal=request.include_nominal,
             max_runs=settings.max_runs_per_sweep,
             dispersions=dispersions,
+            max_values=settings.max_expansion_values,
+            verify_fraction=None if request.verify is None else request.verify.fraction,
         )
-        checks = []
-        if request.verify is not None:
-            seed = request.verify.seed if request.verify.seed is not None else dispersions.seed
-            checks = verify_runs(expansion.runs, request.verify, seed, request.engine)
     except GridError as error:
-        raise ApiError(
-            error.status,
-            error.detail,
-            slug="validation" if error.status == 422 else "too-large",
-            errors=error.errors,
-        ) from None
-    runs = [NewRun(r.index, False, r.factors, r.levels, r.scenario, r.sample) for r in expansion.runs]
-    runs += [NewRun(r.index, True, r.factors, r.levels, r.scenario, r.sample) for r in expansion.nominal]
-    runs += [NewRun(r.index, False, r.factors, r.levels, r.scenario, r.sample, verify=True) for r in checks]
+        raise _grid_problem(error) from None
+    digest = _request_hash(request)  # after the cheap refusals: it dumps the whole request
     spec = history_modes.spec_of(request.history)
-    check_storage(settings, spec, [r.scenario for r in runs])
-    cells = max(1, len(expansion.runs) // (dispersions.samples if dispersions is not None else 1))
+    tally = StorageTally(settings, spec)
+
+    def runs():
+        try:
+            for r in plan.grid_runs():
+                yield tally.add(NewRun(r.index, False, r.factors, r.levels, r.scenario, r.sample))
+            for r in plan.nominal_runs():
+                yield tally.add(NewRun(r.index, True, r.factors, r.levels, r.scenario, r.sample))
+            if request.verify is not None:
+                seed = request.verify.seed if request.verify.seed is not None else dispersions.seed
+                for r in verify_runs(plan.runs, request.verify, seed, request.engine):
+                    yield tally.add(NewRun(r.index, False, r.factors, r.levels, r.scenario, r.sample, True))
+        except GridError as error:
+            raise _grid_problem(error) from None
+        tally.finish()  # inside the transaction: a refusal here stores nothing
+
     stop_rule = None
     if request.stop_when is not None:
-        stop_rule = {**request.stop_when.model_dump(mode="json"), "step": cells}
+        stop_rule = {**request.stop_when.model_dump(mode="json"), "step": plan.cells}
     try:
         sweep_id, created = store.create_sweep(
             sweep_id=uuid.uuid4().hex,
             name=request.name,
             request=submitted if submitted is not None else request.model_dump(mode="json"),
-            factors=expansion.factors,
+            factors=plan.factors,
             store_history=spec is not None,
             history=spec,
             engine=request.engine,
-            runs=runs,
+            runs=runs(),
             idempotency_key=idempotency_key,
             request_hash=digest,
-            variables=sampling.variables_meta(dispersions, expansion.runs[0].scenario["units"]),
+            variables=sampling.variables_meta(dispersions, plan.units),
             stop_rule=stop_rule,
             provenance=environment(),
         )
@@ -242,17 +254,47 @@ def _check_monte_carlo_parts(request: SweepRequest, dispersions: Dispersions | N
         raise ApiError(422, msg, slug="validation", errors=[{"loc": ["body", "verify", "seed"], "msg": msg}])
 
 
-def check_storage(settings: Settings, spec: dict | None, scenarios: list[dict]) -> int:
-    """The sweep's estimated stored bytes; 422 for an interval that does not suit its runs,
-    413 above `max_sweep_bytes` (slosh.sweeps.storage says how it is estimated)."""
-    why = history_modes.interval_error(spec, scenarios)
+def _grid_problem(error: GridError) -> ApiError:
+    return ApiError(
+        error.status,
+        error.detail,
+        slug="validation" if error.status == 422 else "too-large",
+        errors=error.errors,
+    )
+
+
+class StorageTally:
+    """The sweep's estimated stored bytes, summed as its runs stream by (`add`); `finish`
+    raises a 422 for an interval that does not suit a run, a 413 above `max_sweep_bytes`
+    (slosh.sweeps.storage says how it is estimated)."""
+
+    def __init__(self, settings: Settings, spec: dict | None) -> None:
+        self.settings, self.spec = settings, spec
+        self.runs = self.estimate = 0
+        self.why: str | None = None
+
+    def add(self, run: NewRun) -> NewRun:
+        if self.why is None:
+            self.why = history_modes.interval_error(self.spec, [run.scenario], start=self.runs)
+        self.estimate += storage.run_bytes(run.scenario, self.spec)
+        self.runs += 1
+        return run
+
+    def finish(self) -> int:
+        """The estimate, once every run has been added; or the 422 or 413."""
+        check_storage(self.settings, self.spec, self.runs, self.estimate, self.why)
+        return self.estimate
+
+
+def check_storage(settings: Settings, spec: dict | None, runs: int, estimate: int, why: str | None) -> None:
+    """422 for an interval that does not suit a run (`why`), 413 when the estimate of `runs`
+    runs is above `max_sweep_bytes`."""
     if why is not None:
         errors = [{"loc": ["body", "history", "interval"], "msg": why}]
         raise ApiError(422, why, slug="validation", errors=errors)
-    estimate = storage.sweep_bytes(scenarios, spec)
     if estimate > settings.max_sweep_bytes:
         detail = (
-            f"this sweep would store about {storage.human(estimate)} ({estimate} bytes, {len(scenarios)} runs"
+            f"this sweep would store about {storage.human(estimate)} ({estimate} bytes, {runs} runs"
             f" with history {json.dumps(history_modes.mode_of(spec))}); the limit is"
             f" {storage.human(settings.max_sweep_bytes)} ({settings.max_sweep_bytes} bytes,"
             ' SLOSH_MAX_SWEEP_BYTES). To fit, store less of each history: "history": "summary"'
@@ -265,7 +307,6 @@ def check_storage(settings: Settings, spec: dict | None, scenarios: list[dict]) 
             slug="too-large",
             errors=[{"loc": ["body", "history"], "msg": f"{estimate} bytes > {settings.max_sweep_bytes}"}],
         )
-    return estimate
 
 
 def idempotency_mismatch() -> ApiError:

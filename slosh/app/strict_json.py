@@ -30,6 +30,7 @@ from typing import Any
 from fastapi import Request, Response
 from fastapi.routing import APIRoute
 
+from .body_limit import read_body
 from .problems import ApiError
 
 MAX_INT_DIGITS = 30  # a float64 holds 17 significant digits; no field of a scenario needs more
@@ -170,7 +171,7 @@ class StrictRoute(APIRoute):
             request = StrictRequest(request.scope, request.receive)
             content_type = request.headers.get("content-type")
             json_body = takes_body and content_type is not None and is_json_media_type(content_type)
-            if json_body and await request.body():
+            if json_body and await read_body(request):  # 413 above SLOSH_MAX_BODY_BYTES
                 await request.json()  # refuse before any dependency or the route runs
             return await handler(request)
 

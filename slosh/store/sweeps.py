@@ -11,6 +11,7 @@ may end a sweep's last active run (here and in queue.py).
 from __future__ import annotations
 
 import sqlite3
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 from .database import Database
@@ -237,7 +238,7 @@ class SweepQueries(Database):
         factors: list[dict],
         store_history: bool,
         engine: str,
-        runs: list[NewRun],
+        runs: Iterable[NewRun],
         idempotency_key: str | None = None,
         request_hash: str | None = None,
         history: dict | None = None,
@@ -252,9 +253,14 @@ class SweepQueries(Database):
         prefix step (slosh.sweeps.stopping). `history` is the spec of what to store of each
         history (slosh.sweeps.history) when `store_history`; None or {} store all of it.
 
+        `runs` may be a generator that makes each run as it is inserted (the service's
+        expansion): it runs inside the transaction, so an exception it raises, at any
+        run or after the last, rolls the whole sweep back.
+
         With an idempotency key already used for the same request hash, the original
         sweep id is returned and nothing is inserted; with another hash,
-        IdempotencyMismatchError.
+        IdempotencyMismatchError, once `runs` has been gone through (an invalid request
+        is refused as invalid whatever its key).
         """
         now = utcnow()
         with self._write() as conn:
@@ -262,6 +268,8 @@ class SweepQueries(Database):
                 row = conn.execute(FIND_BY_IDEMPOTENCY_KEY, (idempotency_key,)).fetchone()
                 if row is not None:
                     if row["request_hash"] != request_hash:
+                        for _ in runs:  # its own refusal first, as before any insert
+                            pass
                         raise IdempotencyMismatchError(idempotency_key)
                     return row["id"], False
             cur = conn.execute(

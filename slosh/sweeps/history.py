@@ -79,17 +79,17 @@ def whole_multiple(interval: float, base: float) -> bool:
     return k >= 1 and abs(ratio - k) <= ON_GRID_RTOL * ratio
 
 
-def interval_error(spec: dict | None, scenarios) -> str | None:
+def interval_error(spec: dict | None, scenarios, start: int = 0) -> str | None:
     """Why `spec`'s interval does not suit every run's `output.interval`, or None.
 
     `scenarios` are the runs' resolved scenario documents (defaults filled in). The stored
     grid must be a subset of each run's own output grid, so the interval must be a whole
-    multiple of every run's `output.interval`.
+    multiple of every run's `output.interval`. The runs are numbered from `start`.
     """
     interval = (spec or {}).get("interval")
     if interval is None:
         return None
-    for index, scenario in enumerate(scenarios):
+    for index, scenario in enumerate(scenarios, start):
         base = float(scenario["output"]["interval"])
         if not whole_multiple(interval, base):
             return (

@@ -1,5 +1,9 @@
 """Grid cells times Monte Carlo samples: the dispersed runs of a sweep, each validated.
 
+`prepare` checks the variables and draws every sample once; `dispersed_run` makes one run
+(sample s in cell c) at a time, so that slosh.sweeps.grid can stream the runs into the
+store without holding them.
+
 A sweep is accepted whole or refused before anything is stored. Two checks refuse it
 with a 422 that names the variable:
 - every drawn run is validated (`Scenario.model_validate`), the error naming the variable
@@ -15,6 +19,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -150,55 +155,63 @@ def _check_apart_from_grid(doc: dict, variables: list[Variable], factors: dict[s
                     raise _error(_loc(k, "path"), msg)
 
 
-def dispersed_runs(
-    cells: list[ExpandedRun],
-    dispersions: Dispersions,
-    describe: Callable[[int], str],
-    factor_paths: dict[str, list[str]] | None = None,
-) -> tuple[list[ExpandedRun], list[Scenario]]:
-    """Every sample in every cell, run i = s * len(cells) + c, validated; with their models.
+@dataclass
+class Prepared:
+    """A sweep's dispersions, checked against its first grid cell, with every draw made."""
+
+    variables: list[Variable]
+    parts: list
+    drawn: sampling.Draws
+    samples: int
+
+
+def prepare(
+    first_cell: dict, dispersions: Dispersions, factor_paths: dict[str, list[str]] | None = None
+) -> Prepared:
+    """Check the variables on the first grid cell's scenario (apart from the grid, paths
+    that exist, extremes that stay valid) and draw every sample.
 
     `factor_paths` names the paths each grid factor sets (none may be dispersed too).
     """
+    variables = list(dispersions.variables)
+    _check_apart_from_grid(first_cell, variables, factor_paths or {})
+    parts = _check_paths(first_cell, variables)
+    _check_extremes(first_cell, variables, parts)
+    return Prepared(variables, parts, sampling.draw(dispersions), dispersions.samples)
+
+
+def dispersed_run(
+    cell: ExpandedRun, c: int, s: int, cells: int, prepared: Prepared, describe: Callable[[int], str]
+) -> tuple[ExpandedRun, Scenario]:
+    """Sample s in grid cell c (run s * cells + c), validated; with its model."""
     from .grid import ExpandedRun
 
-    variables = list(dispersions.variables)
-    _check_apart_from_grid(cells[0].scenario, variables, factor_paths or {})
-    parts = _check_paths(cells[0].scenario, variables)
-    _check_extremes(cells[0].scenario, variables, parts)
-    drawn = sampling.draw(dispersions)
-    runs: list[ExpandedRun] = []
-    models: list[Scenario] = []
-    for s in range(dispersions.samples):
-        draws = {v.name: drawn.values[v.name][s] for v in variables}
-        record = drawn.sample(s)
-        for c, cell in enumerate(cells):
-            doc = _apply_all(cell.scenario, variables, parts, draws, describe(c))
-            try:
-                model = Scenario.model_validate(doc)
-            except ValidationError as error:
-                first = error.errors()[0]
-                where = ".".join(str(p) for p in first["loc"])
-                k = _blame(variables, parts, tuple(first["loc"]))
-                if k is None:
-                    raise _error(
-                        ["body", "dispersions"],
-                        f"sample {s} in {describe(c)} makes a run invalid: {where}: {first['msg']}",
-                    ) from None
-                raise _error(
-                    _loc(k, "distribution"),
-                    f"variable {variables[k].name!r} makes a run invalid: {where}: {first['msg']}"
-                    f" (sample {s}, drawn {json.dumps(record[variables[k].name])}, in {describe(c)})"
-                    f"{_advice(variables[k])}",
-                ) from None
-            models.append(model)
-            runs.append(
-                ExpandedRun(
-                    index=s * len(cells) + c,
-                    scenario=model.model_dump(mode="json"),  # what runs: as validated
-                    factors=dict(cell.factors),
-                    levels=list(cell.levels),
-                    sample=dict(record),
-                )
-            )
-    return runs, models
+    variables, parts = prepared.variables, prepared.parts
+    draws = {v.name: prepared.drawn.values[v.name][s] for v in variables}
+    record = prepared.drawn.sample(s)
+    doc = _apply_all(cell.scenario, variables, parts, draws, describe(c))
+    try:
+        model = Scenario.model_validate(doc)
+    except ValidationError as error:
+        first = error.errors()[0]
+        where = ".".join(str(p) for p in first["loc"])
+        k = _blame(variables, parts, tuple(first["loc"]))
+        if k is None:
+            raise _error(
+                ["body", "dispersions"],
+                f"sample {s} in {describe(c)} makes a run invalid: {where}: {first['msg']}",
+            ) from None
+        raise _error(
+            _loc(k, "distribution"),
+            f"variable {variables[k].name!r} makes a run invalid: {where}: {first['msg']}"
+            f" (sample {s}, drawn {json.dumps(record[variables[k].name])}, in {describe(c)})"
+            f"{_advice(variables[k])}",
+        ) from None
+    run = ExpandedRun(
+        index=s * cells + c,
+        scenario=model.model_dump(mode="json"),  # what runs: as validated
+        factors=dict(cell.factors),
+        levels=list(cell.levels),
+        sample=dict(record),
+    )
+    return run, model

@@ -11,6 +11,8 @@ grid run it re-runs and the VERIFY role (slosh.store.RunRole).
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Sequence
+
 import numpy as np
 from pydantic import ValidationError
 
@@ -37,9 +39,9 @@ def tightened(scenario: dict, verify: Verify, engine: str) -> dict:
     return {**scenario, "solver": solver}
 
 
-def verify_runs(runs: list[ExpandedRun], verify: Verify, seed: int, engine: str) -> list[ExpandedRun]:
-    """The VERIFY runs of a sweep, each validated (a 422 naming the factor that breaks it)."""
-    out = []
+def verify_runs(runs: Sequence[ExpandedRun], verify: Verify, seed: int, engine: str) -> Iterator[ExpandedRun]:
+    """The VERIFY runs of a sweep one at a time, each validated (a 422 naming the factor that
+    breaks it); `runs` are the grid runs (a list, or a Plan's `runs`, which rebuilds each)."""
     for index in chosen_indices(len(runs), verify, seed):
         run = runs[index]
         doc = tightened(run.scenario, verify, engine)
@@ -57,13 +59,10 @@ def verify_runs(runs: list[ExpandedRun], verify: Verify, seed: int, engine: str)
                     }
                 ]
             ) from None
-        out.append(
-            ExpandedRun(
-                index=run.index,
-                scenario=doc,
-                factors=dict(run.factors),
-                levels=list(run.levels),
-                sample=None if run.sample is None else dict(run.sample),
-            )
+        yield ExpandedRun(
+            index=run.index,
+            scenario=doc,
+            factors=dict(run.factors),
+            levels=list(run.levels),
+            sample=None if run.sample is None else dict(run.sample),
         )
-    return out
