@@ -29,6 +29,7 @@ from slosh.sweeps.verification import verify_runs
 
 from .deps import RunFilterTerms
 from .problems import ApiError
+from .strict_json import MAX_DEPTH, TooDeepError, loads_query, nesting_depth
 
 STATES = tuple(RunStatus)
 ROLE_BUCKETS = ("runs", "nominal", "verify")  # a sweep's run counts, by RunRole.bucket
@@ -486,14 +487,19 @@ def sample_filters(query: str, variables: list[dict]) -> list[tuple[str, str, An
         if name not in kinds:
             raise bad(f"this sweep has no dispersed variable {name!r}; its variables: {list(kinds)}")
         try:
-            value = json.loads(text)
-        except ValueError:
+            value = loads_query(text)
+        except TooDeepError as error:
+            raise bad(f"the value of sample.{name} is {error}; compare with a number or a string") from None
+        except ValueError:  # not JSON: a string (a choice's value)
             value = text
         if isinstance(value, (dict, list)) or value is None:
             raise bad(f"compare sample.{name} with a number or a string, not {text!r}")
         numeric = isinstance(value, (int, float)) and not isinstance(value, bool)
         if isinstance(value, int) and numeric and not -(2**63) <= value < 2**63:
-            value = float(value)  # beyond SQLite's integers (a drawn value is a double anyway)
+            try:
+                value = float(value)  # beyond SQLite's integers (a drawn value is a double anyway)
+            except OverflowError:  # beyond a double as well: refused as infinite, below
+                value = math.inf if value > 0 else -math.inf
         if op not in ("=", "!=") and not numeric:
             raise bad(f"{op} needs a number, not {text!r}")
         if isinstance(value, float) and not math.isfinite(value):
@@ -531,6 +537,9 @@ def level_selection(row: dict, query: list[tuple[str, str]]) -> dict[int, int]:
         pos = names.index(key)
         levels = row["factors"][pos]["levels"]
         j = level_index(row["factors"][pos], text)
+        if j is None and nesting_depth(text) > MAX_DEPTH:
+            msg = f"factor {key!r}: the value is nested deeper than {MAX_DEPTH} levels, as no level is"
+            raise ApiError(422, msg, slug="validation", errors=[{"loc": ["query", key], "msg": msg}])
         if j is None:
             msg = f"factor {key!r} has no level {text!r}; its levels: {levels}"
             raise ApiError(422, msg, slug="validation", errors=[{"loc": ["query", key], "msg": msg}])
@@ -543,8 +552,8 @@ def level_index(factor: dict, text: str) -> int | None:
     number: `?fill=3`, `?C_f=300.0`, or a list or object value as JSON: `?w=[0,0,0.001]`),
     or None."""
     try:
-        parsed = json.loads(text)
-    except ValueError:
+        parsed = loads_query(text)
+    except ValueError:  # not JSON, or nested too deep (TooDeepError): no list or object level
         parsed = None
     for j, level in enumerate(factor["levels"]):
         if str(level) == text:

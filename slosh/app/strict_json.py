@@ -17,6 +17,11 @@ every read of its sweep. So every route of this app uses `StrictRoute`, which
   the service cannot take (FastAPI's own "JSON decode error" was a 422 already).
 
 FastAPI then reads the parsed value through `StrictRequest.json()`; nothing is parsed twice.
+
+Query values that are read as JSON (a drawn-value filter `sample.C_f>=300`, a factor level
+`?w=[0,0,0.001]`) go through `loads_query`: the same depth limit, counted before anything
+is parsed, so no value of a query can make the parser recurse (a 1000-deep `[[[...` was a
+RecursionError, a 500).
 """
 
 from __future__ import annotations
@@ -110,6 +115,47 @@ def parse(body: bytes) -> Any:
     if errors:
         raise _refuse(errors)
     return document
+
+
+class TooDeepError(ValueError):
+    """A query value whose containers nest deeper than MAX_DEPTH (a ValueError, so that a
+    caller that takes any text that is not JSON as a string must catch this one first)."""
+
+
+def nesting_depth(text: str) -> int:
+    """How deep the brackets of JSON text nest, counted without parsing it (brackets inside
+    strings skipped), in one pass: at least as deep as `json.loads` would recurse on it,
+    whether or not it is valid JSON."""
+    depth = deepest = 0
+    in_string = escaped = False
+    for char in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif char == "\\":
+                escaped = True
+            elif char == '"':
+                in_string = False
+        elif char == '"':
+            in_string = True
+        elif char in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif char in "]}":
+            depth = max(depth - 1, 0)
+    return deepest
+
+
+def loads_query(text: str) -> Any:
+    """The JSON value of a query parameter's value: TooDeepError when it nests deeper than
+    MAX_DEPTH (counted first: a deeper value is never parsed), ValueError when it is not
+    JSON (the callers then take it as plain text)."""
+    if nesting_depth(text) > MAX_DEPTH:
+        raise TooDeepError(f"nested deeper than {MAX_DEPTH} levels")
+    try:
+        return json.loads(text)
+    except RecursionError:  # not reached below MAX_DEPTH; kept so that no depth is ever a 500
+        raise TooDeepError(f"nested deeper than {MAX_DEPTH} levels") from None
 
 
 def is_json_media_type(content_type: str) -> bool:

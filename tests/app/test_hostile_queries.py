@@ -1,0 +1,108 @@
+"""Nothing a query can hold makes the service fail.
+
+In-process (ASGI) app on a real SQLite file, no workers (nothing is computed: a queued
+sweep is enough): query values read as JSON (drawn-value filters, factor levels) are held
+to the nesting limit of bodies and refused by name.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from slosh.app import create_app
+from slosh.app.strict_json import MAX_DEPTH, nesting_depth
+from slosh.settings import Settings
+from tests.service_helpers import InProcess, short_scenario
+
+PROBLEM = "application/problem+json"
+DEEP = "[" * 1000  # was a RecursionError in json.loads: a 500
+SPIN = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.001]]  # list-valued levels, chosen as ?w=[0,0,0.001]
+# every route that takes the run filters (factor levels and sample.NAME<op>VALUE)
+FILTERED = ["runs", "tally", "runs.csv", "runs.parquet", "histories.nc", "histories.parquet"]
+
+
+@pytest.fixture(scope="module")
+def local(tmp_path_factory) -> InProcess:
+    db = tmp_path_factory.mktemp("hostile") / "slosh.db"
+    return InProcess(create_app(Settings(db=str(db), workers=0)), db)
+
+
+@pytest.fixture(scope="module")
+def sweep(local) -> str:
+    """Queued: a factor `w` with list levels, a dispersed variable `C_f`, 2 x 2 runs."""
+    body = {
+        "scenario": short_scenario(),
+        "grid": {"factors": [{"name": "w", "path": "spacecraft.angular_velocity", "values": SPIN}]},
+        "dispersions": {
+            "seed": 1,
+            "samples": 2,
+            "variables": [
+                {
+                    "name": "C_f",
+                    "path": "tanks.0.friction_coefficient",
+                    "distribution": {"kind": "uniform", "low": 100.0, "high": 300.0},
+                }
+            ],
+        },
+        "include_nominal": False,
+    }
+    r = local.post("/v1/sweeps", json=body)
+    assert r.status_code == 202, r.text
+    return r.json()["id"]
+
+
+def _refused(r, loc: list) -> dict:
+    assert r.status_code == 422, (r.request.url, r.status_code, r.text[:500])
+    assert r.headers["content-type"].startswith(PROBLEM)
+    body = r.json()
+    assert body["type"] == "urn:slosh:problem:validation" and body["status"] == 422
+    assert body["errors"][0]["loc"] == loc, body["errors"]
+    return body
+
+
+# ----- query values read as JSON ----------------------------------------------------------
+
+
+@pytest.mark.parametrize("path", FILTERED)
+@pytest.mark.parametrize("op", ["=", ">=", "<", "!="])
+def test_a_deeply_nested_sample_value_is_a_422_naming_the_term(local, sweep, path, op):
+    term = f"sample.C_f{op}{DEEP}"
+    body = _refused(local.get(f"/v1/sweeps/{sweep}/{path}?{term}"), ["query", term])
+    assert f"nested deeper than {MAX_DEPTH} levels" in body["errors"][0]["msg"]
+
+
+@pytest.mark.parametrize("path", [*FILTERED, "sensitivity", "plots/hill"])
+def test_a_deeply_nested_factor_level_is_a_422_naming_the_factor(local, sweep, path):
+    body = _refused(local.get(f"/v1/sweeps/{sweep}/{path}?w={DEEP}"), ["query", "w"])
+    assert f"nested deeper than {MAX_DEPTH} levels" in body["errors"][0]["msg"]
+
+
+@pytest.mark.parametrize("digits", [400, 4000])
+@pytest.mark.parametrize("sign", ["", "-"])
+def test_an_integer_beyond_a_double_is_a_422_not_an_overflow(local, sweep, digits, sign):
+    term = f"sample.C_f>={sign}{'9' * digits}"  # was OverflowError converting it to a float
+    body = _refused(local.get(f"/v1/sweeps/{sweep}/runs?{term}"), ["query", term])
+    assert "not a finite number" in body["errors"][0]["msg"]
+
+
+def test_the_limit_is_the_bodys_and_what_is_within_it_still_works(local, sweep):
+    runs = f"/v1/sweeps/{sweep}/runs"
+    at_limit = "[" * MAX_DEPTH + "1" + "]" * MAX_DEPTH  # parsed, then refused as not a number
+    body = _refused(local.get(f"{runs}?sample.C_f={at_limit}"), ["query", f"sample.C_f={at_limit}"])
+    assert "with a number or a string" in body["detail"] and "nested deeper" not in body["detail"]
+    over = "[" + at_limit + "]"
+    body = _refused(local.get(f"{runs}?sample.C_f={over}"), ["query", f"sample.C_f={over}"])
+    assert f"nested deeper than {MAX_DEPTH} levels" in body["detail"]
+    # a list level is still chosen by its JSON, a number by its value, text not JSON is text
+    chosen = local.get(runs, params={"w": "[0,0,0.001]"}).json()["runs"]
+    assert len(chosen) == 2 and all(r["factors"]["w"] == SPIN[1] for r in chosen)
+    assert len(local.get(f"{runs}?sample.C_f>=100&sample.C_f<=300").json()["runs"]) == 4
+    assert local.get(f"{runs}?sample.C_f=abc").json()["runs"] == []  # compared as a string
+    _refused(local.get(runs, params={"w": "[0,0,1]"}), ["query", "w"])  # no such level
+
+
+def test_nesting_depth_counts_brackets_outside_strings_only():
+    assert nesting_depth("1") == 0 and nesting_depth("[[1], {}]") == 2
+    assert nesting_depth('["[[[[", "\\"[[[", {"]": [1]}]') == 3
+    assert nesting_depth("[" * 1000) == 1000  # unclosed: as deep as a parser would recurse
+    assert nesting_depth("]]]][") == 1
