@@ -14,7 +14,7 @@ from typing import Annotated, Any, Literal
 from fastapi import Depends, Query, Request
 from fastapi.dependencies.models import Dependant
 from fastapi.responses import Response
-from fastapi.routing import APIRoute
+from fastapi.routing import APIRoute, iter_route_contexts
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from pydantic import BaseModel
 
@@ -82,6 +82,42 @@ def require_read_key(
 
 ApiKey = Depends(require_api_key)
 ReadKey = Depends(require_read_key)
+
+
+def declare_security(schema: dict, routes: Any, settings: Settings) -> None:
+    """Make the OpenAPI document's bearer requirements say what this app enforces.
+
+    FastAPI declares the bearer scheme on every operation whose dependencies read it, which
+    is every operation but health's, whatever the settings: a client generated from the
+    document would send a key that no one asked for. Here an operation keeps `security` only
+    when its requests need the key: the mutating ones (ApiKey) when SLOSH_API_KEY is set, the
+    reads (ReadKey) only under SLOSH_PROTECT_READS as well; without a key, no operation has
+    one and `components.securitySchemes` loses the scheme.
+    """
+    name = _bearer.scheme_name
+    needed = False
+    for context in iter_route_contexts(routes):
+        route = context.original_route
+        if not isinstance(route, APIRoute) or not route.include_in_schema:
+            continue
+        calls = {d.call for d in _walk(route.dependant)}
+        needs = bool(settings.api_key) and (
+            require_api_key in calls or (settings.protect_reads and require_read_key in calls)
+        )
+        for method in context.methods or ():
+            operation = schema.get("paths", {}).get(context.path_format, {}).get(method.lower())
+            if operation is None:
+                continue
+            if needs:
+                operation["security"] = [{name: []}]
+                needed = True
+            else:
+                operation.pop("security", None)
+    schemes = schema.get("components", {}).get("securitySchemes", {})
+    if not needed:
+        schemes.pop(name, None)
+        if not schemes:
+            schema.get("components", {}).pop("securitySchemes", None)
 
 
 MAX_POSITION = 2**62  # keyset positions are SQLite integers (below 2**63); headroom for +1

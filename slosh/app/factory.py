@@ -13,7 +13,7 @@ from slosh.settings import Settings
 from slosh.store import Store
 
 from . import api_docs, openapi_links, problems, retention, security
-from .deps import level_route_names, reject_unknown_query
+from .deps import declare_security, level_route_names, reject_unknown_query
 from .lifecycle import Shutdown
 from .routers import dashboard, events, health, plots, presets, runs, sweeps, tank_sizing
 
@@ -54,6 +54,7 @@ def create_app(settings: Settings | None = None, store: Store | None = None) -> 
             defs = schema["components"]["schemas"]["Problem"].pop("$defs", {})
             schema["components"]["schemas"].update(defs)
             openapi_links.add_links(schema)
+            declare_security(schema, app.routes, settings)  # bearer only where the key is needed
             app.openapi_schema = schema
         return app.openapi_schema
 

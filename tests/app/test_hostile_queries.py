@@ -1,8 +1,9 @@
-"""Nothing a query can hold makes the service fail.
+"""Nothing a query can hold makes the service fail, and it describes itself as it behaves.
 
 In-process (ASGI) app on a real SQLite file, no workers (nothing is computed: a queued
 sweep is enough): query values read as JSON (drawn-value filters, factor levels) are held
-to the nesting limit of bodies and refused by name.
+to the nesting limit of bodies and refused by name; the OpenAPI document declares the
+bearer key only where it is needed.
 """
 
 from __future__ import annotations
@@ -106,3 +107,35 @@ def test_nesting_depth_counts_brackets_outside_strings_only():
     assert nesting_depth('["[[[[", "\\"[[[", {"]": [1]}]') == 3
     assert nesting_depth("[" * 1000) == 1000  # unclosed: as deep as a parser would recurse
     assert nesting_depth("]]]][") == 1
+
+
+# ----- OpenAPI: the bearer key where it is needed -----------------------------------------
+
+
+def _secured(settings: Settings) -> tuple[set[str], set[str], dict]:
+    schema = create_app(settings).openapi()
+    operations = {f"{m.upper()} {p}": op for p, ms in schema["paths"].items() for m, op in ms.items()}
+    secured = {name for name, op in operations.items() if "security" in op}
+    return set(operations), secured, schema.get("components", {}).get("securitySchemes", {})
+
+
+def test_without_a_key_the_openapi_document_declares_no_security(tmp_path):
+    operations, secured, schemes = _secured(Settings(db=str(tmp_path / "a.db"), workers=0))
+    assert len(operations) > 20
+    assert secured == set() and schemes == {}
+
+
+def test_with_a_key_the_mutating_operations_declare_it(tmp_path):
+    operations, secured, schemes = _secured(Settings(db=str(tmp_path / "b.db"), workers=0, api_key="k"))
+    mutating = {op for op in operations if not op.startswith("GET ")}
+    writes = {"POST /v1/sweeps", "POST /v1/sweeps/{sweep_id}/cancel", "DELETE /v1/sweeps/{sweep_id}"}
+    assert mutating == writes
+    assert secured == mutating
+    assert schemes["HTTPBearer"]["scheme"] == "bearer"
+
+
+def test_with_protected_reads_every_operation_but_health_declares_it(tmp_path):
+    settings = Settings(db=str(tmp_path / "c.db"), workers=0, api_key="k", protect_reads=True)
+    operations, secured, schemes = _secured(settings)
+    assert secured == operations - {"GET /v1/health"}
+    assert schemes["HTTPBearer"]["scheme"] == "bearer"
