@@ -12,7 +12,7 @@ import slosh
 from slosh.settings import Settings
 from slosh.store import Store
 
-from . import api_docs, openapi_links, problems, retention, security
+from . import api_docs, methods, openapi_links, problems, retention, security
 from .deps import declare_security, level_route_names, reject_unknown_query
 from .lifecycle import Shutdown
 from .routers import dashboard, events, health, plots, presets, runs, sweeps, tank_sizing
@@ -35,6 +35,7 @@ def create_app(settings: Settings | None = None, store: Store | None = None) -> 
     app.state.store = store or Store(settings.db)
     app.state.shutdown = Shutdown()  # set by slosh.app.server on SIGTERM: event streams end
     problems.install(app)
+    methods.install(app)  # OPTIONS, and every 405's Allow: all the path's methods
     security.install(app)
     modules = (presets, tank_sizing, sweeps, events, runs, plots, health, dashboard)
     for module in modules:

@@ -3,10 +3,12 @@
 In-process (ASGI) app on a real SQLite file, no workers (nothing is computed: a queued
 sweep is enough): query values read as JSON (drawn-value filters, factor levels) are held
 to the nesting limit of bodies and refused by name; the OpenAPI document declares the
-bearer key only where it is needed.
+bearer key only where it is needed; OPTIONS and every 405 list all the methods of a path.
 """
 
 from __future__ import annotations
+
+import re
 
 import pytest
 
@@ -139,3 +141,50 @@ def test_with_protected_reads_every_operation_but_health_declares_it(tmp_path):
     operations, secured, schemes = _secured(settings)
     assert secured == operations - {"GET /v1/health"}
     assert schemes["HTTPBearer"]["scheme"] == "bearer"
+
+
+# ----- OPTIONS and 405: Allow lists every method of the path ------------------------------
+
+
+def _allow(r) -> set[str]:
+    return {m.strip() for m in r.headers["allow"].split(",")}
+
+
+def test_options_on_a_sweep_lists_get_and_delete(local, sweep):
+    r = local.request("OPTIONS", f"/v1/sweeps/{sweep}")
+    assert r.status_code == 204 and r.content == b""
+    assert _allow(r) == {"GET", "DELETE", "OPTIONS"}
+    assert r.headers["x-content-type-options"] == "nosniff"
+    r = local.request("PUT", f"/v1/sweeps/{sweep}", json={})
+    assert r.status_code == 405 and r.headers["content-type"].startswith(PROBLEM)
+    assert _allow(r) == {"GET", "DELETE", "OPTIONS"}
+
+
+def test_every_path_of_the_api_lists_all_its_methods(local):
+    for path, methods in local.app.openapi()["paths"].items():
+        url = re.sub(r"\{[^}]+\}", "x", path)
+        served = {m.upper() for m in methods} | {"OPTIONS"}
+        r = local.request("OPTIONS", url)
+        assert r.status_code == 204 and _allow(r) == served, (path, r.headers.get("allow"))
+        for method in {"GET", "POST", "PUT", "PATCH", "DELETE"} - served:
+            r = local.request(method, url, json={})
+            assert r.status_code == 405 and _allow(r) == served, (method, path, r.headers.get("allow"))
+
+
+def test_static_files_and_unknown_paths(local):
+    for url in ("/static/dashboard.js", "/openapi.json"):
+        assert _allow(local.request("OPTIONS", url)) == {"GET", "HEAD", "OPTIONS"}
+        r = local.request("PUT", url, json={})
+        assert r.status_code == 405 and _allow(r) == {"GET", "HEAD", "OPTIONS"}, url
+    r = local.request("OPTIONS", "/v1/nothing-here")
+    assert r.status_code == 404 and "allow" not in r.headers
+
+
+def test_options_needs_no_key_and_approves_no_cross_origin_preflight(tmp_path):
+    settings = Settings(db=str(tmp_path / "p.db"), workers=0, api_key="k", protect_reads=True)
+    protected = InProcess(create_app(settings))
+    preflight = {"Origin": "https://elsewhere.example", "Access-Control-Request-Method": "POST"}
+    r = protected.request("OPTIONS", "/v1/sweeps", headers=preflight)
+    assert r.status_code == 204 and _allow(r) == {"GET", "POST", "OPTIONS"}
+    assert not [h for h in r.headers if h.lower().startswith("access-control-")]
+    assert protected.get("/v1/sweeps").status_code == 401  # the key still guards the data
