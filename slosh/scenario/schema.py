@@ -45,6 +45,38 @@ SURFACE_TOLERANCE = 1e-9
 # The most tanks (particles) a scenario may have: the engine's workspace holds this many.
 MAX_TANKS = 8
 
+# Accepted ranges of the physical values (docs/model.md, "Accepted ranges": each bound, and
+# why). Each is generous: a real spacecraft, from a cubesat to a space station, is well
+# inside, and so are the presets and every test scenario; beyond it the engine computes
+# nothing real and slows to a crawl or fails (bench/degenerate_inputs.py measures where).
+# Dimensional bounds are in SI; a scenario in English units is held to the same bound
+# converted, and its error states the bound in its own units.
+# Particle mass / bus mass, for each particle. Below the minimum the particle is nothing
+# next to the bus (tests/engine/cases.accelerating_frame uses 1e-12, an ideal frame); above
+# the maximum the bus is a shell around its propellant (a loaded stage carries ~30x its dry mass).
+MIN_MASS_RATIO = 1e-13
+MAX_MASS_RATIO = 1e4
+# Largest / smallest principal moment of the bus inertia (a slender launch stack: ~250).
+MAX_INERTIA_CONDITIONING = 1e5
+# C_f (1/m_P + 1/m_B), 1/s: the rate at which friction kills the slip on the wall; the
+# explicit integrator needs steps a few times shorter than its inverse.
+MAX_FRICTION_RATE = 1e4
+# |omega(0)| of the bus, rad/s (a spin-stabilized stage: ~10; 100 rad/s is 955 rpm).
+MAX_ANGULAR_RATE = 100.0
+# |velocity| of the bus, m/s (the fastest probe: ~2e5; Newtonian mechanics to ~1e-3 at 1e7).
+MAX_BUS_SPEED = 1e7
+# |particle.velocity| relative to its tank, m/s (slosh: metres per second).
+MAX_PARTICLE_SPEED = 300.0
+# Tank semi-axes, m (tests/engine/test_several_tanks.py locks a particle in a 0.1-mm tank;
+# the Shuttle external tank's hydrogen tank is ~15 m), and |center| (the ISS truss: 109 m long).
+MIN_SEMI_AXIS = 1e-4
+MAX_SEMI_AXIS = 100.0
+MAX_TANK_DISTANCE = 100.0
+# Each thruster: |force| / (bus + every particle's mass), m/s^2 (~100 g; solid motors: ~20 g),
+# and |torque| / the bus's smallest principal moment, rad/s^2 (the Apollo roll: 0.36).
+MAX_THRUST_ACCELERATION = 1e3
+MAX_ANGULAR_ACCELERATION = 100.0
+
 Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 Matrix3 = Annotated[list[Vector3], Field(min_length=3, max_length=3)]
 
@@ -167,6 +199,22 @@ class Spacecraft(_Strict):
             raise ValueError(f"inertia is not positive definite (principal moments {shown})")
         if moments[0] + moments[1] < moments[2] * (1.0 - INERTIA_TOLERANCE):
             raise ValueError(f"principal moments {shown} violate the triangle inequality I1 + I2 >= I3")
+        if moments[2] > MAX_INERTIA_CONDITIONING * moments[0]:
+            raise ValueError(
+                f"principal moments {shown}: the largest is {moments[2] / moments[0]:.3g} times the "
+                f"smallest, more than {MAX_INERTIA_CONDITIONING:g} (no rigid spacecraft is so slender)"
+            )
+        return value
+
+    @field_validator("angular_velocity")
+    @classmethod
+    def _real_rate(cls, value: list[float]) -> list[float]:
+        rate = math.hypot(*value)
+        if not rate <= MAX_ANGULAR_RATE:
+            raise ValueError(
+                f"|angular_velocity| = {rate:.3g} rad/s is above {MAX_ANGULAR_RATE:g} rad/s "
+                f"({MAX_ANGULAR_RATE * 30 / math.pi:.0f} rpm): no spacecraft spins so fast"
+            )
         return value
 
     @field_validator("attitude")
@@ -725,6 +773,104 @@ class Scenario(_Strict):
                 "mu/|r|^3 infinite; start the bus away from the origin or set gravity.mu to 0",
                 position,
             )
+        return self
+
+    @model_validator(mode="after")
+    def _accepted_ranges(self) -> Scenario:
+        """The physical values no real vehicle has are refused (the bounds above MAX_TANKS;
+        docs/model.md, "Accepted ranges"), in SI, each bound stated in the scenario's units."""
+
+        def si(kind: str) -> float:
+            return to_si_factor(kind, self.units)
+
+        def shown(value_si: float, kind: str) -> str:
+            return f"{value_si / si(kind):.4g} {unit_name(kind, self.units)}"
+
+        sc = self.spacecraft
+        speed = math.hypot(*sc.velocity) * si("velocity")
+        if not speed <= MAX_BUS_SPEED:
+            raise _error(
+                ("spacecraft", "velocity"),
+                f"|spacecraft.velocity| = {shown(speed, 'velocity')} is above "
+                f"{shown(MAX_BUS_SPEED, 'velocity')} (no spacecraft has flown a twentieth as fast)",
+                sc.velocity,
+            )
+        m_b = sc.mass  # the mass ratios and friction rates are the same in either unit system
+        for i, tank in enumerate(self.tanks):
+            loc = ("tanks", i)
+            m_p = tank.particle.mass
+            assert m_p is not None  # Tank._sized gives it
+            ratio = m_p / m_b
+            if not MIN_MASS_RATIO <= ratio <= MAX_MASS_RATIO:
+                raise _error(
+                    (*loc, "particle", "mass"),
+                    f"tanks[{i}].particle.mass / spacecraft.mass = {ratio:.3g} is outside "
+                    f"[{MIN_MASS_RATIO:g}, {MAX_MASS_RATIO:g}]: the particle must be between "
+                    f"{shown(MIN_MASS_RATIO * m_b * si('mass'), 'mass')} and "
+                    f"{shown(MAX_MASS_RATIO * m_b * si('mass'), 'mass')} for this bus",
+                    m_p,
+                )
+            rate = tank.friction_coefficient * (1.0 / m_p + 1.0 / m_b)
+            if not rate <= MAX_FRICTION_RATE:
+                limit = MAX_FRICTION_RATE / (1.0 / m_p + 1.0 / m_b) * si("damping")
+                raise _error(
+                    (*loc, "friction_coefficient"),
+                    f"tanks[{i}].friction_coefficient C_f = "
+                    f"{shown(tank.friction_coefficient * si('damping'), 'damping')} damps the slip at "
+                    f"C_f (1/m_P + 1/m_B) = {rate:.3g} /s, above {MAX_FRICTION_RATE:g} /s: at most "
+                    f"{shown(limit, 'damping')} for these masses",
+                    tank.friction_coefficient,
+                )
+            assert tank.semi_axes is not None  # Tank._sized gives them
+            for a in tank.semi_axes:
+                if not MIN_SEMI_AXIS <= a * si("length") <= MAX_SEMI_AXIS:
+                    computed = " (computed from geometry and fill)" if tank.geometry is not None else ""
+                    raise _error(
+                        (*loc, "semi_axes"),
+                        f"tanks[{i}].semi_axes{computed} {tank.semi_axes}: each must be between "
+                        f"{shown(MIN_SEMI_AXIS, 'length')} and {shown(MAX_SEMI_AXIS, 'length')}",
+                        tank.semi_axes,
+                    )
+            distance = math.hypot(*tank.center) * si("length")
+            if not distance <= MAX_TANK_DISTANCE:
+                raise _error(
+                    (*loc, "center"),
+                    f"|tanks[{i}].center| = {shown(distance, 'length')} is above "
+                    f"{shown(MAX_TANK_DISTANCE, 'length')} from the bus's centre of mass",
+                    tank.center,
+                )
+            speed = math.hypot(*tank.particle.velocity) * si("velocity")
+            if not speed <= MAX_PARTICLE_SPEED:
+                raise _error(
+                    (*loc, "particle", "velocity"),
+                    f"|tanks[{i}].particle.velocity| = {shown(speed, 'velocity')} relative to the tank is "
+                    f"above {shown(MAX_PARTICLE_SPEED, 'velocity')}",
+                    tank.particle.velocity,
+                )
+        total_mass = (m_b + sum(t.particle.mass or 0.0 for t in self.tanks)) * si("mass")
+        moments = np.linalg.eigvalsh(np.asarray(sc.inertia, dtype=float))  # symmetric: checked
+        smallest_moment = float(moments[0]) * si("inertia")
+        for i, thruster in enumerate(self.thrusters):
+            force = math.hypot(*thruster.force) * si("force")
+            if not force <= MAX_THRUST_ACCELERATION * total_mass:
+                raise _error(
+                    ("thrusters", i, "force"),
+                    f"|thrusters[{i}].force| = {shown(force, 'force')} accelerates the vehicle at "
+                    f"{force / total_mass:.3g} m/s^2, above {MAX_THRUST_ACCELERATION:g} m/s^2 "
+                    f"(~{MAX_THRUST_ACCELERATION / 9.80665:.0f} g): at most "
+                    f"{shown(MAX_THRUST_ACCELERATION * total_mass, 'force')} for this vehicle",
+                    thruster.force,
+                )
+            torque = math.hypot(*thruster.torque) * si("torque")
+            if not torque <= MAX_ANGULAR_ACCELERATION * smallest_moment:
+                raise _error(
+                    ("thrusters", i, "torque"),
+                    f"|thrusters[{i}].torque| = {shown(torque, 'torque')} over the bus's smallest "
+                    f"principal moment is {torque / smallest_moment:.3g} rad/s^2, above "
+                    f"{MAX_ANGULAR_ACCELERATION:g} rad/s^2: at most "
+                    f"{shown(MAX_ANGULAR_ACCELERATION * smallest_moment, 'torque')} for this bus",
+                    thruster.torque,
+                )
         return self
 
     @model_validator(mode="after")
