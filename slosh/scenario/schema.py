@@ -51,6 +51,10 @@ MAX_TANKS = 8
 # nothing real and slows to a crawl or fails (bench/degenerate_inputs.py measures where).
 # Dimensional bounds are in SI; a scenario in English units is held to the same bound
 # converted, and its error states the bound in its own units.
+# The bus mass, kg: a chipsat weighs a few grams; the engine's tests use a 1e12-kg bus for
+# an ideal accelerating frame. (With the ratios below this also bounds each particle's.)
+MIN_BUS_MASS = 1e-3
+MAX_BUS_MASS = 1e13
 # Particle mass / bus mass, for each particle. Below the minimum the particle is nothing
 # next to the bus (tests/engine/cases.accelerating_frame uses 1e-12, an ideal frame); above
 # the maximum the bus is a shell around its propellant (a loaded stage carries ~30x its dry mass).
@@ -787,6 +791,13 @@ class Scenario(_Strict):
             return f"{value_si / si(kind):.4g} {unit_name(kind, self.units)}"
 
         sc = self.spacecraft
+        if not MIN_BUS_MASS <= sc.mass * si("mass") <= MAX_BUS_MASS:
+            raise _error(
+                ("spacecraft", "mass"),
+                f"spacecraft.mass = {shown(sc.mass * si('mass'), 'mass')} is outside "
+                f"[{shown(MIN_BUS_MASS, 'mass')}, {shown(MAX_BUS_MASS, 'mass')}]",
+                sc.mass,
+            )
         speed = math.hypot(*sc.velocity) * si("velocity")
         if not speed <= MAX_BUS_SPEED:
             raise _error(
@@ -811,7 +822,7 @@ class Scenario(_Strict):
                     m_p,
                 )
             rate = tank.friction_coefficient * (1.0 / m_p + 1.0 / m_b)
-            if not rate <= MAX_FRICTION_RATE:
+            if tank.friction_coefficient > 0.0 and not rate <= MAX_FRICTION_RATE:
                 limit = MAX_FRICTION_RATE / (1.0 / m_p + 1.0 / m_b) * si("damping")
                 raise _error(
                     (*loc, "friction_coefficient"),
@@ -848,8 +859,9 @@ class Scenario(_Strict):
                     tank.particle.velocity,
                 )
         total_mass = (m_b + sum(t.particle.mass or 0.0 for t in self.tanks)) * si("mass")
-        moments = np.linalg.eigvalsh(np.asarray(sc.inertia, dtype=float))  # symmetric: checked
-        smallest_moment = float(moments[0]) * si("inertia")
+        j = np.asarray(sc.inertia, dtype=float)
+        scale = float(np.max(np.abs(j)))  # as Spacecraft._physical_inertia: no overflow
+        smallest_moment = float(np.linalg.eigvalsh(0.5 * (j + j.T) / scale)[0]) * scale * si("inertia")
         for i, thruster in enumerate(self.thrusters):
             force = math.hypot(*thruster.force) * si("force")
             if not force <= MAX_THRUST_ACCELERATION * total_mass:

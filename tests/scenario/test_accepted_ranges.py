@@ -37,6 +37,19 @@ def _total_mass_si(data: dict) -> float:
     return (data["spacecraft"]["mass"] + sum(t["particle"]["mass"] for t in data["tanks"])) * LBM_KG
 
 
+def _bus_light(data: dict, f: float) -> None:
+    data["spacecraft"]["mass"] = s.MIN_BUS_MASS / LBM_KG / f
+    for tank in data["tanks"]:  # the particle scaled with it: its mass ratio kept
+        tank["particle"]["mass"] = data["spacecraft"]["mass"]
+        tank["friction_coefficient"] = 0.0
+    data["thrusters"] = data["schedule"] = []
+
+
+def _bus_heavy(data: dict, f: float) -> None:
+    data["spacecraft"]["mass"] = s.MAX_BUS_MASS / LBM_KG * f
+    data["tanks"][0]["particle"]["mass"] = data["spacecraft"]["mass"]
+
+
 def _mass_low(data: dict, f: float) -> None:
     data["tanks"][0]["friction_coefficient"] = 0.0  # else the friction rate refuses it first
     data["tanks"][0]["particle"]["mass"] = s.MIN_MASS_RATIO * data["spacecraft"]["mass"] / f
@@ -99,6 +112,16 @@ def _torque(data: dict, f: float) -> None:
 
 # name -> (the edit, given the factor past the bound (> 1 outside); its loc; words of its error)
 BOUNDS: dict[str, tuple[Callable[[dict, float], None], tuple, list[str]]] = {
+    "bus too light": (
+        _bus_light,
+        ("spacecraft", "mass"),
+        ["spacecraft.mass", f"{s.MIN_BUS_MASS / LBM_KG:.4g} lbm"],
+    ),
+    "bus too heavy": (
+        _bus_heavy,
+        ("spacecraft", "mass"),
+        ["spacecraft.mass", f"{s.MAX_BUS_MASS / LBM_KG:.4g} lbm"],
+    ),
     "particle too light": (_mass_low, ("tanks", 0, "particle", "mass"), ["particle.mass", "1e-13", "lbm"]),
     "particle too heavy": (_mass_high, ("tanks", 0, "particle", "mass"), ["particle.mass", "1e+04", "lbm"]),
     "bus too slender": (_conditioning, ("spacecraft", "inertia"), ["times the smallest", "1e+05"]),
@@ -187,6 +210,9 @@ def test_the_issue_case_a_particle_of_1e_20_lbm_is_refused():
     ids=["triangle-equality", "triangle-just-broken", "semi-definite"],
 )
 def test_the_inertia_triangle_inequality_and_positive_definiteness(moments, ok):
+    """Equality passes, 1e-8 past it fails (the tolerance is 1e-9). A zero moment is refused by
+    the positive-definiteness check and, were that gone, by the conditioning bound; a negative
+    one breaks the sorted triangle inequality as well (I1 >= I3 - I2 >= 0)."""
     data = apollo()
     data["spacecraft"]["inertia"] = np.diag(np.asarray(moments) * 1e5).tolist()
     for thruster in data["thrusters"]:
