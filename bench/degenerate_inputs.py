@@ -201,7 +201,7 @@ TRIALS: dict[str, tuple[str, list[tuple[float, Edit]]]] = {
         [(d, _center(d)) for d in (1e2, 1e3, 1e4, 1e6, 1e8)],
     ),
     "thrust": (
-        "separation thruster force x factor (base 1,780 N on 8,700 kg)",
+        "separation thruster force x factor (base 1,780 N on 8,730 kg: 0.2 m/s^2)",
         [(f, _thrust(f)) for f in (1e2, 1e3, 1e4, 1e5, 1e6, 1e8)],
     ),
     "torque": (
