@@ -5,7 +5,8 @@ Public surface:
 - `simulate(scenario, history=True, engine="fast", interrupt=None)` -> `RunResult`
 - `Interrupt`: a stop request another thread makes while a run computes; the run then
   raises `RunInterruptedError`. A run that takes its scenario's `solver.max_steps` raises
-  `StepLimitError`. Both are `RunHaltedError` (`_limits`)
+  `StepLimitError`; one in which a number goes non-finite raises `NumericalError`. All are
+  `RunHaltedError` (`_limits`)
 - `nominal_scenario(scenario)`: the no-slosh baseline of a scenario (from slosh.scenario)
 - `warm_up()`: compile (or load from numba's cache) the fast engine, once per process;
   `fast_engine_state()` says beforehand which it will do, `fast_engine_compilations()` afterwards
@@ -32,7 +33,7 @@ from slosh.scenario.schema import MAX_TANKS as SCHEMA_MAX_TANKS
 
 from . import _fast, _kernels, _reference
 from ._driver import COMPLETE_ENDINGS, Integrator, run_hybrid
-from ._limits import Interrupt, RunHaltedError, RunInterruptedError, StepLimitError
+from ._limits import Interrupt, NumericalError, RunHaltedError, RunInterruptedError, StepLimitError
 from ._model import build_model
 from ._results import (
     HISTORY_CHANNELS,
@@ -62,6 +63,7 @@ __all__ = [
     "TANK_SUMMARY_FIELDS",
     "History",
     "Interrupt",
+    "NumericalError",
     "RunHaltedError",
     "RunInterruptedError",
     "RunResult",

@@ -20,7 +20,15 @@ import numpy as np
 from slosh.scenario.schema import SURFACE_TOLERANCE
 
 from . import _kernels as k
-from ._limits import HALT_STEP_LIMIT, Interrupt, RunInterruptedError, StepLimitError
+from ._limits import (
+    HALT_INTERRUPT,
+    HALT_NUMERICAL,
+    HALT_STEP_LIMIT,
+    Interrupt,
+    NumericalError,
+    RunInterruptedError,
+    StepLimitError,
+)
 from ._model import Model
 from ._segment import CONTACT, FIRST_ONLY, OBSERVER_NAMES, RELEASE, STOP, SegmentResult
 
@@ -372,6 +380,8 @@ class _Hybrid:
         self.record(raw, np.array([0.0]), y[None, :], mode)
         index = 0
         while index < len(segments):
+            if self.interrupt is not None and self.interrupt.requested:  # every pass, steps or none
+                self.halt(HALT_INTERRUPT, t, raw.steps)
             segment = segments[index]
             u = segment.controls
             t_stop = segment.end
@@ -386,7 +396,9 @@ class _Hybrid:
             )  # fmt: skip
             raw.steps += result.steps
             if result.halted is not None:
-                self.halt(result.halted, result.t_end, raw.steps)
+                self.halt(result.halted, result.t_end, raw.steps, result.non_finite)
+            if not np.isfinite(result.y_end).all():  # a jump or an overflow the steps did not see
+                self.halt(HALT_NUMERICAL, result.t_end, raw.steps, "the state")
             raw.rhs_evaluations += result.rhs_evaluations
             raw.max_constraint_violation = max(raw.max_constraint_violation, result.max_constraint_violation)
             raw.max_held_tension = max(raw.max_held_tension, result.max_held_tension)
@@ -438,10 +450,12 @@ class _Hybrid:
             self.record(raw, np.array([t]), y[None, :], mode)
         return raw
 
-    def halt(self, how: str, t: float, steps: int) -> None:
-        """A run limit stopped the run at t: it has no result (`_limits`)."""
+    def halt(self, how: str, t: float, steps: int, non_finite: str | None = None) -> None:
+        """A run limit or a non-finite number stopped the run at t: it has no result (`_limits`)."""
         if how == HALT_STEP_LIMIT:
             raise StepLimitError(self.model.max_steps, t, self.model.duration)
+        if how == HALT_NUMERICAL:
+            raise NumericalError(non_finite or "a number", t, self.model.duration, steps)
         assert self.interrupt is not None
         raise RunInterruptedError(self.interrupt.reason or "requested", t, self.model.duration, steps)
 

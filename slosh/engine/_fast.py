@@ -51,7 +51,7 @@ from scipy.integrate._ivp import dop853_coefficients as _coef
 from . import _events as ev
 from . import _kernels as k
 from ._events import LAST_NODE, N_NODES, NODE_C
-from ._limits import HALT_INTERRUPT, HALT_STEP_LIMIT
+from ._limits import HALT_INTERRUPT, HALT_NUMERICAL, HALT_STEP_LIMIT
 from ._model import Model
 from ._segment import OBSERVER_NAMES, SegmentResult
 
@@ -87,15 +87,26 @@ EPS = float(np.finfo(float).eps)
 BRENT_TOL = 4.0 * EPS
 BRENT_MAXITER = 100
 
-# Segment status codes returned by the compiled loop: the two halts are the run limits
-# of _limits.py (the stop flag raised, solver.max_steps reached), checked before each step.
-OK, FAILED, NEED_ROOM, STOP_REQUESTED, STEP_LIMIT = 0, -1, 1, 2, 3
-HALTS = {STOP_REQUESTED: HALT_INTERRUPT, STEP_LIMIT: HALT_STEP_LIMIT}
+# Segment status codes returned by the compiled loop: the halts are the run limits of
+# _limits.py (the stop flag raised, read before each step and each retry of one;
+# solver.max_steps reached) and a non-finite number (NUMERICAL, ist[IS_NON_FINITE] says which).
+OK, FAILED, NEED_ROOM, STOP_REQUESTED, STEP_LIMIT, NUMERICAL = 0, -1, 1, 2, 3, 4
+HALTS = {STOP_REQUESTED: HALT_INTERRUPT, STEP_LIMIT: HALT_STEP_LIMIT, NUMERICAL: HALT_NUMERICAL}
+# What one call of `_step_impl` ended with.
+STEP_ACCEPTED, STEP_TOO_SMALL, STEP_STOPPED, STEP_NAN_ERROR, STEP_NAN_SIZE = range(5)
+# What went non-finite (ist[IS_NON_FINITE]), in words for NumericalError.
+NON_FINITE_NONE, NON_FINITE_START, NON_FINITE_ERROR, NON_FINITE_STEP = range(4)
+NON_FINITE_WHAT = {
+    NON_FINITE_START: "the segment's initial state or its derivative",
+    NON_FINITE_ERROR: "the error estimate of a step (a stage's state or derivative)",
+    NON_FINITE_STEP: "the step size",
+}
 
 # The step loop's carried state between `_march` calls: floats in st, integers in ist
 # (IS_Y, IS_Y_OLD, IS_Y_NEW: the rows of the work array that hold y, y_old, y_new).
 ST_T, ST_H_ABS, ST_T_END, ST_MAX_C, ST_MAX_TENSION = range(5)
 IS_STEPS, IS_NFEV, IS_N_OUT, IS_N_ROOT, IS_T_EVAL_I, IS_TERMINAL_EV, IS_Y, IS_Y_OLD, IS_Y_NEW = range(9)
+IS_NON_FINITE = 9  # what went non-finite (NON_FINITE_*), for a NUMERICAL halt
 N_WORK = 12  # rows of the work array: ytmp, ybuf, three state rows, f, two spare, err5, err3
 
 # The stepping buffers are `padded_width(n)` wide, n the state's length rounded up to
@@ -663,12 +674,16 @@ def _step_factor(error_norm, rejected):
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False, inline="always")
 def _step_impl(
     t, h_abs, t1, max_step, rtol, atol, K, y, y_new, ytmp, f, err5, err3,
-    p, u, mode, ws, kinds, stop_radius, node_g, node_rate, n,
+    p, u, mode, ws, kinds, stop_radius, node_g, node_rate, n, stop_flag,
 ):  # fmt: skip
     """RungeKutta._step_impl: attempts until one is accepted.
 
-    Returns (accepted, t_new, h, next h_abs, attempts, a_bm at y_new); ws holds the rest
-    of what f(y_new) found there.
+    Returns (STEP_*, t_new, h, next h_abs, attempts, a_bm at y_new); ws holds the rest of
+    what f(y_new) found there. Every retry ends: a finite error norm >= 1 shrinks the step
+    by SAFETY or more until it is accepted or under min_step (STEP_TOO_SMALL, at most a few
+    hundred attempts), a NaN error norm or step size is STEP_NAN_* at once (SciPy's
+    controller, fed NaN, keeps h: it would retry forever), and the stop flag is read before
+    every retry (STEP_STOPPED).
     """
     min_step = 10 * abs(np.nextafter(t, np.inf) - t)
     if h_abs > max_step:
@@ -678,8 +693,10 @@ def _step_impl(
     rejected = False
     attempts = 0
     while True:
+        if h_abs != h_abs:
+            return STEP_NAN_SIZE, t, 0.0, h_abs, attempts, (0.0, 0.0, 0.0)
         if h_abs < min_step:
-            return False, t, 0.0, h_abs, attempts, (0.0, 0.0, 0.0)
+            return STEP_TOO_SMALL, t, 0.0, h_abs, attempts, (0.0, 0.0, 0.0)
         t_new = t + h_abs
         if t_new - t1 > 0:
             t_new = t1
@@ -688,10 +705,14 @@ def _step_impl(
         a_bm = _rk_step(K, h, y, y_new, ytmp, f, p, u, mode, ws, kinds, stop_radius, node_g, node_rate)
         attempts += 1
         error_norm = _estimate_error_norm(K, h, y, y_new, atol, rtol, err5, err3, n)
+        if error_norm != error_norm:
+            return STEP_NAN_ERROR, t, 0.0, h_abs, attempts, (0.0, 0.0, 0.0)
         h_abs *= _step_factor(error_norm, rejected)
         if error_norm < 1:
-            return True, t_new, h, h_abs, attempts, a_bm
+            return STEP_ACCEPTED, t_new, h, h_abs, attempts, a_bm
         rejected = True
+        if _load_acquire(stop_flag) != 0:
+            return STEP_STOPPED, t, 0.0, h_abs, attempts, (0.0, 0.0, 0.0)
 
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
@@ -886,15 +907,22 @@ def _march(
             for i in range(n):
                 y_end[i] = y[i]
             break
-        accepted, t_new, h, h_abs, attempts, a_bm_new = _step_impl(
+        outcome, t_new, h, h_abs, attempts, a_bm_new = _step_impl(
             t, h_abs, t1, max_step, rtol, atol, K, y, y_new, ytmp, f, err5, err3,
-            p, u, mode, ws, kinds, stop_radius, node_g, node_rate, n,
+            p, u, mode, ws, kinds, stop_radius, node_g, node_rate, n, stop_flag,
         )  # fmt: skip
         nfev += N_STAGES * attempts
-        if not accepted:
+        if outcome != STEP_ACCEPTED:
+            t_end = t
             for i in range(n):
                 y_end[i] = y[i]
-            status = FAILED
+            if outcome == STEP_TOO_SMALL:
+                status = FAILED
+            elif outcome == STEP_STOPPED:
+                status = STOP_REQUESTED
+            else:
+                status = NUMERICAL
+                ist[IS_NON_FINITE] = NON_FINITE_ERROR if outcome == STEP_NAN_ERROR else NON_FINITE_STEP
             break
         t_old = t
         # y_old <- y <- y_new by passing the three buffers round, no copies
@@ -1062,7 +1090,16 @@ def _integrate(
     nfev = 1
     t = t0
     if t1 == t0:
-        return OK, -1, t0, y_end, out_t[:0], out_y[:0], root_ev[:0], root_t[:0], root_y[:0], 0, nfev, 0.0, 0.0
+        return (
+            OK, -1, t0, y_end, out_t[:0], out_y[:0], root_ev[:0], root_t[:0], root_y[:0], 0, nfev, 0.0, 0.0,
+            NON_FINITE_NONE,
+        )  # fmt: skip
+    for i in range(n):
+        if not (math.isfinite(y[i]) and math.isfinite(f[i])):
+            return (
+                NUMERICAL, -1, t0, y_end, out_t[:0], out_y[:0], root_ev[:0], root_t[:0], root_y[:0], 0, nfev,
+                0.0, 0.0, NON_FINITE_START,
+            )  # fmt: skip
 
     # --- select_initial_step ---------------------------------------------------------
     interval = abs(t1 - t0)
@@ -1091,7 +1128,7 @@ def _integrate(
         if contact[j]:
             node_rate[0, j] = ev.contact_rate(y, p, ev.event_tank(kinds[j]))
     st = np.array([t, h_abs, t1, 0.0, 0.0])
-    ist = np.array([0, nfev, 0, 0, 0, -1, 2, 3, 4], dtype=np.int64)
+    ist = np.array([0, nfev, 0, 0, 0, -1, 2, 3, 4, NON_FINITE_NONE], dtype=np.int64)
     while True:
         status = _march(
             p, u, mode, t1, rtol, atol, max_step, t_eval, kinds, directions, terminal, first_only,
@@ -1127,6 +1164,7 @@ def _integrate(
         ist[IS_NFEV],
         st[ST_MAX_C],
         st[ST_MAX_TENSION],
+        ist[IS_NON_FINITE],
     )
 
 
@@ -1178,6 +1216,7 @@ def integrate_segment(
         nfev,
         max_c,
         max_tension,
+        non_finite,
     ) = _integrate(
         model.params,
         u,
@@ -1206,6 +1245,7 @@ def integrate_segment(
         return SegmentResult(
             t_end=float(t_end), y_end=y_end, terminal=None, steps=int(steps), rhs_evaluations=int(nfev),
             max_constraint_violation=float(max_c), max_held_tension=float(max_tension), halted=HALTS[status],
+            non_finite=NON_FINITE_WHAT.get(int(non_finite)),
         )  # fmt: skip
     if status != OK:
         raise RuntimeError(

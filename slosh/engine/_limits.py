@@ -10,6 +10,11 @@ its scenario allows:
 - `solver.max_steps`: the most accepted steps one run may take, over all its segments.
   Reaching it raises `StepLimitError`.
 
+- A non-finite number (NaN or an infinity) in the state, a derivative, the error
+  estimate or the step size ends the run at once: nothing after it can be trusted, and a
+  step controller fed NaN never accepts nor shrinks its step (it would retry forever).
+  That raises `NumericalError`, naming what went non-finite and when.
+
 Either way the run has no result: it did not simulate its time. The exceptions say how
 far it got.
 """
@@ -21,6 +26,7 @@ import numpy as np
 # How a segment was halted (SegmentResult.halted)
 HALT_INTERRUPT = "interrupt"
 HALT_STEP_LIMIT = "step_limit"
+HALT_NUMERICAL = "numerical"
 
 
 class Interrupt:
@@ -79,3 +85,18 @@ class StepLimitError(RunHaltedError):
             max_steps,
         )
         self.max_steps = max_steps
+
+
+class NumericalError(RunHaltedError):
+    """A non-finite number appeared at t; `what` says which (the state, a derivative, the
+    error estimate of a step, the step size)."""
+
+    def __init__(self, what: str, t: float, duration: float, steps: int) -> None:
+        super().__init__(
+            f"numerical: {what} became non-finite (NaN or infinite) at t = {t:.6g} s of"
+            f" {duration:.6g} s after {steps} steps",
+            t,
+            duration,
+            steps,
+        )
+        self.what = what

@@ -20,12 +20,25 @@ from scipy.optimize import brentq
 from . import _events as ev
 from . import _kernels as k
 from ._events import LAST_NODE, NODE_C, NODE_STAGES
-from ._limits import HALT_INTERRUPT, HALT_STEP_LIMIT
+from ._limits import HALT_INTERRUPT, HALT_NUMERICAL, HALT_STEP_LIMIT
 from ._model import Model
 from ._segment import OBSERVER_NAMES, SegmentResult
 
 BRENT_TOL = 4.0 * float(np.finfo(float).eps)  # solve_ivp's solve_event_equation
 STAGE_CALLS = 12  # right-hand-side calls of one DOP853 attempt: stages 1 .. 11 and f(y_new)
+
+
+class _NonFiniteError(Exception):
+    """A right-hand-side call met a non-finite state or derivative at t (`_limits`).
+
+    SciPy's step controller, fed NaN, shrinks the step until it fails with "step size
+    less than spacing": this ends the segment at once instead, and says why, as the
+    compiled engine does (its NaN error norm).
+    """
+
+    def __init__(self, t: float) -> None:
+        super().__init__(t)
+        self.t = t
 
 
 class _RecordedRhs:
@@ -42,8 +55,19 @@ class _RecordedRhs:
     def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
         dy = np.empty(y.size)
         a_bm = k.rhs_into_and_wall(y, self.p, self.u, self.mode, dy, self.ws)
+        if not (np.isfinite(dy).all() and np.isfinite(y).all()):
+            raise _NonFiniteError(t)
         self.calls.append((np.array(y, dtype=float), (a_bm, self.ws.copy())))
         return dy
+
+
+def _non_finite(t, y, steps, max_c, max_tension, nfev=1) -> SegmentResult:
+    """The segment halted at t, the last accepted step's end, for a non-finite number."""
+    return SegmentResult(
+        t_end=float(t), y_end=np.array(y, dtype=float), terminal=None, steps=steps,
+        rhs_evaluations=int(nfev), max_constraint_violation=max_c, max_held_tension=max_tension,
+        halted=HALT_NUMERICAL, non_finite="a derivative (the state or its rate at a stage)",
+    )  # fmt: skip
 
 
 def _rotation_kept(y: np.ndarray) -> np.ndarray:
@@ -202,7 +226,12 @@ def integrate_segment(
     terminal_tank, tied = None, []
     nfev = 1
     if t1 > t0:
-        solver = DOP853(rhs, t0, y, t1, rtol=model.rtol, atol=model.atol, max_step=model.max_step)
+        try:
+            if not np.isfinite(y).all():  # SciPy would raise a ValueError of its own
+                raise _NonFiniteError(t0)
+            solver = DOP853(rhs, t0, y, t1, rtol=model.rtol, atol=model.atol, max_step=model.max_step)
+        except _NonFiniteError:
+            return _non_finite(t0, y, 0, max_c, max_tension)
         t_eval_i = 0
         while True:
             if steps >= max_steps or (stop_flag is not None and stop_flag[0]):
@@ -212,7 +241,10 @@ def integrate_segment(
                     steps=steps, rhs_evaluations=int(solver.nfev), max_constraint_violation=max_c,
                     max_held_tension=max_tension, halted=halted,
                 )  # fmt: skip
-            message = solver.step()
+            try:
+                message = solver.step()
+            except _NonFiniteError:
+                return _non_finite(solver.t, solver.y, steps, max_c, max_tension, solver.nfev)
             if solver.status == "failed":
                 raise RuntimeError(f"DOP853 failed in [{t0}, {t1}]: {message}")
             steps += 1

@@ -64,5 +64,7 @@ class SegmentResult:
     max_held_tension: float = 0.0
     # (d, sdot, d(sdot)/dt) at each root, when the integrator computed them already
     root_observables: np.ndarray | None = None
-    # set when a limit stopped the segment at t_end (_limits.HALT_INTERRUPT or HALT_STEP_LIMIT)
+    # set when a limit stopped the segment at t_end (_limits.HALT_INTERRUPT, HALT_STEP_LIMIT
+    # or HALT_NUMERICAL, with `non_finite` saying what went non-finite)
     halted: str | None = None
+    non_finite: str | None = None

@@ -87,13 +87,15 @@ SUMMARY_COLUMNS = (
 STAT_FIELDS = ("closest_approach", "retrograde_time", "min_separation_speed", "cos_theta_negative_time")
 # How a run stopped by one of its limits (slosh.worker) ended: it failed, with no result.
 BUDGET = "budget"
-# How a run can end (the summary's `terminated_by`, or BUDGET), and the endings of a
+# How a run in which a number went non-finite (NaN, an infinity) ended: it failed at once.
+NUMERICAL = "numerical"
+# How a run can end (the summary's `terminated_by`, BUDGET or NUMERICAL), and the endings of a
 # complete run: a run that ended any other way did not simulate all its time
 # (`incomplete`). The one copy outside the engine, which owns them
 # (slosh.engine.COMPLETE_ENDINGS, its driver's values): importing the engine here would
 # load numba into the API process. tests/store checks that the two agree; a new engine
 # ending must be added here to be accepted as a run filter.
-TERMINATIONS = ("duration", "stop_radius", "event_limit", BUDGET)
+TERMINATIONS = ("duration", "stop_radius", "event_limit", BUDGET, NUMERICAL)
 COMPLETE_ENDINGS = ("duration", "stop_radius")
 SQL_COMPLETE_ENDINGS = sql_literals(COMPLETE_ENDINGS)
 
@@ -190,6 +192,13 @@ MIGRATIONS: list[list[str]] = [
     # v5: what accepted the sweep (slosh.provenance: versions, commit, CPU; JSON)
     [
         "ALTER TABLE sweeps ADD COLUMN provenance TEXT",
+    ],
+    # v6: what each worker is doing, as of its last heartbeat (slosh.worker: warming, idle,
+    # computing, over budget), the run it computes and that run's compute seconds
+    [
+        "ALTER TABLE workers ADD COLUMN state TEXT NOT NULL DEFAULT 'idle'",
+        "ALTER TABLE workers ADD COLUMN run_id TEXT",
+        "ALTER TABLE workers ADD COLUMN compute_seconds REAL",
     ],
 ]
 SCHEMA_VERSION = len(MIGRATIONS)
