@@ -366,11 +366,33 @@ class PresetOut(BaseModel):
     )
 
 
+class WorkerState(BaseModel):
+    """One worker process (or the Dask executor) as of its last heartbeat."""
+
+    id: str = Field(description="The worker's id (host:pid:random).")
+    host: str | None = Field(description="The host it runs on.")
+    pid: int | None = _dimensionless("Its process id.")
+    state: Literal["warming", "idle", "computing", "over budget"] = Field(
+        description="warming: compiling or loading the engine, takes no work yet; idle; computing"
+        " a run; over budget: its run passed SLOSH_RUN_TIMEOUT_SECONDS and is being stopped (a"
+        " worker whose run does not stop within 1.5 s is replaced, the run failed as budget)."
+    )
+    run_id: str | None = Field(description="The run it computes (computing, over budget), else null.")
+    compute_seconds: float | None = Field(
+        description=with_unit("time", "That run's compute (CPU) time so far, else null.")
+    )
+    seen: float = Field(description=with_unit("time", "How long ago its last heartbeat was."))
+
+
 class Health(BaseModel):
     status: Literal["ok"] = Field(description="Always 'ok' when it answers.")
     version: str = Field(description="The package version.")
     schema_version: int = _dimensionless("The store's schema version.")
     workers: int = _count("Workers seen within the lease window (embedded or not).")
+    worker_states: list[WorkerState] = Field(
+        description="What each of those workers is doing, as of its last heartbeat (every"
+        " SLOSH_HEARTBEAT_SECONDS): a stuck or warming worker shows here."
+    )
     queue: dict[str, int] = Field(
         description=with_unit("count", "Queued and running runs by state, over every sweep.")
     )

@@ -19,7 +19,9 @@ Why it is built this way:
   reads that thread's CPU clock (`_ThreadClock`, as a local worker does) every
   `_WATCH_SECONDS`; past SLOSH_RUN_TIMEOUT_SECONDS it raises the engine's `Interrupt`,
   and the run fails with terminated_by "budget" (`charge_budget`, the local worker's
-  wording). `solver.max_steps` is the engine's own limit, the same everywhere.
+  wording). `solver.max_steps` is the engine's own limit, the same everywhere. A task
+  still computing STOP_GRACE_SECONDS after its interrupt is wedged: the Dask worker
+  process exits (`_exit_wedged`) and its nanny starts a fresh one.
 - Cancel: `Future.cancel()` does not stop a task that is already running; Dask only
   marks it "cancelled" in the worker's state and drops its result. The watcher reads the
   task's state in its worker (`distributed.get_worker().state.tasks`, in-process: no
@@ -142,7 +144,7 @@ def _still_wanted() -> tuple[Callable[[], bool], str | None]:
 def run_task(task: str) -> TaskResult:
     """Compute one run on this worker as a local worker would; see the module docstring."""
     from slosh.engine import Interrupt, warm_up
-    from slosh.worker.process import TIMEOUT, _ThreadClock, charge_budget, compute
+    from slosh.worker.process import STOP_GRACE_SECONDS, TIMEOUT, _ThreadClock, charge_budget, compute
 
     spec = json.loads(task)
     check_versions(spec["versions"])
@@ -155,11 +157,16 @@ def run_task(task: str) -> TaskResult:
     done = threading.Event()
 
     def watch() -> None:
+        stop_seen = None  # when the interrupt was first seen requested
         while not done.wait(_WATCH_SECONDS):
             if clock.seconds() > budget:
                 interrupt.request(TIMEOUT)
             if not wanted():
                 interrupt.request("cancelled")
+            if interrupt.requested:
+                stop_seen = time.monotonic() if stop_seen is None else stop_seen
+                if time.monotonic() - stop_seen > STOP_GRACE_SECONDS:
+                    _exit_wedged(claim, interrupt.reason)
 
     watcher = threading.Thread(target=watch, name=f"watch-{claim.run_id}", daemon=True)
     watcher.start()
@@ -177,6 +184,24 @@ def run_task(task: str) -> TaskResult:
         seconds=clock.seconds(),
         worker=address,
     )
+
+
+def _exit_wedged(claim: Claim, why: str | None) -> None:
+    """The task's thread did not stop within STOP_GRACE_SECONDS of its interrupt (an engine
+    bug): a thread cannot be killed, so this Dask worker process exits and its nanny starts
+    a fresh one. Dask computes the task again elsewhere, up to
+    distributed.scheduler.allowed-failures times, after which the executor fails the run
+    with KilledWorker's count ("gave up after N Dask workers died")."""
+    import os
+
+    from slosh.worker.process import EXIT_WEDGED, STOP_GRACE_SECONDS
+
+    log.error(
+        "slosh: run %s did not stop within %g s of its interrupt (%s); this Dask worker exits",
+        claim.run_id, STOP_GRACE_SECONDS, why,
+    )  # fmt: skip
+    logging.shutdown()
+    os._exit(EXIT_WEDGED)
 
 
 def _warm() -> tuple[float, str]:

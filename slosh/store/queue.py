@@ -46,13 +46,18 @@ LOST_ERROR = (
 PRUNE_WORKERS = "DELETE FROM workers WHERE last_seen < ?"
 # Record a worker (replacing an earlier row under its id).
 REGISTER_WORKER = """
-    INSERT OR REPLACE INTO workers (id, pid, host, started_at, last_seen) VALUES (?, ?, ?, ?, ?)"""
+    INSERT OR REPLACE INTO workers (id, pid, host, started_at, last_seen, state) VALUES (?, ?, ?, ?, ?, ?)"""
 # Forget a worker that stops.
 UNREGISTER_WORKER = "DELETE FROM workers WHERE id = ?"
-# The workers seen since a time.
-COUNT_LIVE_WORKERS = "SELECT COUNT(*) FROM workers WHERE last_seen >= ?"
-# A worker's sign of life (a claim or a heartbeat).
-TOUCH_WORKER = "UPDATE workers SET last_seen = ? WHERE id = ?"
+# The workers seen since a time, what each was doing at its last heartbeat, oldest first.
+LIVE_WORKERS = """
+    SELECT id, host, pid, state, run_id, compute_seconds, last_seen FROM workers
+    WHERE last_seen >= ? ORDER BY started_at, id"""
+# A worker's sign of life (a claim).
+SEEN_WORKER = "UPDATE workers SET last_seen = ? WHERE id = ?"
+# A worker's sign of life (a heartbeat), with what it is doing (parameters: now, state,
+# the run it computes, that run's compute seconds, the worker id).
+TOUCH_WORKER = "UPDATE workers SET last_seen = ?, state = ?, run_id = ?, compute_seconds = ? WHERE id = ?"
 
 # ----- the queue --------------------------------------------------------------------------
 
@@ -71,19 +76,21 @@ FAIL_EXPIRED = f"""
     WHERE status = '{RunStatus.RUNNING}' AND lease_expires < ? AND executing = 1
         AND tries + 1 >= ?"""
 # Put the other expired runs back on the queue (or cancel them, if their sweep was); only
-# the one being computed is charged a try (parameters: now stamp, now).
+# the one being computed is charged a try. A run back on the queue has not begun: the dead
+# attempt's started_at goes (parameters: now stamp, now).
 REQUEUE_EXPIRED = f"""
     UPDATE runs SET worker_id = NULL, lease_expires = NULL,
         error = CASE WHEN executing = 1 THEN {LOST_ERROR} ELSE error END,
         tries = tries + executing, executing = 0,
+        started_at = CASE WHEN {SWEEP_CANCELLED} THEN started_at ELSE NULL END,
         status = {BACK_ON_QUEUE},
         finished_at = CASE WHEN {SWEEP_CANCELLED} THEN ? ELSE NULL END
     WHERE status = '{RunStatus.RUNNING}' AND lease_expires < ?"""
-# Lease the oldest queued runs to a worker, one attempt more each (parameters: worker id,
-# lease expiry, how many).
+# Lease the oldest queued runs to a worker, one attempt more each; a claimed run has not
+# begun (started_at is set by START_EXECUTING) (parameters: worker id, lease expiry, how many).
 CLAIM_QUEUED = f"""
     UPDATE runs SET status = '{RunStatus.RUNNING}', attempt = attempt + 1, worker_id = ?,
-        lease_expires = ?, executing = 0
+        lease_expires = ?, executing = 0, started_at = NULL
     WHERE seq IN (SELECT seq FROM runs WHERE status = '{RunStatus.QUEUED}' ORDER BY seq LIMIT ?)
     RETURNING seq, id, attempt, scenario, sweep_seq"""
 # Stamp the sweeps in ({marks}) whose first run was just claimed as started.
@@ -214,19 +221,26 @@ class QueueOperations(Database):
 
     # ----- workers ------------------------------------------------------------------------
 
-    def register_worker(self, worker_id: str, pid: int, host: str) -> None:
+    def register_worker(self, worker_id: str, pid: int, host: str, state: str = "idle") -> None:
         """Record a worker; rows of workers unseen for an hour (killed ones) are pruned here."""
         with self._write() as conn:
             conn.execute(PRUNE_WORKERS, (time.time() - WORKER_ROW_SECONDS,))
-            conn.execute(REGISTER_WORKER, (worker_id, pid, host, utcnow(), time.time()))
+            conn.execute(REGISTER_WORKER, (worker_id, pid, host, utcnow(), time.time(), state))
 
     def unregister_worker(self, worker_id: str) -> None:
         with self._write() as conn:
             conn.execute(UNREGISTER_WORKER, (worker_id,))
 
-    def live_workers(self, within: float) -> int:
-        """Workers seen (heartbeat or claim) in the last `within` seconds."""
-        return self._conn().execute(COUNT_LIVE_WORKERS, (time.time() - within,)).fetchone()[0]
+    def live_workers(self, within: float) -> list[dict]:
+        """The workers seen (a heartbeat) in the last `within` seconds, each with what it
+        was doing then: state, run_id, compute_seconds, and seen (seconds ago)."""
+        now = time.time()
+        rows = self._conn().execute(LIVE_WORKERS, (now - within,)).fetchall()
+        return [
+            {"id": id_, "host": host, "pid": pid, "state": state, "run_id": run_id,
+             "compute_seconds": seconds, "seen": max(0.0, now - last_seen)}
+            for id_, host, pid, state, run_id, seconds, last_seen in rows
+        ]  # fmt: skip
 
     # ----- the queue ----------------------------------------------------------------------
 
@@ -262,7 +276,7 @@ class QueueOperations(Database):
         with self._write() as conn:
             _requeue_expired(conn, max_attempts, now)
             rows = conn.execute(CLAIM_QUEUED, (worker_id, now + lease_seconds, batch)).fetchall()
-            conn.execute(TOUCH_WORKER, (now, worker_id))
+            conn.execute(SEEN_WORKER, (now, worker_id))
             if not rows:
                 return []
             sweeps = {r["sweep_seq"] for r in rows}
@@ -307,16 +321,22 @@ class QueueOperations(Database):
         return bool(n)
 
     def heartbeat(
-        self, worker_id: str, held: list[tuple[int, int]], *, lease_seconds: float
+        self,
+        worker_id: str,
+        held: list[tuple[int, int]],
+        *,
+        lease_seconds: float,
+        activity: tuple[str, str | None, float | None] = ("idle", None, None),
     ) -> dict[int, str]:
         """Extend the leases of the (run_seq, attempt) pairs still held; returns the runs lost.
 
         Lost runs map to why: "cancelled", "deleted" or "taken over". A run this worker
-        has just finished (stored before the heartbeat saw it go) is not lost.
+        has just finished (stored before the heartbeat saw it go) is not lost. `activity`
+        (state, run id, compute seconds) is what the worker is doing, for /v1/health.
         """
         now = time.time()
         with self._write() as conn:
-            conn.execute(TOUCH_WORKER, (now, worker_id))
+            conn.execute(TOUCH_WORKER, (now, *activity, worker_id))
             kept = [
                 (run_seq, attempt)
                 for run_seq, attempt in held

@@ -12,6 +12,13 @@ Why it is built this way:
 - A run that is cancelled, deleted or taken over while it computes is stopped within
   about a second: the heartbeat thread checks every `_CHECK_SECONDS` whether this worker
   still holds its runs (a read) and interrupts the one computing if not.
+- A compute thread that does not stop within STOP_GRACE_SECONDS of its interrupt is
+  wedged (the engines read the interrupt at every step attempt, so this is an engine
+  bug): a thread cannot be killed, so the process fails a run past its budget as
+  "budget", gives its other claims back, and exits (EXIT_WEDGED); the supervisor starts
+  a fresh worker. Nothing accepted can hold a worker for good.
+- Each heartbeat says what the worker is doing (`activity`: warming, idle, computing the
+  run for so many CPU seconds, over budget), which /v1/health shows.
 - Only the run being computed is marked `executing` in the store (`Store.begin`), so if
   this process dies (a poison run, kill -9), that run alone is charged an attempt; the
   rest of its batch goes back to the queue as it was. `started_at` is when the
@@ -58,7 +65,7 @@ from slosh.provenance import run_provenance
 from slosh.settings import Settings
 from slosh.store import Claim, Store
 from slosh.store.blobs import encode
-from slosh.store.schema import BUDGET
+from slosh.store.schema import BUDGET, NUMERICAL
 from slosh.sweeps.history import reduce_history
 from slosh.sweeps.stopping import Counts, StopRule, first_stop
 
@@ -79,6 +86,15 @@ _WATCH_SECONDS = 0.1
 # Why this process interrupts a computing run (the engine's Interrupt reason); a lost
 # run's reason is the store's ("cancelled", "deleted", "taken over").
 TIMEOUT, SHUTDOWN = "compute budget", "shutdown"
+# How long a computing run may take to stop once interrupted. Both engines read the
+# interrupt before every step and every retry of one, so a run stops within milliseconds;
+# a compute thread still running past this is wedged (an engine bug): the process records
+# the run's failure, hands its other runs back and exits, and its supervisor replaces it.
+STOP_GRACE_SECONDS = 1.5
+# The exit status of a process that gave up on a wedged compute thread.
+EXIT_WEDGED = 75
+# What a worker is doing, as /v1/health shows it (the workers table's `state`).
+WARMING, IDLE, COMPUTING, OVER_BUDGET = "warming", "idle", "computing", "over budget"
 
 
 def _finite(value: Any) -> Any:
@@ -150,7 +166,7 @@ def compute(claim: Claim, interrupt: Any) -> Outcome:
 
     Every way a run can end becomes an Outcome; only a bug of this function raises.
     """
-    from slosh.engine import RunInterruptedError, StepLimitError, simulate
+    from slosh.engine import NumericalError, RunInterruptedError, StepLimitError, simulate
     from slosh.scenario import Scenario
 
     try:
@@ -160,6 +176,8 @@ def compute(claim: Claim, interrupt: Any) -> Outcome:
         return Outcome(error=str(stopped), interrupted=stopped.reason)
     except StepLimitError as over:
         return Outcome(error=f"budget: {over}", terminated_by=BUDGET)
+    except NumericalError as error:
+        return Outcome(error=str(error), terminated_by=NUMERICAL)
     except Exception as error:
         message = f"{type(error).__name__}: {error}"
         log.warning("run %s failed: %s\n%s", claim.run_id, message, traceback.format_exc())
@@ -291,7 +309,9 @@ class LeaseHolder:
             try:
                 if time.monotonic() - last_beat >= self.settings.heartbeat_seconds:
                     last_beat = time.monotonic()
-                    lost = self.store.heartbeat(self.id, held, lease_seconds=self.settings.lease_seconds)
+                    lost = self.store.heartbeat(
+                        self.id, held, lease_seconds=self.settings.lease_seconds, activity=self.activity()
+                    )
                 elif held:
                     lost = self.store.lost_runs(self.id, held)
                 else:
@@ -318,6 +338,14 @@ class LeaseHolder:
     def _stop_computing(self, claim: Claim, why: str) -> None:
         """Stop the computation of a claim this process has just lost, if it computes."""
         raise NotImplementedError
+
+    def activity(self) -> tuple[str, str | None, float | None]:
+        """(state, run id, compute seconds) for /v1/health, sent with each heartbeat."""
+        if self._warming:
+            return WARMING, None, None
+        with self._lock:
+            busy = bool(self._held)
+        return (COMPUTING if busy else IDLE), None, None
 
     def _holds(self, claim: Claim) -> bool:
         with self._lock:
@@ -407,8 +435,17 @@ class Worker(LeaseHolder):
         self, settings: Settings, worker_id: str | None = None, parent_pid: int | None = None
     ) -> None:
         super().__init__(settings, worker_id, parent_pid)
-        self._computing: tuple[Claim, Any] | None = None  # (claim, its Interrupt)
+        self._computing: tuple[Claim, Any, _ThreadClock] | None = None  # (claim, its Interrupt, clock)
         self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="compute")
+
+    def activity(self) -> tuple[str, str | None, float | None]:
+        with self._lock:
+            computing = self._computing
+        if computing is None:
+            return super().activity()
+        claim, interrupt, clock = computing
+        state = OVER_BUDGET if interrupt.reason == TIMEOUT else COMPUTING
+        return state, claim.run_id, clock.seconds()
 
     def _stop_computing(self, claim: Claim, why: str) -> None:
         with self._lock:
@@ -427,12 +464,19 @@ class Worker(LeaseHolder):
         from slosh.engine import warm_up
 
         self._warming = True
-        warm_up()  # compile (or load from cache) before taking work: never inside a run
-        self._warming = False
-        self.store.register_worker(self.id, os.getpid(), socket.gethostname())
+        # seen as "warming" in /v1/health (its heartbeats say so) while the engine compiles
+        self.store.register_worker(self.id, os.getpid(), socket.gethostname(), state=WARMING)
         done = threading.Event()
         beat = threading.Thread(target=self._heartbeat_loop, args=(done,), name="heartbeat", daemon=True)
         beat.start()
+        try:
+            warm_up()  # compile (or load from cache) before taking work: never inside a run
+        except BaseException:
+            done.set()
+            self.store.unregister_worker(self.id)
+            raise
+        self._warming = False
+        self.store.register_worker(self.id, os.getpid(), socket.gethostname(), state=IDLE)
         log.info("worker %s started on %s", self.id, self.settings.db)
         try:
             while not self.stopping:
@@ -483,9 +527,10 @@ class Worker(LeaseHolder):
         from slosh.engine import Interrupt
 
         interrupt = Interrupt()
-        with self._lock:
-            self._computing = (claim, interrupt)
         clock = _ThreadClock()
+        with self._lock:
+            self._computing = (claim, interrupt, clock)
+        stop_seen: float | None = None  # when this loop first saw the interrupt requested
         try:
             future = self._pool.submit(clock.run, compute, claim, interrupt)
             while True:
@@ -495,12 +540,44 @@ class Worker(LeaseHolder):
                 except concurrent.futures.TimeoutError:
                     pass
                 self._watch(interrupt, clock)
+                if interrupt.requested:
+                    stop_seen = time.monotonic() if stop_seen is None else stop_seen
+                    if time.monotonic() - stop_seen > STOP_GRACE_SECONDS:
+                        self._give_up_wedged(claim, interrupt, clock)
                 if self._flush_due():
                     self.flush()  # the results before this long run do not wait for its end
         finally:
             with self._lock:
                 self._computing = None
         return charge_budget(outcome, self.settings.run_timeout_seconds)
+
+    def _give_up_wedged(self, claim: Claim, interrupt: Any, clock: _ThreadClock) -> None:
+        """The compute thread did not stop within STOP_GRACE_SECONDS of its interrupt: a
+        thread cannot be killed, so this process settles what it holds and exits
+        (EXIT_WEDGED); its supervisor starts a fresh one. A run past its budget fails as
+        "budget" (its attempt charged); a run stopped for a shutdown goes back to the queue;
+        a lost run (cancelled, deleted, taken over) is not ours to write."""
+        why = interrupt.reason
+        log.error(
+            "worker %s: run %s did not stop within %g s of its interrupt (%s) after %.1f compute"
+            " seconds; this process exits and is replaced", self.id, claim.run_id, STOP_GRACE_SECONDS,
+            why, clock.seconds(),
+        )  # fmt: skip
+        try:
+            self.flush()
+            if why == TIMEOUT and self._holds(claim):
+                error = (
+                    f"budget: the run computed for more than SLOSH_RUN_TIMEOUT_SECONDS ="
+                    f" {self.settings.run_timeout_seconds:g} s and did not stop within"
+                    f" {STOP_GRACE_SECONDS:g} s of being interrupted; its worker process was replaced"
+                )
+                self.store.fail(claim, self.id, error, terminated_by=BUDGET)
+                self._let_go(claim)
+            self._let_go_of_all()  # the shutdown's run and the rest of the batch back to the queue
+            self.store.unregister_worker(self.id)
+        finally:
+            logging.shutdown()
+            os._exit(EXIT_WEDGED)
 
     def _watch(self, interrupt: Any, clock: _ThreadClock) -> None:
         """The computing run's limits: compute budget, shutdown deadline, the supervisor's life."""

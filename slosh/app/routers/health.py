@@ -19,10 +19,12 @@ router = APIRouter(prefix="/v1", tags=["health"], route_class=StrictRoute)
 def health(store: StoreDep, settings: SettingsDep) -> dict:
     """Liveness plus what the queue and the workers are doing."""
     window = max(settings.lease_seconds, 3 * settings.heartbeat_seconds)
+    workers = store.live_workers(window)
     return {
         "status": "ok",
         "version": slosh.__version__,
         "schema_version": store.schema_version(),
-        "workers": store.live_workers(window),
+        "workers": len(workers),
+        "worker_states": workers,
         "queue": store.queue_counts(),
     }
