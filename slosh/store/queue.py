@@ -86,11 +86,11 @@ REQUEUE_EXPIRED = f"""
         status = {BACK_ON_QUEUE},
         finished_at = CASE WHEN {SWEEP_CANCELLED} THEN ? ELSE NULL END
     WHERE status = '{RunStatus.RUNNING}' AND lease_expires < ?"""
-# Lease the oldest queued runs to a worker, one attempt more each; a claimed run has not
-# begun (started_at is set by START_EXECUTING) (parameters: worker id, lease expiry, how many).
+# Lease the oldest queued runs to a worker, one attempt more each (parameters: worker id,
+# lease expiry, how many). A queued run has no started_at (RELEASE_RUN, REQUEUE_EXPIRED).
 CLAIM_QUEUED = f"""
     UPDATE runs SET status = '{RunStatus.RUNNING}', attempt = attempt + 1, worker_id = ?,
-        lease_expires = ?, executing = 0, started_at = NULL
+        lease_expires = ?, executing = 0
     WHERE seq IN (SELECT seq FROM runs WHERE status = '{RunStatus.QUEUED}' ORDER BY seq LIMIT ?)
     RETURNING seq, id, attempt, scenario, sweep_seq"""
 # Stamp the sweeps in ({marks}) whose first run was just claimed as started.

@@ -421,3 +421,38 @@ def test_racing_workers_never_complete_a_run_twice(tmp_path):
     assert len(rows) == 300 and len({r["run_id"] for r in rows}) == 300
     assert all(r["attempt"] == 1 for r in rows)
     assert sum(1 for _, runs in results if runs) >= 2  # they really raced
+
+
+def started_at(store: Store) -> list:
+    return [r[0] for r in db_rows(store.path, "SELECT started_at FROM runs ORDER BY seq")]
+
+
+def test_a_run_back_on_the_queue_or_claimed_but_not_begun_has_no_started_at(tmp_path):
+    """The dead attempt's start is cleared when its lease expires, and a new claim has none
+    until its computation begins."""
+    store = Store(str(tmp_path / "s.db"))
+    make_sweep(store, 2)
+    first, second = store.claim("W", batch=2, **LEASE)
+    assert store.begin(first, "W")
+    assert started_at(store)[0] is not None and started_at(store)[1] is None
+    expire(store, first, second)  # W dies computing `first`
+    assert store.requeue_expired(max_attempts=3) == 2
+    assert started_at(store) == [None, None]
+    again, _ = store.claim("V", batch=2, **LEASE)
+    assert again.run_seq == first.run_seq and started_at(store) == [None, None]
+    assert store.begin(again, "V") and started_at(store)[0] is not None
+
+
+def test_health_sees_each_workers_activity_from_its_heartbeat(tmp_path):
+    store = Store(str(tmp_path / "s.db"))
+    store.register_worker("W", 11, "h", state="warming")
+    store.register_worker("V", 12, "h")
+    assert [(w["id"], w["state"], w["run_id"]) for w in store.live_workers(60)] == [
+        ("W", "warming", None),
+        ("V", "idle", None),
+    ]
+    store.heartbeat("W", [], lease_seconds=30, activity=("computing", "s1-0", 12.5))
+    [w, v] = store.live_workers(60)
+    assert (w["state"], w["run_id"], w["compute_seconds"], w["pid"]) == ("computing", "s1-0", 12.5, 11)
+    assert v["state"] == "idle" and 0.0 <= v["seen"] < 60
+    assert store.live_workers(-60) == []  # none seen in the future: the window applies
