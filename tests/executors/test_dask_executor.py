@@ -12,6 +12,8 @@
 - SIGKILL of the executor: its tasks stop, a new executor takes the runs again after
   their leases expire, each charged one attempt.
 - A task stops itself past SLOSH_RUN_TIMEOUT_SECONDS and at solver.max_steps.
+- A task whose thread ignores its interrupt takes its Dask worker down (the nanny starts
+  another), fails alone after ALLOWED_FAILURES + 1 deaths, and the service goes on.
 
 The scheduler runs with `distributed.scheduler.allowed-failures` = 1 (default 3): a task
 is run again after one death of its worker and given up after two, so that the poison
@@ -431,3 +433,42 @@ def test_sigkill_of_the_scheduler_mid_sweep_then_a_new_one(ready):
         assert wait_for(c, sid, timeout=60)["status"] == "succeeded"
     rows = assert_each_run_once(svc.db, sid, 12)
     assert all(tries == 1 for _status, tries, _n in rows), rows  # released, not charged
+
+
+def test_a_task_whose_thread_ignores_its_interrupt_takes_its_dask_worker_down_not_the_service(tmp_path):
+    """A compute that never stops (tests/worker/test_wedged_worker.py's stand-in, through a
+    sitecustomize on the Dask workers' PYTHONPATH): 1.5 s after its budget its Dask worker
+    exits and the nanny starts another; after ALLOWED_FAILURES + 1 such deaths the run fails
+    alone (KilledWorker), the other sweep succeeds and the cluster has its two workers."""
+    from tests.worker.test_wedged_worker import SITECUSTOMIZE, WEDGE_DURATION
+
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(SITECUSTOMIZE)
+    path = os.pathsep.join(p for p in (str(site), os.environ.get("PYTHONPATH", "")) if p)
+    cluster = Cluster(tmp_path)
+    cluster.env["PYTHONPATH"] = path
+    cluster.start_scheduler()
+    cluster.start_workers(2)
+    svc = None
+    try:
+        cluster.wait_for_workers(2)
+        svc = Service(
+            tmp_path / "slosh.db", workers=1, SLOSH_EXECUTOR="dask", SLOSH_DASK_SCHEDULER=cluster.address,
+            SLOSH_RUN_TIMEOUT_SECONDS="1",
+        ).start()  # fmt: skip
+        first = set(cluster.worker_pids().values())
+        with svc.client() as c:
+            wedged = {"scenario": short_scenario(WEDGE_DURATION), "include_nominal": False}
+            wedged = c.post("/v1/sweeps", json=wedged).json()["id"]
+            healthy = c.post("/v1/sweeps", json={"scenario": short_scenario(), "include_nominal": False})
+            assert wait_for(c, healthy.json()["id"], timeout=60)["status"] == "succeeded"
+            assert wait_for(c, wedged, timeout=120)["status"] == "failed"
+            [run] = all_runs(c, wedged)
+        assert f"gave up after {ALLOWED_FAILURES + 1} Dask workers died" in run["error"], run
+        cluster.wait_for_workers(2)
+        assert len(first - set(cluster.worker_pids().values())) >= 1  # replaced, not wedged
+    finally:
+        if svc is not None:
+            svc.stop()
+        cluster.stop()
