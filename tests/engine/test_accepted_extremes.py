@@ -1,0 +1,44 @@
+"""Every accepted scenario finishes, fails with a named error, or stops at its budget.
+
+Property-based (hypothesis): scenarios drawn across the accepted ranges, extremes
+included (tests/engine/extremes.py), through both engines, each stopped by its
+interrupt after CAP seconds and required to end GRACE seconds later. A draw validation
+refuses is counted and skipped: refusing is an allowed answer (its 422 is tested with
+the bounds, tests/scenario). bench/accepted_extremes.py runs many more and tallies them.
+"""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+
+from tests.engine.extremes import ENDINGS, drawn_scenarios, run_capped, validate
+
+CAP = 0.5  # s of computing before the interrupt
+GRACE = 5.0  # s the run has to stop after it (the engines stop within a step: microseconds)
+EXAMPLES = 60
+
+
+@pytest.fixture(scope="module")
+def fast_engine():
+    from slosh.engine import warm_up
+
+    warm_up()
+
+
+@pytest.mark.usefixtures("fast_engine")
+@settings(
+    max_examples=EXAMPLES,
+    deadline=None,
+    derandomize=True,  # the same draws on every run of the suite
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
+)
+@given(drawn=drawn_scenarios())
+def test_every_accepted_draw_ends_on_both_engines(drawn):
+    scenario_dict, changes = drawn
+    scenario = validate(scenario_dict)
+    if scenario is None:
+        return  # refused at validation, with a named field: an allowed answer
+    for engine in ("fast", "reference"):
+        ended = run_capped(scenario, engine, CAP, GRACE)
+        assert ended.outcome in ENDINGS, (engine, changes, ended)
