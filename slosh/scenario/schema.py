@@ -80,6 +80,22 @@ MAX_TANK_DISTANCE = 100.0
 # and |torque| / the bus's smallest principal moment, rad/s^2 (the Apollo roll: 0.36).
 MAX_THRUST_ACCELERATION = 1e3
 MAX_ANGULAR_ACCELERATION = 100.0
+# Absolute magnitudes (SI), so that nothing overflows on its way to SI or in the engine's
+# products (found by tests/engine/test_accepted_extremes.py: an adhesion force of 4e307 lbf
+# was accepted and became infinite in SI): the bus's largest radius of gyration
+# sqrt(I_max / m_B), m, the distance of b from
+# the centre of attraction, m (Voyager 1: 2.5e13 m), gravity.mu, m^3/s^2 (the Sun:
+# 1.33e20), the gravity at the start, mu / |r|^2, m/s^2 (the Sun's surface: 274), a tank's
+# aspect a1 / a2 either way, each adhesion force over its particle's weight-free mass,
+# m/s^2, and a liquid's density, kg/m^3 (osmium: 22,590).
+MIN_GYRATION_RADIUS = 1e-4
+MAX_GYRATION_RADIUS = 1e4
+MAX_POSITION = 1e14
+MAX_MU = 1e21
+MAX_START_GRAVITY = 1e3
+MAX_TANK_ASPECT = 1e5
+MAX_ADHESION_ACCELERATION = 1e4
+MAX_DENSITY = 1e5
 
 Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 Matrix3 = Annotated[list[Vector3], Field(min_length=3, max_length=3)]
@@ -883,7 +899,73 @@ class Scenario(_Strict):
                     f"{shown(MAX_ANGULAR_ACCELERATION * smallest_moment, 'torque')} for this bus",
                     thruster.torque,
                 )
+        self._absolute_magnitudes(si, shown)
         return self
+
+    def _absolute_magnitudes(self, si, shown) -> None:
+        """The magnitudes of _accepted_ranges that are not ratios (the constants after
+        MAX_ANGULAR_ACCELERATION): nothing a real vehicle has overflows in SI or in the engine."""
+        sc = self.spacecraft
+        mass = sc.mass * si("mass")
+        largest = float(np.linalg.eigvalsh(np.asarray(sc.inertia, dtype=float))[-1]) * si("inertia")
+        gyration = math.sqrt(max(largest, 0.0) / mass)
+        if not MIN_GYRATION_RADIUS <= gyration <= MAX_GYRATION_RADIUS:
+            raise _error(
+                ("spacecraft", "inertia"),
+                f"the bus's radius of gyration sqrt(I_max / m_B) = {shown(gyration, 'length')} is outside "
+                f"[{shown(MIN_GYRATION_RADIUS, 'length')}, {shown(MAX_GYRATION_RADIUS, 'length')}]",
+                sc.inertia,
+            )
+        r = math.hypot(*sc.position) * si("length")
+        if not r <= MAX_POSITION:
+            raise _error(
+                ("spacecraft", "position"),
+                f"|spacecraft.position| = {shown(r, 'length')} is above {shown(MAX_POSITION, 'length')}",
+                sc.position,
+            )
+        mu = self.gravity.mu * si("gravitational_parameter")
+        if not mu <= MAX_MU:
+            raise _error(
+                ("gravity", "mu"),
+                f"gravity.mu = {shown(mu, 'gravitational_parameter')} is above "
+                f"{shown(MAX_MU, 'gravitational_parameter')} (the Sun's is 1.33e20 m^3/s^2)",
+                self.gravity.mu,
+            )
+        if mu > 0.0 and not mu <= MAX_START_GRAVITY * r * r:
+            raise _error(
+                ("spacecraft", "position"),
+                f"gravity at the start, mu / |r|^2 = {mu / (r * r):.3g} m/s^2, is above "
+                f"{MAX_START_GRAVITY:g} m/s^2: with this mu the bus must start at least "
+                f"{shown(math.sqrt(mu / MAX_START_GRAVITY), 'length')} from the centre of attraction",
+                sc.position,
+            )
+        for i, tank in enumerate(self.tanks):
+            assert tank.semi_axes is not None and tank.particle.mass is not None  # Tank._sized
+            a1, a2 = tank.semi_axes
+            if not 1.0 / MAX_TANK_ASPECT <= a1 / a2 <= MAX_TANK_ASPECT:
+                raise _error(
+                    ("tanks", i, "semi_axes"),
+                    f"tanks[{i}].semi_axes {tank.semi_axes}: the aspect a1 / a2 = {a1 / a2:.3g} is outside "
+                    f"[{1.0 / MAX_TANK_ASPECT:g}, {MAX_TANK_ASPECT:g}]",
+                    tank.semi_axes,
+                )
+            adhesion = tank.adhesion_force * si("force") / (tank.particle.mass * si("mass"))
+            if not adhesion <= MAX_ADHESION_ACCELERATION:
+                raise _error(
+                    ("tanks", i, "adhesion_force"),
+                    f"tanks[{i}].adhesion_force / particle mass = {adhesion:.3g} m/s^2, above "
+                    f"{MAX_ADHESION_ACCELERATION:g} m/s^2: at most "
+                    f"{shown(MAX_ADHESION_ACCELERATION * tank.particle.mass * si('mass'), 'force')} "
+                    "for this particle",
+                    tank.adhesion_force,
+                )
+            if tank.density is not None and not tank.density * si("density") <= MAX_DENSITY:
+                raise _error(
+                    ("tanks", i, "density"),
+                    f"tanks[{i}].density = {shown(tank.density * si('density'), 'density')} is above "
+                    f"{shown(MAX_DENSITY, 'density')}",
+                    tank.density,
+                )
 
     @model_validator(mode="after")
     def _bounded_output(self) -> Scenario:

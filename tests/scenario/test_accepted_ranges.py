@@ -46,7 +46,8 @@ def _bus_light(data: dict, f: float) -> None:
 
 
 def _bus_heavy(data: dict, f: float) -> None:
-    data["spacecraft"]["mass"] = s.MAX_BUS_MASS / LBM_KG * f
+    data["spacecraft"]["mass"] = m = s.MAX_BUS_MASS / LBM_KG * f
+    data["spacecraft"]["inertia"] = [[m, 0, 0], [0, m, 0], [0, 0, m]]  # 1 ft of gyration: within its bound
     data["tanks"][0]["particle"]["mass"] = data["spacecraft"]["mass"]
 
 
@@ -110,6 +111,53 @@ def _torque(data: dict, f: float) -> None:
     ]
 
 
+def _gyration(radius_m: float) -> Callable[[dict], None]:
+    def change(data: dict) -> None:
+        moment = data["spacecraft"]["mass"] * (radius_m / FT_M) ** 2
+        data["spacecraft"]["inertia"] = [[moment, 0, 0], [0, moment, 0], [0, 0, moment]]
+        for thruster in data["thrusters"]:  # a torque on a tiny inertia is refused on its own
+            thruster["torque"] = [0.0, 0.0, 0.0]
+
+    return change
+
+
+def _gyration_low(data: dict, f: float) -> None:
+    _gyration(s.MIN_GYRATION_RADIUS / f)(data)
+
+
+def _gyration_high(data: dict, f: float) -> None:
+    _gyration(s.MAX_GYRATION_RADIUS * f)(data)
+
+
+def _far(data: dict, f: float) -> None:
+    data["spacecraft"]["position"] = [s.MAX_POSITION / FT_M * f, 0.0, 0.0]
+
+
+def _mu(data: dict, f: float) -> None:
+    data["gravity"]["mu"] = s.MAX_MU / FT_M**3 * f
+    data["spacecraft"]["position"] = [0.5 * s.MAX_POSITION / FT_M, 0.0, 0.0]  # weak gravity there
+
+
+def _near(data: dict, f: float) -> None:
+    mu_si = data["gravity"]["mu"] * FT_M**3
+    data["spacecraft"]["position"] = [math.sqrt(mu_si / s.MAX_START_GRAVITY) / FT_M / f, 0.0, 0.0]
+
+
+def _aspect(data: dict, f: float) -> None:
+    a2 = 5e-4 / FT_M  # a1 = 50 m at the bound: both semi-axes within theirs
+    data["tanks"][0]["semi_axes"] = [a2 * s.MAX_TANK_ASPECT * f, a2]
+
+
+def _adhesion(data: dict, f: float) -> None:
+    m_p = data["tanks"][0]["particle"]["mass"] * LBM_KG
+    data["tanks"][0]["adhesion_force"] = s.MAX_ADHESION_ACCELERATION * m_p / LBF_N * f
+
+
+def _density(data: dict, f: float) -> None:
+    data["tanks"][0] = copy.deepcopy(get_preset("apollo-sm-two-tank")["scenario"]["tanks"][0])
+    data["tanks"][0]["density"] = s.MAX_DENSITY / (LBM_KG / FT_M**3) * f
+
+
 # name -> (the edit, given the factor past the bound (> 1 outside); its loc; words of its error)
 BOUNDS: dict[str, tuple[Callable[[dict, float], None], tuple, list[str]]] = {
     "bus too light": (
@@ -158,6 +206,22 @@ BOUNDS: dict[str, tuple[Callable[[dict, float], None], tuple, list[str]]] = {
         ("thrusters", 1, "torque"),
         ["thrusters[1].torque", "100 rad/s^2", "ft*lbf"],
     ),
+    "bus too compact": (_gyration_low, ("spacecraft", "inertia"), ["radius of gyration", "ft"]),
+    "bus too spread": (_gyration_high, ("spacecraft", "inertia"), ["radius of gyration", "ft"]),
+    "bus too far": (
+        _far,
+        ("spacecraft", "position"),
+        ["spacecraft.position", f"{s.MAX_POSITION / FT_M:.4g} ft"],
+    ),
+    "mu too big": (_mu, ("gravity", "mu"), ["gravity.mu", "ft^3/s^2"]),
+    "gravity too strong": (_near, ("spacecraft", "position"), ["mu / |r|^2", "1000 m/s^2", "ft"]),
+    "tank too slender": (_aspect, ("tanks", 0, "semi_axes"), ["aspect", "1e+05"]),
+    "adhesion too strong": (
+        _adhesion,
+        ("tanks", 0, "adhesion_force"),
+        ["adhesion_force", "1e+04 m/s^2", "lbf"],
+    ),
+    "liquid too dense": (_density, ("tanks", 0, "density"), ["density", "lbm/ft^3"]),
 }
 
 

@@ -11,7 +11,8 @@ from pydantic import ValidationError
 
 from slosh.presets import get_preset
 from slosh.scenario import DEFAULT_MAX_STEPS, DEFAULT_RTOL, MAX_RTOL, MIN_RTOL, Scenario
-from slosh.scenario.schema import MAX_OUTPUT_SAMPLES
+from slosh.scenario.schema import MAX_OUTPUT_SAMPLES, MAX_START_GRAVITY
+from slosh.scenario.units import to_si_factor
 
 
 def base() -> dict:
@@ -156,12 +157,16 @@ def test_the_origin_is_fine_without_gravity():
 
 @pytest.mark.parametrize("units", ["english", "si"])
 def test_gravity_is_checked_on_the_values_the_engine_integrates(units):
-    """Near the overflow edge, a scenario is refused, or it and its SI copy are both valid
-    (to_si re-validates; the engine must never be the first to meet an infinite force)."""
+    """Near its edge (gravity at the start, mu / |r|^2, at MAX_START_GRAVITY; far from an
+    overflow), a scenario is refused, or it and its SI copy are both valid (to_si
+    re-validates; the engine must never be the first to meet an infinite force)."""
     refused = accepted = 0
-    for exponent in range(-110, -80):
-        data = edit("spacecraft.position", [10.0**exponent, 0.0, 0.0])(base())
-        data["units"] = units
+    start = base()
+    start["units"] = units
+    mu_si = start["gravity"]["mu"] * to_si_factor("gravitational_parameter", units)
+    edge = math.sqrt(mu_si / MAX_START_GRAVITY) / to_si_factor("length", units)
+    for factor in (0.5, 0.9, 0.999999, 1.000001, 1.1, 2.0):
+        data = edit("spacecraft.position", [edge * factor, 0.0, 0.0])(copy.deepcopy(start))
         try:
             scenario = Scenario.model_validate(data)
         except ValidationError as error:
