@@ -103,7 +103,13 @@ def simulate(
         raise ValueError(f"unknown engine {engine!r}; known: {sorted(ENGINES)}")
     started = time.perf_counter()
     model = build_model(scenario, default_rtol=DEFAULT_RTOL[engine])
-    raw = run_hybrid(model, ENGINES[engine], history=history, interrupt=interrupt)
+    if interrupt is not None:
+        interrupt.running = True
+    try:
+        raw = run_hybrid(model, ENGINES[engine], history=history, interrupt=interrupt)
+    finally:
+        if interrupt is not None:
+            interrupt.running = False
     wall_time = time.perf_counter() - started
     summary = convert_summary(summarize(raw, engine, ENGINE_VERSION, wall_time), scenario.units)
     for entry, tank in zip(summary["tanks"], scenario.tanks, strict=True):

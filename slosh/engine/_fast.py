@@ -98,7 +98,7 @@ STEP_ACCEPTED, STEP_TOO_SMALL, STEP_STOPPED, STEP_NAN_ERROR, STEP_NAN_SIZE = ran
 NON_FINITE_NONE, NON_FINITE_START, NON_FINITE_ERROR, NON_FINITE_STEP = range(4)
 NON_FINITE_WHAT = {
     NON_FINITE_START: "the segment's initial state or its derivative",
-    NON_FINITE_ERROR: "the error estimate of a step (a stage's state or derivative)",
+    NON_FINITE_ERROR: "the error estimate of every step size tried (a stage's state or derivative)",
     NON_FINITE_STEP: "the step size",
 }
 
@@ -664,11 +664,18 @@ def _estimate_error_norm(K, h, y, y_new, atol, rtol, err5, err3, n):
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False, inline="always")
 def _step_factor(error_norm, rejected):
-    """The step-size controller: what h_abs is multiplied by after an attempt."""
-    if error_norm >= 1:
-        return max(MIN_FACTOR, SAFETY * error_norm**ERROR_EXPONENT)
-    factor = MAX_FACTOR if error_norm == 0 else min(MAX_FACTOR, SAFETY * error_norm**ERROR_EXPONENT)
-    return min(1.0, factor) if rejected else factor
+    """The step-size controller: what h_abs is multiplied by after an attempt.
+
+    Branched as SciPy's RungeKutta._step_impl is, on `error_norm < 1`: a NaN norm is a
+    rejection, shrunk by max(MIN_FACTOR, NaN) = MIN_FACTOR (numba's max, as Python's,
+    keeps its first argument against a NaN). Branched on `error_norm >= 1`, a NaN took
+    the accepted branch's factor, min(MAX_FACTOR, NaN) = 10 then 1: the step never shrank
+    and the attempt was retried for ever.
+    """
+    if error_norm < 1:
+        factor = MAX_FACTOR if error_norm == 0 else min(MAX_FACTOR, SAFETY * error_norm**ERROR_EXPONENT)
+        return min(1.0, factor) if rejected else factor
+    return max(MIN_FACTOR, SAFETY * error_norm**ERROR_EXPONENT)
 
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False, inline="always")
@@ -679,11 +686,12 @@ def _step_impl(
     """RungeKutta._step_impl: attempts until one is accepted.
 
     Returns (STEP_*, t_new, h, next h_abs, attempts, a_bm at y_new); ws holds the rest of
-    what f(y_new) found there. Every retry ends: a finite error norm >= 1 shrinks the step
-    by SAFETY or more until it is accepted or under min_step (STEP_TOO_SMALL, at most a few
-    hundred attempts), a NaN error norm or step size is STEP_NAN_* at once (SciPy's
-    controller, fed NaN, keeps h: it would retry forever), and the stop flag is read before
-    every retry (STEP_STOPPED).
+    what f(y_new) found there. Every retry ends: a rejected attempt shrinks the step by
+    SAFETY or more (MIN_FACTOR for a NaN error norm, as SciPy) until one is accepted or the
+    step is under min_step, at most a few hundred attempts: STEP_TOO_SMALL, or
+    STEP_NAN_ERROR when the last attempt's error norm was NaN (a stage's state or
+    derivative non-finite at every step size tried). The stop flag is read before every
+    retry (STEP_STOPPED), and a NaN step size is STEP_NAN_SIZE.
     """
     min_step = 10 * abs(np.nextafter(t, np.inf) - t)
     if h_abs > max_step:
@@ -691,12 +699,14 @@ def _step_impl(
     elif h_abs < min_step:
         h_abs = min_step
     rejected = False
+    nan_error = False
     attempts = 0
     while True:
         if h_abs != h_abs:
             return STEP_NAN_SIZE, t, 0.0, h_abs, attempts, (0.0, 0.0, 0.0)
         if h_abs < min_step:
-            return STEP_TOO_SMALL, t, 0.0, h_abs, attempts, (0.0, 0.0, 0.0)
+            outcome = STEP_NAN_ERROR if nan_error else STEP_TOO_SMALL
+            return outcome, t, 0.0, h_abs, attempts, (0.0, 0.0, 0.0)
         t_new = t + h_abs
         if t_new - t1 > 0:
             t_new = t1
@@ -705,8 +715,7 @@ def _step_impl(
         a_bm = _rk_step(K, h, y, y_new, ytmp, f, p, u, mode, ws, kinds, stop_radius, node_g, node_rate)
         attempts += 1
         error_norm = _estimate_error_norm(K, h, y, y_new, atol, rtol, err5, err3, n)
-        if error_norm != error_norm:
-            return STEP_NAN_ERROR, t, 0.0, h_abs, attempts, (0.0, 0.0, 0.0)
+        nan_error = error_norm != error_norm
         h_abs *= _step_factor(error_norm, rejected)
         if error_norm < 1:
             return STEP_ACCEPTED, t_new, h, h_abs, attempts, a_bm

@@ -10,9 +10,9 @@ its scenario allows:
 - `solver.max_steps`: the most accepted steps one run may take, over all its segments.
   Reaching it raises `StepLimitError`.
 
-- A non-finite number (NaN or an infinity) in the state, a derivative, the error
-  estimate or the step size ends the run at once: nothing after it can be trusted, and a
-  step controller fed NaN never accepts nor shrinks its step (it would retry forever).
+- A non-finite number (NaN or an infinity) that smaller steps cannot cure ends the run:
+  a segment's initial state or derivative, or a step non-finite at every size down to the
+  smallest (an attempt that meets one is rejected and retried smaller, as SciPy does).
   That raises `NumericalError`, naming what went non-finite and when.
 
 Either way the run has no result: it did not simulate its time. The exceptions say how
@@ -39,6 +39,10 @@ class Interrupt:
     def __init__(self) -> None:
         self.flag = np.zeros(1, dtype=np.int64)
         self.reason: str | None = None
+        # True while the engine's integration runs (`simulate` sets it), where the flag is
+        # read at every step attempt: a thread still there long after a request is wedged.
+        # Before and after it (validation, the summary, the history) the flag is not read.
+        self.running = False
 
     def request(self, reason: str) -> None:
         """Stop the run at its next step (the first request's reason is kept)."""

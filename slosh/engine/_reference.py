@@ -28,19 +28,6 @@ BRENT_TOL = 4.0 * float(np.finfo(float).eps)  # solve_ivp's solve_event_equation
 STAGE_CALLS = 12  # right-hand-side calls of one DOP853 attempt: stages 1 .. 11 and f(y_new)
 
 
-class _NonFiniteError(Exception):
-    """A right-hand-side call met a non-finite state or derivative at t (`_limits`).
-
-    SciPy's step controller, fed NaN, shrinks the step until it fails with "step size
-    less than spacing": this ends the segment at once instead, and says why, as the
-    compiled engine does (its NaN error norm).
-    """
-
-    def __init__(self, t: float) -> None:
-        super().__init__(t)
-        self.t = t
-
-
 class _RecordedRhs:
     """The right-hand side, remembering the state of each call and what the kernels found there.
 
@@ -51,22 +38,30 @@ class _RecordedRhs:
     def __init__(self, p: np.ndarray, u: np.ndarray, mode: int, ws: np.ndarray) -> None:
         self.p, self.u, self.mode, self.ws = p, u, mode, ws
         self.calls: deque = deque(maxlen=STAGE_CALLS)
+        # a call since the last accepted step met a non-finite state or derivative: SciPy
+        # rejects such an attempt and shrinks the step (by MIN_FACTOR, its NaN error norm);
+        # if it then fails ("step size less than spacing"), the run failed as numerical
+        self.non_finite = False
 
     def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
         dy = np.empty(y.size)
         a_bm = k.rhs_into_and_wall(y, self.p, self.u, self.mode, dy, self.ws)
         if not (np.isfinite(dy).all() and np.isfinite(y).all()):
-            raise _NonFiniteError(t)
+            self.non_finite = True
         self.calls.append((np.array(y, dtype=float), (a_bm, self.ws.copy())))
         return dy
 
 
-def _non_finite(t, y, steps, max_c, max_tension, nfev=1) -> SegmentResult:
+EVERY_STEP_SIZE = "the error estimate of every step size tried (a stage's state or derivative)"
+AT_START = "the segment's initial state or its derivative"
+
+
+def _non_finite(t, y, steps, max_c, max_tension, nfev=1, what: str = EVERY_STEP_SIZE) -> SegmentResult:
     """The segment halted at t, the last accepted step's end, for a non-finite number."""
     return SegmentResult(
         t_end=float(t), y_end=np.array(y, dtype=float), terminal=None, steps=steps,
         rhs_evaluations=int(nfev), max_constraint_violation=max_c, max_held_tension=max_tension,
-        halted=HALT_NUMERICAL, non_finite="a derivative (the state or its rate at a stage)",
+        halted=HALT_NUMERICAL, non_finite=what,
     )  # fmt: skip
 
 
@@ -226,12 +221,12 @@ def integrate_segment(
     terminal_tank, tied = None, []
     nfev = 1
     if t1 > t0:
-        try:
-            if not np.isfinite(y).all():  # SciPy would raise a ValueError of its own
-                raise _NonFiniteError(t0)
-            solver = DOP853(rhs, t0, y, t1, rtol=model.rtol, atol=model.atol, max_step=model.max_step)
-        except _NonFiniteError:
-            return _non_finite(t0, y, 0, max_c, max_tension)
+        # a non-finite y0 is SciPy's ValueError, a non-finite f(y0) a NaN first step that
+        # SciPy retries for ever (h0 = 0.01 d0 / d1 is NaN): both end the segment here
+        if not (np.isfinite(y).all() and np.isfinite(rhs(t0, y)).all()):
+            return _non_finite(t0, y, 0, max_c, max_tension, what=AT_START)
+        rhs.calls.clear()
+        solver = DOP853(rhs, t0, y, t1, rtol=model.rtol, atol=model.atol, max_step=model.max_step)
         t_eval_i = 0
         while True:
             if steps >= max_steps or (stop_flag is not None and stop_flag[0]):
@@ -241,12 +236,12 @@ def integrate_segment(
                     steps=steps, rhs_evaluations=int(solver.nfev), max_constraint_violation=max_c,
                     max_held_tension=max_tension, halted=halted,
                 )  # fmt: skip
-            try:
-                message = solver.step()
-            except _NonFiniteError:
-                return _non_finite(solver.t, solver.y, steps, max_c, max_tension, solver.nfev)
+            message = solver.step()
             if solver.status == "failed":
+                if rhs.non_finite:
+                    return _non_finite(solver.t, solver.y, steps, max_c, max_tension, solver.nfev)
                 raise RuntimeError(f"DOP853 failed in [{t0}, {t1}]: {message}")
+            rhs.non_finite = False
             steps += 1
             calls = list(rhs.calls)
             if mode != k.MODE_FREE:

@@ -1,10 +1,10 @@
-"""A non-finite number ends a run at once, in both engines, with NumericalError saying what and when.
+"""A step non-finite at every size ends a run, in both engines, with NumericalError saying what and when.
 
 The case that once hung the compiled engine for good: the Apollo scenario with its
-particle's mass 1e-20 (slug then; kg here), accepted then and refused by validation now,
+particle's mass 1e-20 (lbm then; kg here), accepted then and refused by validation now,
 so it is set past validation here. Its derivatives overflow to NaN at t = 3.3 s; SciPy's
 controller fed NaN shrinks the step until "step size less than spacing", the compiled one
-kept its step and retried forever. Both now stop at the same step with the same time.
+kept its step and retried forever. Both now shrink, and stop at the same step and time.
 """
 
 from __future__ import annotations
