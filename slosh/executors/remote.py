@@ -163,10 +163,12 @@ def run_task(task: str) -> TaskResult:
                 interrupt.request(TIMEOUT)
             if not wanted():
                 interrupt.request("cancelled")
-            if interrupt.requested:
+            if interrupt.requested and interrupt.running:  # asked to stop, still integrating
                 stop_seen = time.monotonic() if stop_seen is None else stop_seen
                 if time.monotonic() - stop_seen > STOP_GRACE_SECONDS:
                     _exit_wedged(claim, interrupt.reason)
+            else:
+                stop_seen = None
 
     watcher = threading.Thread(target=watch, name=f"watch-{claim.run_id}", daemon=True)
     watcher.start()

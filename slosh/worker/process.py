@@ -86,10 +86,12 @@ _WATCH_SECONDS = 0.1
 # Why this process interrupts a computing run (the engine's Interrupt reason); a lost
 # run's reason is the store's ("cancelled", "deleted", "taken over").
 TIMEOUT, SHUTDOWN = "compute budget", "shutdown"
-# How long a computing run may take to stop once interrupted. Both engines read the
-# interrupt before every step and every retry of one, so a run stops within milliseconds;
-# a compute thread still running past this is wedged (an engine bug): the process records
-# the run's failure, hands its other runs back and exits, and its supervisor replaces it.
+# How long a computing run may take to stop once interrupted while the engine integrates
+# (`Interrupt.running`). Both engines read the interrupt before every step and every retry
+# of one, so a run stops within milliseconds; a compute thread still integrating past this
+# is wedged (an engine bug): the process records the run's failure, hands its other runs
+# back and exits, and its supervisor replaces it. Outside the integration (validation, the
+# summary, encoding a large history: seconds for a million samples) it is not counted.
 STOP_GRACE_SECONDS = 1.5
 # The exit status of a process that gave up on a wedged compute thread.
 EXIT_WEDGED = 75
@@ -540,10 +542,12 @@ class Worker(LeaseHolder):
                 except concurrent.futures.TimeoutError:
                     pass
                 self._watch(interrupt, clock)
-                if interrupt.requested:
+                if interrupt.requested and interrupt.running:  # asked to stop, still integrating
                     stop_seen = time.monotonic() if stop_seen is None else stop_seen
                     if time.monotonic() - stop_seen > STOP_GRACE_SECONDS:
                         self._give_up_wedged(claim, interrupt, clock)
+                else:  # not asked, or out of the engine (its summary, its history): not wedged
+                    stop_seen = None
                 if self._flush_due():
                     self.flush()  # the results before this long run do not wait for its end
         finally:
@@ -571,7 +575,8 @@ class Worker(LeaseHolder):
                     f" {self.settings.run_timeout_seconds:g} s and did not stop within"
                     f" {STOP_GRACE_SECONDS:g} s of being interrupted; its worker process was replaced"
                 )
-                self.store.fail(claim, self.id, error, terminated_by=BUDGET)
+                if self.store.fail(claim, self.id, error, terminated_by=BUDGET):
+                    self._check_stops([claim.run_seq])
                 self._let_go(claim)
             self._let_go_of_all()  # the shutdown's run and the rest of the batch back to the queue
             self.store.unregister_worker(self.id)

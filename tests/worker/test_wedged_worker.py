@@ -1,4 +1,5 @@
-"""A compute thread that ignores its interrupt cannot wedge a worker: real `slosh serve`.
+"""A compute thread that ignores its interrupt cannot wedge a worker, and one that is only
+slow after the engine is not taken for wedged: real `slosh serve`.
 
 Both engines read the interrupt before every step and every retry of one, so no scenario
 is known to make them ignore it; the backstop for an unknown one is tested here with a
@@ -21,22 +22,32 @@ from tests.service_helpers import Service, all_runs, short_scenario, wait_for
 from tests.worker.test_worker_faults import alive, wait_until
 
 WEDGE_DURATION = 4.321  # s: the scenario's duration that marks a run to wedge
+SLOW_DURATION = 5.432  # s: one that computes for real, then spends CPU seconds after the engine
 
-SITECUSTOMIZE = f'''
+SITECUSTOMIZE = f"""
+import time
+
 import slosh.worker.process as process
 
 _compute = process.compute
 
 
 def compute(claim, interrupt):
+    if claim.scenario.get("duration") == {SLOW_DURATION!r}:
+        outcome = _compute(claim, interrupt)
+        started = time.thread_time()
+        while time.thread_time() - started < 3.0:  # as encoding a large history does
+            sum(range(10_000))
+        return outcome
     if claim.scenario.get("duration") != {WEDGE_DURATION!r}:
         return _compute(claim, interrupt)
-    while True:  # CPU, and deaf to the interrupt
+    interrupt.running = True  # as simulate() does around the integration
+    while True:  # CPU, and deaf to the interrupt: a stuck integration
         sum(range(10_000))
 
 
 process.compute = compute
-'''
+"""
 
 
 def test_a_run_whose_thread_ignores_its_interrupt_fails_and_its_worker_is_replaced(tmp_path):
@@ -50,6 +61,15 @@ def test_a_run_whose_thread_ignores_its_interrupt_fails_and_its_worker_is_replac
     try:
         with svc.client() as c:
             [before] = c.get("/v1/health").json()["worker_states"]
+            # past its budget, but out of the engine: not wedged, and its result is kept
+            slow = c.post(
+                "/v1/sweeps", json={"scenario": short_scenario(SLOW_DURATION), "include_nominal": False}
+            )
+            assert wait_for(c, slow.json()["id"], timeout=60)["status"] == "succeeded"
+            assert (
+                alive(before["pid"])
+                and c.get("/v1/health").json()["worker_states"][0]["pid"] == before["pid"]
+            )
             wedged = c.post(
                 "/v1/sweeps", json={"scenario": short_scenario(WEDGE_DURATION), "include_nominal": False}
             ).json()["id"]
