@@ -20,15 +20,28 @@ from .schema import SQL_ACTIVE, RunRole, RunStatus, _dump, _load, sql_marks, utc
 
 # The sweep created earlier under an idempotency key, and the hash of its request.
 FIND_BY_IDEMPOTENCY_KEY = "SELECT id, request_hash FROM sweeps WHERE idempotency_key = ?"
-# A new sweep (its runs follow, INSERT_RUN).
+# A new sweep (its runs follow, INSERT_STAGED_RUNS).
 INSERT_SWEEP = """
     INSERT INTO sweeps (id, name, request, factors, store_history, history, engine,
         idempotency_key, request_hash, created_at, stop_rule, variables, provenance)
     VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"""
-# One run of a new sweep, queued.
-INSERT_RUN = f"""
+# A new sweep's runs are made (and validated) into this connection's own TEMP table first,
+# outside the database's write lock, then copied into `runs` in the one short write
+# transaction that also inserts the sweep: expansion can take seconds, and every worker's
+# heartbeat, claim and result waits while the lock is held.
+STAGE_TABLE = """
+    CREATE TEMP TABLE IF NOT EXISTS staged_runs (
+        id_suffix TEXT NOT NULL, nominal INTEGER NOT NULL, idx INTEGER NOT NULL,
+        factors TEXT, levels TEXT, scenario TEXT, sample TEXT)"""
+# One run of the sweep being made.
+STAGE_RUN = "INSERT INTO temp.staged_runs VALUES (?, ?, ?, ?, ?, ?, ?)"
+# Forget the staged runs (after their sweep is stored, or refused).
+CLEAR_STAGED_RUNS = "DELETE FROM temp.staged_runs"
+# The staged runs, queued, in the order they were made (parameters: sweep id, sweep seq).
+INSERT_STAGED_RUNS = f"""
     INSERT INTO runs (id, sweep_seq, nominal, idx, factors, levels, scenario, sample, status)
-    VALUES (?, ?, ?, ?, ?, ?, ?, ?, '{RunStatus.QUEUED}')"""
+    SELECT ? || '-' || id_suffix, ?, nominal, idx, factors, levels, scenario, sample, '{RunStatus.QUEUED}'
+    FROM temp.staged_runs ORDER BY rowid"""
 # A sweep by its id.
 GET_SWEEP = "SELECT * FROM sweeps WHERE id = ?"
 # A page of sweeps, newest first: those before a sequence number.
@@ -246,30 +259,71 @@ class SweepQueries(Database):
         variables: list[dict] | None = None,
         provenance: dict | None = None,
     ) -> tuple[str, bool]:
-        """Insert a sweep and all its runs in one transaction; (sweep id, created).
+        """Insert a sweep and all its runs atomically; (sweep id, created).
 
         `variables` describes the dispersed variables ([{"name", "path", "kind", "mode"}],
         kind being the distribution's) and `stop_rule` the request's stop_when with the
         prefix step (slosh.sweeps.stopping). `history` is the spec of what to store of each
         history (slosh.sweeps.history) when `store_history`; None or {} store all of it.
 
-        `runs` may be a generator that makes each run as it is inserted (the service's
-        expansion): it runs inside the transaction, so an exception it raises, at any
-        run or after the last, rolls the whole sweep back.
+        `runs` may be a generator that makes each run as it is staged (the service's
+        expansion): it runs before the write transaction (STAGE_TABLE: the runs are staged
+        in this connection's TEMP table, which takes no lock on the database), so an
+        exception it raises, at any run or after the last, stores nothing, and the write
+        lock is held only to copy the staged rows.
 
         With an idempotency key already used for the same request hash, the original
         sweep id is returned and nothing is inserted; with another hash,
         IdempotencyMismatchError, once `runs` has been gone through (an invalid request
-        is refused as invalid whatever its key).
+        is refused as invalid whatever its key). The key is looked at again inside the
+        write transaction, for a request with the same key that was stored meanwhile.
         """
+        conn = self._conn()
+        if idempotency_key is not None:
+            row = conn.execute(FIND_BY_IDEMPOTENCY_KEY, (idempotency_key,)).fetchone()
+            if row is not None:
+                if row["request_hash"] != request_hash:
+                    for _ in runs:  # its own refusal first, as before any insert
+                        pass
+                    raise IdempotencyMismatchError(idempotency_key)
+                return row["id"], False
+        conn.execute(STAGE_TABLE)
+        conn.execute("BEGIN")  # deferred, and it writes the TEMP table alone: no database lock
+        try:
+            conn.execute(CLEAR_STAGED_RUNS)
+            conn.executemany(
+                STAGE_RUN,
+                (
+                    (
+                        f"{r.id_prefix}{r.index}", int(r.role), r.index, _dump(r.factors), _dump(r.levels),
+                        _dump(r.scenario), None if r.sample is None else _dump(r.sample),
+                    )
+                    for r in runs
+                ),
+            )  # fmt: skip
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+        conn.execute("COMMIT")
+        try:
+            return self._insert_staged(
+                conn, sweep_id, name, request, factors, store_history, engine, idempotency_key,
+                request_hash, history, stop_rule, variables, provenance,
+            )  # fmt: skip
+        finally:
+            conn.execute(CLEAR_STAGED_RUNS)
+
+    def _insert_staged(
+        self, conn, sweep_id, name, request, factors, store_history, engine, idempotency_key,
+        request_hash, history, stop_rule, variables, provenance,
+    ) -> tuple[str, bool]:  # fmt: skip
+        """The write transaction of create_sweep: the sweep, then its staged runs."""
         now = utcnow()
         with self._write() as conn:
             if idempotency_key is not None:
                 row = conn.execute(FIND_BY_IDEMPOTENCY_KEY, (idempotency_key,)).fetchone()
-                if row is not None:
+                if row is not None:  # stored by a request with the same key meanwhile
                     if row["request_hash"] != request_hash:
-                        for _ in runs:  # its own refusal first, as before any insert
-                            pass
                         raise IdempotencyMismatchError(idempotency_key)
                     return row["id"], False
             cur = conn.execute(
@@ -290,23 +344,7 @@ class SweepQueries(Database):
                     None if provenance is None else _dump(provenance),
                 ),
             )
-            sweep_seq = cur.lastrowid
-            conn.executemany(
-                INSERT_RUN,
-                (
-                    (
-                        f"{sweep_id}-{r.id_prefix}{r.index}",
-                        sweep_seq,
-                        int(r.role),
-                        r.index,
-                        _dump(r.factors),
-                        _dump(r.levels),
-                        _dump(r.scenario),
-                        None if r.sample is None else _dump(r.sample),
-                    )
-                    for r in runs
-                ),
-            )
+            conn.execute(INSERT_STAGED_RUNS, (sweep_id, cur.lastrowid))
         return sweep_id, True
 
     def get_sweep(self, sweep_id: str) -> dict | None:

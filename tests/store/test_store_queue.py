@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import multiprocessing
 import sqlite3
+import threading
 import time
 
 import numpy as np
@@ -456,3 +457,34 @@ def test_health_sees_each_workers_activity_from_its_heartbeat(tmp_path):
     assert (w["state"], w["run_id"], w["compute_seconds"], w["pid"]) == ("computing", "s1-0", 12.5, 11)
     assert v["state"] == "idle" and 0.0 <= v["seen"] < 60
     assert store.live_workers(-60) == []  # none seen in the future: the window applies
+
+
+def test_a_sweep_being_made_holds_no_write_lock_so_workers_write_meanwhile(tmp_path):
+    """Expansion can take seconds (validating every run): its runs are staged outside the
+    write lock, so a worker's heartbeat (a write) completes while the runs are still being
+    made, and a refusal at the last run stores nothing."""
+    store = Store(str(tmp_path / "s.db"))
+    store.register_worker("W", 1, "h")
+    other = Store(str(tmp_path / "s.db"))  # another process's handle, as a worker's
+    wrote: list[bool] = []
+
+    def runs(fail_at: int | None = None):
+        for i in range(4):
+            if i == 2:  # mid-expansion: a worker writes, and must not wait for this sweep
+                beat = threading.Thread(
+                    target=lambda: wrote.append(other.heartbeat("W", [], lease_seconds=30) == {})
+                )
+                beat.start()
+                beat.join(timeout=20)
+                assert not beat.is_alive(), "the heartbeat waited for the sweep's expansion"
+            if i == fail_at:
+                raise ValueError("run 3 is invalid")
+            yield NewRun(i, False, {"C_f": i}, [i], {"run": i})
+
+    common = dict(name=None, request={}, factors=[], store_history=False, engine="fast")
+    with pytest.raises(ValueError):
+        store.create_sweep(sweep_id="bad", runs=runs(fail_at=3), **common)
+    assert store.get_sweep("bad") is None and db_rows(store.path, "SELECT COUNT(*) FROM runs") == [(0,)]
+    sweep_id, created = store.create_sweep(sweep_id="s1", runs=runs(), **common)
+    assert created and wrote == [True, True]
+    assert [r["index"] for r in store.list_runs(store.get_sweep("s1")["seq"])] == [0, 1, 2, 3]
