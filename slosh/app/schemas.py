@@ -369,15 +369,17 @@ class PresetOut(BaseModel):
 class WorkerState(BaseModel):
     """One worker process (or the Dask executor) as of its last heartbeat."""
 
-    id: str = Field(description="The worker's id (host:pid:random).")
-    host: str | None = Field(description="The host it runs on.")
-    pid: int | None = _dimensionless("Its process id.")
+    id: str | None = Field(description="The worker's id (host:pid:random); null under SLOSH_PROTECT_READS.")
+    host: str | None = Field(description="The host it runs on; null under SLOSH_PROTECT_READS.")
+    pid: int | None = _dimensionless("Its process id; null under SLOSH_PROTECT_READS.")
     state: Literal["warming", "idle", "computing", "over budget"] = Field(
         description="warming: compiling or loading the engine, takes no work yet; idle; computing"
         " a run; over budget: its run passed SLOSH_RUN_TIMEOUT_SECONDS and is being stopped (a"
         " worker whose run does not stop within 1.5 s is replaced, the run failed as budget)."
     )
-    run_id: str | None = Field(description="The run it computes (computing, over budget), else null.")
+    run_id: str | None = Field(
+        description="The run it computes (computing, over budget), else null; null under SLOSH_PROTECT_READS."
+    )
     compute_seconds: float | None = Field(
         description=with_unit("time", "That run's compute (CPU) time so far, else null.")
     )

@@ -14,6 +14,7 @@ from pydantic import ValidationError
 
 from slosh.app import create_app
 from slosh.settings import Settings
+from slosh.store import Store
 from tests.app.test_strict_json import Local, problem
 from tests.service_helpers import ROOT, _clean_env, short_scenario, small_grid
 
@@ -190,3 +191,16 @@ def test_a_refused_setting_exits_2_with_one_line(tmp_path, command, env, names):
     assert len(lines) == 1 and names in lines[0] and "Traceback" not in done.stderr, done.stderr
     assert lines[0].startswith(f"slosh {command}: ")
     assert not (tmp_path / "slosh.db").exists()  # refused before anything was opened
+
+
+def test_health_names_no_worker_host_or_run_when_reads_are_protected(protected, open_reads):
+    """Health is open to all: under SLOSH_PROTECT_READS its worker states say what each does
+    and for how long, not which run or where."""
+    for local, hidden in ((protected, True), (open_reads, False)):
+        store = Store(str(local.db))
+        store.register_worker("host-a:42:abcd", 42, "host-a")
+        store.heartbeat("host-a:42:abcd", [], lease_seconds=30, activity=("computing", "s1-7", 3.5))
+        [w] = local.get("/v1/health").json()["worker_states"]
+        assert (w["state"], w["compute_seconds"]) == ("computing", 3.5)
+        named = (w["id"], w["host"], w["pid"], w["run_id"])
+        assert named == ((None,) * 4 if hidden else ("host-a:42:abcd", "host-a", 42, "s1-7")), named

@@ -20,6 +20,8 @@ def health(store: StoreDep, settings: SettingsDep) -> dict:
     """Liveness plus what the queue and the workers are doing."""
     window = max(settings.lease_seconds, 3 * settings.heartbeat_seconds)
     workers = store.live_workers(window)
+    if settings.protect_reads:  # open to all: states and seconds, nothing that names a run or host
+        workers = [{**w, "id": None, "host": None, "pid": None, "run_id": None} for w in workers]
     return {
         "status": "ok",
         "version": slosh.__version__,
