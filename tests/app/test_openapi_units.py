@@ -162,14 +162,10 @@ class Bound:
     body: Any = _base
 
 
+# (The bus mass and the semi-axes have schema bounds > 0, but validation holds them to
+# tighter ones in the scenario's own units, which one JSON-schema number cannot state:
+# tests/scenario/test_accepted_ranges.py tests those edges.)
 BOUNDS = {
-    "bus mass > 0": Bound(
-        "Spacecraft",
-        ("properties", "mass"),
-        "exclusiveMinimum",
-        "scenario.spacecraft.mass",
-        ("scenario", "spacecraft", "mass"),
-    ),
     "restitution <= 1": Bound(
         "Tank",
         ("properties", "restitution"),
@@ -183,13 +179,6 @@ BOUNDS = {
         "minimum",
         "scenario.tanks.0.friction_coefficient",
         ("scenario", "tanks", 0, "friction_coefficient"),
-    ),
-    "semi-axis > 0": Bound(
-        "Tank",
-        ("properties", "semi_axes", "items"),
-        "exclusiveMinimum",
-        "scenario.tanks.0.semi_axes.1",
-        ("scenario", "tanks", 0, "semi_axes", 1),
     ),
     "rtol <= MAX_RTOL": Bound(
         "Solver",

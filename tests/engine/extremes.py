@@ -192,15 +192,16 @@ def validate(scenario: dict) -> Scenario | None:
         return None
 
 
-def run_capped(scenario: Scenario, engine: str, cap: float, grace: float) -> Ended:
-    """Run in a thread; request its interrupt after `cap` s; it must end `grace` s later."""
+def run_capped(scenario: Scenario, engine: str, cap: float, grace: float, history: bool = True) -> Ended:
+    """Run in a thread, history included as a worker computes it; request its interrupt
+    after `cap` s; it must end `grace` s later."""
     interrupt = Interrupt()
     result: dict = {}
 
     def compute() -> None:
         started = time.perf_counter()
         try:
-            simulate(scenario, history=False, engine=engine, interrupt=interrupt)
+            simulate(scenario, history=history, engine=engine, interrupt=interrupt)
             result["ended"] = Ended("finished", 0.0)
         except NumericalError as error:
             result["ended"] = Ended("numerical", 0.0, str(error))

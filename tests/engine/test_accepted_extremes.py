@@ -2,21 +2,24 @@
 
 Property-based (hypothesis): scenarios drawn across the accepted ranges, extremes
 included (tests/engine/extremes.py), through both engines, each stopped by its
-interrupt after CAP seconds and required to end GRACE seconds later. A draw validation
-refuses is counted and skipped: refusing is an allowed answer (its 422 is tested with
-the bounds, tests/scenario). bench/accepted_extremes.py runs many more and tallies them.
+interrupt after CAP seconds and required to end within the worker's own grace
+(STOP_GRACE_SECONDS: a worker whose run takes longer is replaced). A draw validation
+refuses is not counted (`assume`: hypothesis draws until EXAMPLES are accepted);
+refusing is an allowed answer, its 422 tested with the bounds (tests/scenario).
+bench/accepted_extremes.py runs many more and tallies them.
 """
 
 from __future__ import annotations
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 
+from slosh.worker.process import STOP_GRACE_SECONDS
 from tests.engine.extremes import ENDINGS, drawn_scenarios, run_capped, validate
 
 CAP = 0.5  # s of computing before the interrupt
-GRACE = 5.0  # s the run has to stop after it (the engines stop within a step: microseconds)
-EXAMPLES = 60
+GRACE = STOP_GRACE_SECONDS  # s the run has to stop after it (the engines stop within a step)
+EXAMPLES = 40
 
 
 @pytest.fixture(scope="module")
@@ -37,8 +40,7 @@ def fast_engine():
 def test_every_accepted_draw_ends_on_both_engines(drawn):
     scenario_dict, changes = drawn
     scenario = validate(scenario_dict)
-    if scenario is None:
-        return  # refused at validation, with a named field: an allowed answer
+    assume(scenario is not None)  # refused at validation, with a named field: an allowed answer
     for engine in ("fast", "reference"):
         ended = run_capped(scenario, engine, CAP, GRACE)
         assert ended.outcome in ENDINGS, (engine, changes, ended)
