@@ -439,12 +439,14 @@ def test_a_task_whose_thread_ignores_its_interrupt_takes_its_dask_worker_down_no
     """A compute that never stops (tests/worker/test_wedged_worker.py's stand-in, through a
     sitecustomize on the Dask workers' PYTHONPATH): 1.5 s after its budget its Dask worker
     exits and the nanny starts another; after ALLOWED_FAILURES + 1 such deaths the run fails
-    alone (KilledWorker), the other sweep succeeds and the cluster has its two workers."""
+    alone (KilledWorker), the other sweeps end as they should (one numerically, as
+    tests/worker/test_numerical_runs.py's) and the cluster has its two workers."""
+    from tests.worker import test_numerical_runs as numerical
     from tests.worker.test_wedged_worker import SITECUSTOMIZE, WEDGE_DURATION
 
     site = tmp_path / "site"
     site.mkdir()
-    (site / "sitecustomize.py").write_text(SITECUSTOMIZE)
+    (site / "sitecustomize.py").write_text(SITECUSTOMIZE + numerical.SITECUSTOMIZE)
     path = os.pathsep.join(p for p in (str(site), os.environ.get("PYTHONPATH", "")) if p)
     cluster = Cluster(tmp_path)
     cluster.env["PYTHONPATH"] = path
@@ -462,7 +464,12 @@ def test_a_task_whose_thread_ignores_its_interrupt_takes_its_dask_worker_down_no
             wedged = {"scenario": short_scenario(WEDGE_DURATION), "include_nominal": False}
             wedged = c.post("/v1/sweeps", json=wedged).json()["id"]
             healthy = c.post("/v1/sweeps", json={"scenario": short_scenario(), "include_nominal": False})
+            nan = {"scenario": short_scenario(numerical.NAN_DURATION), "include_nominal": False}
+            nan = c.post("/v1/sweeps", json=nan).json()["id"]
             assert wait_for(c, healthy.json()["id"], timeout=60)["status"] == "succeeded"
+            assert wait_for(c, nan, timeout=60)["status"] == "failed"
+            [failed] = all_runs(c, nan)  # the engine's numerical failure, on a Dask worker
+            assert failed["terminated_by"] == "numerical" and "at t = 3.31543 s" in failed["error"], failed
             assert wait_for(c, wedged, timeout=120)["status"] == "failed"
             [run] = all_runs(c, wedged)
         assert f"gave up after {ALLOWED_FAILURES + 1} Dask workers died" in run["error"], run
