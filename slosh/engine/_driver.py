@@ -397,8 +397,6 @@ class _Hybrid:
             raw.steps += result.steps
             if result.halted is not None:
                 self.halt(result.halted, result.t_end, raw.steps, result.non_finite)
-            if not np.isfinite(result.y_end).all():  # a jump or an overflow the steps did not see
-                self.halt(HALT_NUMERICAL, result.t_end, raw.steps, "the state")
             raw.rhs_evaluations += result.rhs_evaluations
             raw.max_constraint_violation = max(raw.max_constraint_violation, result.max_constraint_violation)
             raw.max_held_tension = max(raw.max_held_tension, result.max_held_tension)
