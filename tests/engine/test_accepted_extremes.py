@@ -6,7 +6,9 @@ interrupt after CAP seconds and required to end within the worker's own grace
 (STOP_GRACE_SECONDS: a worker whose run takes longer is replaced). A draw validation
 refuses is not counted (`assume`: hypothesis draws until EXAMPLES are accepted);
 refusing is an allowed answer, its 422 tested with the bounds (tests/scenario).
-bench/accepted_extremes.py runs many more and tallies them.
+bench/accepted_extremes.py runs many more and tallies them. (What validation refuses
+never reaches the engine here: the compiled engine's own NaN hang is guarded, past
+validation, by tests/engine/test_non_finite.py.)
 """
 
 from __future__ import annotations

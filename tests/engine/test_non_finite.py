@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import math
+import threading
 
 import pytest
 
@@ -42,33 +43,51 @@ def _with(obj, names: list[str], value):
     return obj.model_copy(update={head: _with(getattr(obj, head), rest, value) if rest else value})
 
 
+CAP = 20.0  # s: far more than these runs take (milliseconds); past it the run had hung
+
+
+def numerical_error(scenario: Scenario, engine: str) -> NumericalError:
+    """The NumericalError the run raises, computed in a thread of its own: a run that
+    would hang (as the compiled engine did on this case) fails the test after CAP s,
+    stopped by its interrupt, instead of holding the suite."""
+    interrupt = Interrupt()
+    raised: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            simulate(scenario, history=False, engine=engine, interrupt=interrupt)
+        except BaseException as error:
+            raised.append(error)
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    thread.join(CAP)
+    interrupt.request("the test's cap")
+    thread.join(5.0)
+    assert not thread.is_alive(), f"{engine}: still computing {CAP + 5} s in, after its interrupt"
+    assert raised and isinstance(raised[0], NumericalError), (engine, raised)
+    return raised[0]
+
+
 @pytest.mark.parametrize("engine", ["fast", "reference"])
-def test_an_overflowing_run_fails_as_numerical_at_once(engine):
-    scenario = apollo(**{"tanks.0.particle.mass": 1e-20})
-    with pytest.raises(NumericalError) as raised:
-        simulate(scenario, history=False, engine=engine, interrupt=Interrupt())
-    error = raised.value
+def test_an_overflowing_run_fails_as_numerical(engine):
+    error = numerical_error(apollo(**{"tanks.0.particle.mass": 1e-20}), engine)
     assert 3.0 < error.t < 3.5 and error.steps == 35, (error.t, error.steps)
     assert "became non-finite" in str(error) and "t = 3.31543 s" in str(error)
 
 
 def test_both_engines_stop_at_the_same_step_and_time():
     scenario = apollo(**{"tanks.0.particle.mass": 1e-20})
-    stops = []
-    for engine in ("fast", "reference"):
-        with pytest.raises(NumericalError) as raised:
-            simulate(scenario, history=False, engine=engine)
-        stops.append((raised.value.t, raised.value.steps))
-    (t_fast, n_fast), (t_ref, n_ref) = stops
+    (t_fast, n_fast), (t_ref, n_ref) = (
+        (e.t, e.steps) for e in (numerical_error(scenario, engine) for engine in ("fast", "reference"))
+    )
     assert n_fast == n_ref and math.isclose(t_fast, t_ref, rel_tol=1e-12)
 
 
 @pytest.mark.parametrize("engine", ["fast", "reference"])
 def test_a_non_finite_start_fails_before_any_step(engine):
-    scenario = apollo(**{"spacecraft.angular_velocity": [math.nan, 0.0, 0.0]})
-    with pytest.raises(NumericalError) as raised:
-        simulate(scenario, history=False, engine=engine)
-    assert raised.value.t == 0.0 and raised.value.steps == 0
+    error = numerical_error(apollo(**{"spacecraft.angular_velocity": [math.nan, 0.0, 0.0]}), engine)
+    assert error.t == 0.0 and error.steps == 0
 
 
 def test_the_worker_fails_a_numerical_run_with_terminated_by_numerical(monkeypatch):
