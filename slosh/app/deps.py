@@ -16,7 +16,7 @@ from fastapi.dependencies.models import Dependant
 from fastapi.responses import Response
 from fastapi.routing import APIRoute, iter_route_contexts
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
-from pydantic import BaseModel
+from pydantic import BaseModel, BeforeValidator
 
 from slosh.scenario.units import with_unit
 from slosh.settings import Settings
@@ -348,6 +348,21 @@ SampleTerms = Annotated[str, Depends(sample_terms)]
 
 # ----- run filters (runs, their exports, tallies) ---------------------------------------------
 
+def _true_or_false(value: object) -> object:
+    """A boolean query parameter is `true` or `false` (any case), nothing else: pydantic
+    would also take yes/no, on/off, 1/0, t/f, y/n, and `retrograde=yes` would filter when
+    a misspelt `retrograde=ture` is refused."""
+    if value is None or isinstance(value, bool):
+        return value
+    if isinstance(value, str) and value.lower() in ("true", "false"):
+        return value.lower() == "true"
+    raise ValueError("a boolean query parameter is true or false")
+
+
+# A boolean query parameter (Annotated with its Query(...) where used).
+QueryBool = Annotated[bool, BeforeValidator(_true_or_false)]
+OptionalQueryBool = Annotated[bool | None, BeforeValidator(_true_or_false)]
+
 Termination = Literal[TERMINATIONS]  # the known `terminated_by` values (slosh.store); others are a 422
 
 
@@ -368,12 +383,13 @@ def run_filters(
     levels: FactorLevels,
     query: SampleTerms,
     status: Annotated[RunStatus | None, Query()] = None,
-    retrograde: Annotated[bool | None, Query(description="Only runs whose summary says so.")] = None,
+    retrograde: Annotated[OptionalQueryBool, Query(description="Only runs whose summary says so.")] = None,
     terminated_by: Annotated[
         Termination | None, Query(description="Only runs that ended this way (summary `terminated_by`).")
     ] = None,
     incomplete: Annotated[
-        bool | None, Query(description="Only runs that ended early (true) or reached their end (false).")
+        OptionalQueryBool,
+        Query(description="Only runs that ended early (true) or reached their end (false)."),
     ] = None,
 ) -> RunFilterTerms:
     """The run filters of `GET .../runs`, its exports and the tally: these four, factor levels

@@ -188,3 +188,16 @@ def test_options_needs_no_key_and_approves_no_cross_origin_preflight(tmp_path):
     assert r.status_code == 204 and _allow(r) == {"GET", "POST", "OPTIONS"}
     assert not [h for h in r.headers if h.lower().startswith("access-control-")]
     assert protected.get("/v1/sweeps").status_code == 401  # the key still guards the data
+
+
+@pytest.mark.parametrize("value", ["yes", "no", "1", "0", "on", "t", "ture"])
+def test_a_boolean_query_takes_true_or_false_only(local, value):
+    """`retrograde=yes` filtered as true (pydantic's lenient booleans); now a 422 naming it."""
+    api = local
+    for path, name in (("/v1/sweeps/x/runs", "retrograde"), ("/v1/sweeps/x/runs", "incomplete"),
+                       ("/v1/sweeps/x/plots/hill", "nominal")):  # fmt: skip
+        body = api.get(f"{path}?{name}={value}").json()
+        assert body["status"] == 422 and body["errors"][0]["loc"] == ["query", name], body
+        assert "true or false" in body["errors"][0]["msg"]
+    # parsed, then: no sweep x
+    assert api.get("/v1/sweeps/x/runs?retrograde=TRUE&incomplete=false").status_code == 404

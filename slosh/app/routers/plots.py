@@ -9,7 +9,7 @@ from fastapi import Query, Request, Response
 from slosh import plots
 
 from .. import plotting
-from ..deps import FactorLevels, SettingsDep, StoreDep
+from ..deps import FactorLevels, OptionalQueryBool, QueryBool, SettingsDep, StoreDep
 from ..problems import problem_responses
 from . import data_router
 
@@ -24,7 +24,7 @@ MAX_HILL_LENGTH = 1e15
 End = Annotated[
     float | None, Query(gt=0, allow_inf_nan=False, description="Plot up to this time (> 0). Unit: s.")
 ]
-Nominal = Annotated[bool, Query(description="Overlay the nominal (no-slosh) baselines.")]
+Nominal = Annotated[QueryBool, Query(description="Overlay the nominal (no-slosh) baselines.")]
 Radius = Annotated[
     float | None,
     Query(
@@ -90,7 +90,7 @@ def sweep_plot(
     settings: SettingsDep,
     levels: FactorLevels,
     format: Format = None,
-    retrograde: Annotated[bool | None, Query(description="Only runs that came back (or not).")] = None,
+    retrograde: Annotated[OptionalQueryBool, Query(description="Only runs that came back (or not).")] = None,
     max_runs: Annotated[int | None, Query(ge=1, description="Overlay at most this many runs.")] = None,
     nominal: Nominal = True,
     x: Annotated[str | None, Query(max_length=200, description="Heatmap: factor on the x axis.")] = None,
