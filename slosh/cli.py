@@ -20,7 +20,7 @@ def _known_preset(name: str) -> bool:
     return False
 
 
-def _ready_fast_engine() -> None:
+def _ready_fast_engine(note: str = " (not part of the run's wall_time)") -> None:
     """Compile the fast engine (or load it from numba's cache) before the run, not inside it,
     so that the summary's wall_time is the run's own; say on stderr what it took."""
     from slosh.engine import fast_engine_compilations, fast_engine_state, warm_up
@@ -35,7 +35,13 @@ def _ready_fast_engine() -> None:
     compilations = fast_engine_compilations()
     seconds = warm_up()
     how = "compiled" if fast_engine_compilations() > compilations else "loaded from numba's cache"
-    print(f"fast engine {how} in {seconds:.1f} s (not part of the run's wall_time)", file=sys.stderr)
+    print(f"fast engine {how} in {seconds:.1f} s{note}", file=sys.stderr)
+
+
+def _warm_up(args: argparse.Namespace) -> int:
+    """`slosh warm-up`: the fast engine compiled once, in the foreground (scripts/serve.sh)."""
+    _ready_fast_engine(note="")
+    return 0
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -233,6 +239,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--engine", default=DEFAULT_ENGINE, choices=ENGINE_NAMES, help=f"integrator ({DEFAULT_ENGINE})"
     )
     run.set_defaults(handler=_run)
+
+    warm = commands.add_parser(
+        "warm-up",
+        help="compile the fast engine into numba's cache (or load it from there), saying so on stderr;"
+        " worker processes started after it load it instead of compiling it each",
+    )
+    warm.set_defaults(handler=_warm_up)
 
     preset = commands.add_parser("preset", help="the presets (named studies): list them, write one out")
     preset_commands = preset.add_subparsers(dest="preset_command", required=True)

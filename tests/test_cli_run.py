@@ -194,3 +194,13 @@ def test_preset_list_counts_runs_as_the_api_does(capsys):
     assert code == 0 and len(rows) == len(preset_names())
     for row, preset in zip(rows, list_presets()["presets"], strict=True):
         assert row.split()[:3] == [preset["name"], str(preset["runs"]), "runs"]
+
+
+def test_warm_up_readies_the_fast_engine_in_the_foreground_and_says_so():
+    """scripts/serve.sh runs it once before the workers start (they then load the cache)."""
+    done = subprocess.run(
+        [sys.executable, "-m", "slosh.cli", "warm-up"], capture_output=True, text=True, timeout=900
+    )
+    assert done.returncode == 0, done.stderr
+    assert re.search(r"fast engine (compiled|loaded from numba's cache) in \d+\.\d s$", done.stderr.strip())
+    assert done.stdout == ""
