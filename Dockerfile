@@ -24,9 +24,10 @@ RUN pip install --no-deps . \
 
 USER slosh
 # numba's compiled fast engine is cached in the image, built once here as the user that
-# runs it, so workers load it in a fraction of a second instead of compiling (20-30 s).
+# runs it (a visible step: about two minutes on two cores), so workers load it in a
+# fraction of a second instead of compiling it each.
 ENV NUMBA_CACHE_DIR=/home/slosh/numba-cache
-RUN python -c "from slosh.engine import warm_up; warm_up()"
+RUN slosh warm-up
 WORKDIR /data
 ENV SLOSH_HOST=0.0.0.0 \
     SLOSH_PORT=8000 \
