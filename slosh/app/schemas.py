@@ -384,6 +384,10 @@ class WorkerState(BaseModel):
         description=with_unit("time", "That run's compute (CPU) time so far, else null.")
     )
     seen: float = Field(description=with_unit("time", "How long ago its last heartbeat was."))
+    started_at: str = Field(
+        description="When it registered (UTC, ISO 8601): for a warming worker, when it began to compile or"
+        " load the engine; else when it became ready."
+    )
 
 
 class Health(BaseModel):

@@ -51,7 +51,7 @@ REGISTER_WORKER = """
 UNREGISTER_WORKER = "DELETE FROM workers WHERE id = ?"
 # The workers seen since a time, what each was doing at its last heartbeat, oldest first.
 LIVE_WORKERS = """
-    SELECT id, host, pid, state, run_id, compute_seconds, last_seen FROM workers
+    SELECT id, host, pid, state, run_id, compute_seconds, last_seen, started_at FROM workers
     WHERE last_seen >= ? ORDER BY started_at, id"""
 # A worker's sign of life (a claim).
 SEEN_WORKER = "UPDATE workers SET last_seen = ? WHERE id = ?"
@@ -238,8 +238,8 @@ class QueueOperations(Database):
         rows = self._conn().execute(LIVE_WORKERS, (now - within,)).fetchall()
         return [
             {"id": id_, "host": host, "pid": pid, "state": state, "run_id": run_id,
-             "compute_seconds": seconds, "seen": max(0.0, now - last_seen)}
-            for id_, host, pid, state, run_id, seconds, last_seen in rows
+             "compute_seconds": seconds, "seen": max(0.0, now - last_seen), "started_at": started}
+            for id_, host, pid, state, run_id, seconds, last_seen, started in rows
         ]  # fmt: skip
 
     # ----- the queue ----------------------------------------------------------------------

@@ -471,15 +471,16 @@ class Worker(LeaseHolder):
         done = threading.Event()
         beat = threading.Thread(target=self._heartbeat_loop, args=(done,), name="heartbeat", daemon=True)
         beat.start()
+        log.info("worker %s: readying the fast engine (minutes of compile unless cached)", self.id)
         try:
-            warm_up()  # compile (or load from cache) before taking work: never inside a run
+            seconds = warm_up()  # compile (or load from cache) before taking work: never inside a run
         except BaseException:
             done.set()
             self.store.unregister_worker(self.id)
             raise
         self._warming = False
         self.store.register_worker(self.id, os.getpid(), socket.gethostname(), state=IDLE)
-        log.info("worker %s started on %s", self.id, self.settings.db)
+        log.info("worker %s started on %s (engine ready in %.1f s)", self.id, self.settings.db, seconds)
         try:
             while not self.stopping:
                 if self._parent_gone():

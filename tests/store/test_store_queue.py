@@ -455,7 +455,7 @@ def test_health_sees_each_workers_activity_from_its_heartbeat(tmp_path):
     store.heartbeat("W", [], lease_seconds=30, activity=("computing", "s1-0", 12.5))
     [w, v] = store.live_workers(60)
     assert (w["state"], w["run_id"], w["compute_seconds"], w["pid"]) == ("computing", "s1-0", 12.5, 11)
-    assert v["state"] == "idle" and 0.0 <= v["seen"] < 60
+    assert v["state"] == "idle" and 0.0 <= v["seen"] < 60 and v["started_at"] >= w["started_at"]
     assert store.live_workers(-60) == []  # none seen in the future: the window applies
 
 
