@@ -111,6 +111,15 @@ def _slosh() -> list[str]:
     return [sys.executable, "-m", "slosh.cli"]
 
 
+def sitecustomize_path(tmp_path: Path, source: str) -> str:
+    """A PYTHONPATH that puts a `sitecustomize` module of this source before the rest, for
+    the subprocesses a test starts: a stand-in installed in every worker as it starts."""
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(source)
+    return os.pathsep.join(p for p in (str(site), os.environ.get("PYTHONPATH", "")) if p)
+
+
 def warm_engine_cache() -> None:
     """Compile the fast engine once, here, before any worker process starts.
 

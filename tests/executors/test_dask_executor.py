@@ -50,6 +50,7 @@ from tests.service_helpers import (  # noqa: E402
     db_rows,
     free_port,
     short_scenario,
+    sitecustomize_path,
     small_grid,
     wait_for,
 )
@@ -444,10 +445,7 @@ def test_a_task_whose_thread_ignores_its_interrupt_takes_its_dask_worker_down_no
     from tests.worker import test_numerical_runs as numerical
     from tests.worker.test_wedged_worker import SITECUSTOMIZE, WEDGE_DURATION
 
-    site = tmp_path / "site"
-    site.mkdir()
-    (site / "sitecustomize.py").write_text(SITECUSTOMIZE + numerical.SITECUSTOMIZE)
-    path = os.pathsep.join(p for p in (str(site), os.environ.get("PYTHONPATH", "")) if p)
+    path = sitecustomize_path(tmp_path, SITECUSTOMIZE + numerical.SITECUSTOMIZE)
     cluster = Cluster(tmp_path)
     cluster.env["PYTHONPATH"] = path
     cluster.start_scheduler()

@@ -13,10 +13,9 @@ engine's numerical failure, where it still happens, is a named failure, not a we
 from __future__ import annotations
 
 import copy
-import os
 
 from slosh.presets import get_preset
-from tests.service_helpers import Service, all_runs, short_scenario, wait_for
+from tests.service_helpers import Service, all_runs, short_scenario, sitecustomize_path, wait_for
 
 NAN_DURATION = 6.543  # s: the scenario's duration that marks a run to compute with 1e-20 lbm
 
@@ -40,10 +39,7 @@ engine.simulate = simulate
 
 
 def test_the_issue_body_is_refused_and_a_numerical_failure_is_named(tmp_path):
-    site = tmp_path / "site"
-    site.mkdir()
-    (site / "sitecustomize.py").write_text(SITECUSTOMIZE)
-    path = os.pathsep.join(p for p in (str(site), os.environ.get("PYTHONPATH", "")) if p)
+    path = sitecustomize_path(tmp_path, SITECUSTOMIZE)
     svc = Service(tmp_path / "slosh.db", workers=1, PYTHONPATH=path).start()
     try:
         with svc.client() as c:

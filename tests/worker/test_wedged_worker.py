@@ -15,10 +15,8 @@ computes the other runs. /v1/health shows the run computing, then over budget.
 
 from __future__ import annotations
 
-import os
-
 from slosh.worker.process import STOP_GRACE_SECONDS
-from tests.service_helpers import Service, all_runs, short_scenario, wait_for
+from tests.service_helpers import Service, all_runs, short_scenario, sitecustomize_path, wait_for
 from tests.worker.test_worker_faults import alive, wait_until
 
 WEDGE_DURATION = 4.321  # s: the scenario's duration that marks a run to wedge
@@ -51,10 +49,7 @@ process.compute = compute
 
 
 def test_a_run_whose_thread_ignores_its_interrupt_fails_and_its_worker_is_replaced(tmp_path):
-    site = tmp_path / "site"
-    site.mkdir()
-    (site / "sitecustomize.py").write_text(SITECUSTOMIZE)
-    path = os.pathsep.join(p for p in (str(site), os.environ.get("PYTHONPATH", "")) if p)
+    path = sitecustomize_path(tmp_path, SITECUSTOMIZE)
     db = tmp_path / "slosh.db"
     svc = Service(db, workers=1, SLOSH_RUN_TIMEOUT_SECONDS="1", SLOSH_CLAIM_BATCH="8", PYTHONPATH=path)
     svc.start()
