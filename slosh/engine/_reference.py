@@ -221,12 +221,14 @@ def integrate_segment(
     terminal_tank, tied = None, []
     nfev = 1
     if t1 > t0:
-        # a non-finite y0 is SciPy's ValueError, a non-finite f(y0) a NaN first step that
-        # SciPy retries for ever (h0 = 0.01 d0 / d1 is NaN): both end the segment here
-        if not (np.isfinite(y).all() and np.isfinite(rhs(t0, y)).all()):
+        # a non-finite y0 is SciPy's ValueError, a non-finite f(y0) (the solver's own first
+        # evaluation, solver.f) a NaN first step that SciPy retries for ever (h0 = 0.01 d0 / d1
+        # is NaN): both end the segment here
+        if not np.isfinite(y).all():
             return _non_finite(t0, y, 0, max_c, max_tension, what=AT_START)
-        rhs.calls.clear()
         solver = DOP853(rhs, t0, y, t1, rtol=model.rtol, atol=model.atol, max_step=model.max_step)
+        if not np.isfinite(solver.f).all():
+            return _non_finite(t0, y, 0, max_c, max_tension, what=AT_START)
         t_eval_i = 0
         while True:
             if steps >= max_steps or (stop_flag is not None and stop_flag[0]):

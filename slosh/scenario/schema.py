@@ -877,7 +877,8 @@ class Scenario(_Strict):
         total_mass = (m_b + sum(t.particle.mass or 0.0 for t in self.tanks)) * si("mass")
         j = np.asarray(sc.inertia, dtype=float)
         scale = float(np.max(np.abs(j)))  # as Spacecraft._physical_inertia: no overflow
-        smallest_moment = float(np.linalg.eigvalsh(0.5 * (j + j.T) / scale)[0]) * scale * si("inertia")
+        moments = np.linalg.eigvalsh(0.5 * (j + j.T) / scale) * scale * si("inertia")
+        smallest_moment = float(moments[0])
         for i, thruster in enumerate(self.thrusters):
             force = math.hypot(*thruster.force) * si("force")
             if not force <= MAX_THRUST_ACCELERATION * total_mass:
@@ -899,16 +900,16 @@ class Scenario(_Strict):
                     f"{shown(MAX_ANGULAR_ACCELERATION * smallest_moment, 'torque')} for this bus",
                     thruster.torque,
                 )
-        self._absolute_magnitudes(si, shown)
+        self._absolute_magnitudes(si, shown, largest_moment=float(moments[-1]))
         return self
 
-    def _absolute_magnitudes(self, si, shown) -> None:
+    def _absolute_magnitudes(self, si, shown, largest_moment: float) -> None:
         """The magnitudes of _accepted_ranges that are not ratios (the constants after
-        MAX_ANGULAR_ACCELERATION): nothing a real vehicle has overflows in SI or in the engine."""
+        MAX_ANGULAR_ACCELERATION): nothing a real vehicle has overflows in SI or in the engine.
+        `largest_moment` is the bus's largest principal moment, SI (_accepted_ranges has them)."""
         sc = self.spacecraft
         mass = sc.mass * si("mass")
-        largest = float(np.linalg.eigvalsh(np.asarray(sc.inertia, dtype=float))[-1]) * si("inertia")
-        gyration = math.sqrt(max(largest, 0.0) / mass)
+        gyration = math.sqrt(largest_moment / mass)  # positive definite: checked
         if not MIN_GYRATION_RADIUS <= gyration <= MAX_GYRATION_RADIUS:
             raise _error(
                 ("spacecraft", "inertia"),
