@@ -61,7 +61,7 @@ from ._segment import OBSERVER_NAMES, SegmentResult
 # which invalidates the cache; an edit of either without it turns the cache off rather
 # than loading stale physics.
 PHYSICS_SOURCES = (Path(k.__file__), Path(ev.__file__))
-PHYSICS_SHA256 = "8d21268005a92693dc054780d6938a64d3e68a348c1050fde2a0d444ac663da6"
+PHYSICS_SHA256 = "f345836ea2a051c3c3cce8337079068d1ae9bbf0a90928468ea76508d48aaf23"
 _CACHE = hashlib.sha256(b"".join(path.read_bytes() for path in PHYSICS_SOURCES)).hexdigest() == PHYSICS_SHA256
 
 # --- DOP853 tables (numba freezes global arrays as constants) -------------------------

@@ -479,42 +479,18 @@ def one_particle(y, p, mode, friction_on, ws, a_bm, omega_dot, a_rel):
     return a_bm, omega_dot
 
 
-@inlined
-def accelerations_and_wall(y, p, u, mode, friction_on, ws):
-    """`accelerations`, plus g(r_m), and per tank (C, |G|) of the wall geometry it formed.
+@jitable
+def several_particles(y, p, mode, friction_on, ws, a_bm, omega_dot, thrust_i, r_b, b_terms):
+    """`accelerations_and_wall` for a run of several tanks, given the bus's accelerations
+    before any wall force or friction: returns (a_bm, omega_dot) and fills ws[i] per tank.
 
-    C = constraint_value(c) and |G| = |constraint_gradient(c)| at y go to ws[i] (WS_C,
-    WS_G_NORM), the very values that `tank_geometry` and the constraint functions give
-    there; 0 for a particle in free flight. g(r_m) is the CM's own gravity, from the
-    radii the differences share. One evaluation then serves the derivative, the monitor
-    and the release indicator at a step's end.
-
-    The m particles on their walls are held there together: their multipliers solve
-    A lam = -b (`solve_multipliers`), A_ij = n_i.n_j / m_B + d_ij |n_i|^2 / m_P,i +
-    Lambda_omega,i . J^-1 Lambda_omega,j (docs/model.md, "Several tanks"). With one
-    tank every expression is the one-tank engine's, in the same order.
+    A function of its own, called and not inlined: its loops are compiled once, not once
+    in each kernel that inlines `accelerations_and_wall` (a one-tank run never enters it).
     """
     inv_mb = p[P_INV_MB]
-    om = vec(y, OMEGA)
-    torque = sub(vec(u, U_TORQUE), cross(om, mat_vec(p, P_J, om)))
-    thrust_i = mat_t_vec(y, DCM, vec(u, U_FORCE))
     mu = p[P_MU]
-    zero = (0.0, 0.0, 0.0)
-    g_m, dg_b, b_terms = zero, zero, zero
-    if mu != 0.0:
-        g_m, dg_b, b_terms = bus_gravity(mu, vec(y, R_M), vec(y, R_BM))
-    a_bm = axpy(inv_mb, thrust_i, dg_b)
-    omega_dot = mat_vec(p, P_JINV, torque)
     n_tanks = int(p[P_N_TANKS])
-    r_b = add(vec(y, R_M), vec(y, R_BM))
-    if n_tanks == 1:
-        dg_p = zero
-        if mu != 0.0:
-            dg_p = gravity_step(mu, r_b, b_terms, vec(y, RHO))[0]
-        a_bm, omega_dot = one_particle(
-            y, p, mode, friction_on, ws, a_bm, omega_dot, axpy(-inv_mb, thrust_i, dg_p)
-        )
-        return a_bm, omega_dot, g_m
+    zero = (0.0, 0.0, 0.0)
     for i in range(n_tanks):
         dg_p = zero
         if mu != 0.0:
@@ -526,7 +502,7 @@ def accelerations_and_wall(y, p, u, mode, friction_on, ws):
         ws[i, WS_C] = 0.0
         ws[i, WS_G_NORM] = 0.0
     if mode == MODE_FREE:
-        return a_bm, omega_dot, g_m
+        return a_bm, omega_dot
 
     # 1. each wall's geometry, and its particle's normal acceleration before any wall
     #    force or friction
@@ -621,6 +597,46 @@ def accelerations_and_wall(y, p, u, mode, friction_on, ws):
         for i in range(n_tanks):
             if on_wall(mode, i):
                 ws[i, WS_C_DDOT_FREE] = released_normal_acceleration(ws, n_tanks, mode, m, i, inv_mb)
+    return a_bm, omega_dot
+
+
+@inlined
+def accelerations_and_wall(y, p, u, mode, friction_on, ws):
+    """`accelerations`, plus g(r_m), and per tank (C, |G|) of the wall geometry it formed.
+
+    C = constraint_value(c) and |G| = |constraint_gradient(c)| at y go to ws[i] (WS_C,
+    WS_G_NORM), the very values that `tank_geometry` and the constraint functions give
+    there; 0 for a particle in free flight. g(r_m) is the CM's own gravity, from the
+    radii the differences share. One evaluation then serves the derivative, the monitor
+    and the release indicator at a step's end.
+
+    The m particles on their walls are held there together: their multipliers solve
+    A lam = -b (`solve_multipliers`), A_ij = n_i.n_j / m_B + d_ij |n_i|^2 / m_P,i +
+    Lambda_omega,i . J^-1 Lambda_omega,j (docs/model.md, "Several tanks"). With one
+    tank every expression is the one-tank engine's, in the same order.
+    """
+    inv_mb = p[P_INV_MB]
+    om = vec(y, OMEGA)
+    torque = sub(vec(u, U_TORQUE), cross(om, mat_vec(p, P_J, om)))
+    thrust_i = mat_t_vec(y, DCM, vec(u, U_FORCE))
+    mu = p[P_MU]
+    zero = (0.0, 0.0, 0.0)
+    g_m, dg_b, b_terms = zero, zero, zero
+    if mu != 0.0:
+        g_m, dg_b, b_terms = bus_gravity(mu, vec(y, R_M), vec(y, R_BM))
+    a_bm = axpy(inv_mb, thrust_i, dg_b)
+    omega_dot = mat_vec(p, P_JINV, torque)
+    n_tanks = int(p[P_N_TANKS])
+    r_b = add(vec(y, R_M), vec(y, R_BM))
+    if n_tanks == 1:
+        dg_p = zero
+        if mu != 0.0:
+            dg_p = gravity_step(mu, r_b, b_terms, vec(y, RHO))[0]
+        a_bm, omega_dot = one_particle(
+            y, p, mode, friction_on, ws, a_bm, omega_dot, axpy(-inv_mb, thrust_i, dg_p)
+        )
+        return a_bm, omega_dot, g_m
+    a_bm, omega_dot = several_particles(y, p, mode, friction_on, ws, a_bm, omega_dot, thrust_i, r_b, b_terms)
     return a_bm, omega_dot, g_m
 
 
