@@ -61,7 +61,7 @@ from ._segment import OBSERVER_NAMES, SegmentResult
 # which invalidates the cache; an edit of either without it turns the cache off rather
 # than loading stale physics.
 PHYSICS_SOURCES = (Path(k.__file__), Path(ev.__file__))
-PHYSICS_SHA256 = "f345836ea2a051c3c3cce8337079068d1ae9bbf0a90928468ea76508d48aaf23"
+PHYSICS_SHA256 = "cb146287181272aa4cc05f6026379a71e49bb38ef64e6d85a25a5a409bfa1346"
 _CACHE = hashlib.sha256(b"".join(path.read_bytes() for path in PHYSICS_SOURCES)).hexdigest() == PHYSICS_SHA256
 
 # --- DOP853 tables (numba freezes global arrays as constants) -------------------------

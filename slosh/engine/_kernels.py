@@ -600,7 +600,7 @@ def several_particles(y, p, mode, friction_on, ws, a_bm, omega_dot, thrust_i, r_
     return a_bm, omega_dot
 
 
-@inlined
+@jitable
 def accelerations_and_wall(y, p, u, mode, friction_on, ws):
     """`accelerations`, plus g(r_m), and per tank (C, |G|) of the wall geometry it formed.
 
