@@ -5,6 +5,10 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from slosh.scenario import DEFAULT_ENGINE, ENGINE_NAMES
@@ -33,9 +37,29 @@ def _ready_fast_engine(note: str = " (not part of the run's wall_time)") -> None
     elif state == "unknown":
         print("preparing the fast engine (compiled unless numba's cache has it)...", file=sys.stderr)
     compilations = fast_engine_compilations()
-    seconds = warm_up()
+    with _ticking("compiling" if state != "cached" else "loading"):
+        seconds = warm_up()
     how = "compiled" if fast_engine_compilations() > compilations else "loaded from numba's cache"
     print(f"fast engine {how} in {seconds:.1f} s{note}", file=sys.stderr)
+
+
+@contextmanager
+def _ticking(what: str, every: float = 10.0) -> Iterator[None]:
+    """A line on stderr every `every` seconds while the block runs: a long compile shows progress."""
+    done = threading.Event()
+    started = time.monotonic()
+
+    def tick() -> None:
+        while not done.wait(every):
+            print(f"  ... still {what}: {time.monotonic() - started:.0f} s", file=sys.stderr, flush=True)
+
+    ticker = threading.Thread(target=tick, name="progress", daemon=True)
+    ticker.start()
+    try:
+        yield
+    finally:
+        done.set()
+        ticker.join()
 
 
 def _warm_up(args: argparse.Namespace) -> int:

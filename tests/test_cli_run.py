@@ -204,3 +204,13 @@ def test_warm_up_readies_the_fast_engine_in_the_foreground_and_says_so():
     assert done.returncode == 0, done.stderr
     assert re.search(r"fast engine (compiled|loaded from numba's cache) in \d+\.\d s$", done.stderr.strip())
     assert done.stdout == ""
+
+
+def test_a_long_warm_up_shows_progress_on_stderr(capsys):
+    """A compile of a minute or more says it is still going, so that a first start never looks hung."""
+    from slosh.cli import _ticking
+
+    with _ticking("compiling", every=0.05):
+        time.sleep(0.3)
+    lines = capsys.readouterr().err.splitlines()
+    assert lines and all(re.fullmatch(r"  \.\.\. still compiling: \d+ s", line) for line in lines), lines

@@ -92,7 +92,8 @@ class SweepOut(_Open):
     finished_at: str | None = Field(description="When none of its runs was left active; null before.")
     warnings: list[str] = Field(
         description="One line per way runs ended early, e.g. '4 runs ended early: event_limit'; "
-        "empty when every finished run reached its duration or stop condition."
+        "empty when every finished run reached its duration or stop condition. The answer to the POST"
+        " that accepted it also says when no worker was ready to take its runs (GET /v1/health `compute`)."
     )
     request: dict[str, Any] = Field(description="The request exactly as submitted (no default filled in).")
     provenance: dict[str, Any] | None = Field(
@@ -394,6 +395,12 @@ class Health(BaseModel):
     status: Literal["ok"] = Field(description="Always 'ok' when it answers.")
     version: str = Field(description="The package version.")
     schema_version: int = _dimensionless("The store's schema version.")
+    compute: Literal["ready", "warming", "no workers"] = Field(
+        description="Whether a run queued now can start: 'ready' (a worker takes work), 'warming' (every"
+        " worker is still readying the fast engine: compiling it on a first start, a minute on two"
+        " cores, or loading numba's cache) or 'no workers' (none is running). A sweep accepted while"
+        " it is not 'ready' says so in its warnings."
+    )
     workers: int = _count("Workers seen within the lease window (embedded or not).")
     worker_states: list[WorkerState] = Field(
         description="What each of those workers is doing, as of its last heartbeat (every"

@@ -23,7 +23,10 @@ numba), `_results` (summary and histories). docs/model.md gives the equations.
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numba.core.registry import CPUDispatcher
@@ -46,6 +49,8 @@ from ._results import (
 )
 
 ENGINE_VERSION = "0.1.0"
+# The file in numba's cache folder that a compiling process holds locked (`warm_up`).
+COMPILE_LOCK_NAME = "slosh-compile.lock"
 ENGINES = {
     "reference": Integrator("reference", _reference.integrate_segment, _kernels),
     "fast": Integrator("fast", _fast.integrate_segment, _fast.KERNELS),
@@ -131,6 +136,40 @@ def warm_up() -> float:
     started = time.perf_counter()
     if _WARM:
         return 0.0
+    with _one_compile_per_machine():
+        _run_every_compiled_path()
+    _WARM = True
+    return time.perf_counter() - started
+
+
+@contextmanager
+def _one_compile_per_machine() -> Iterator[None]:
+    """Hold an exclusive lock on numba's cache folder while this process compiles into it.
+
+    Workers started together on a cold cache would each compile the same code at once (two
+    workers on two cores: each twice as slow). With the lock the first compiles, the others
+    wait for it and then load what it cached. A cache already warm, or off, takes no lock.
+    Where no lock can be taken (no `fcntl`, a read-only folder) each process compiles.
+    """
+    if fast_engine_state() != "cold" or not _fast._CACHE:
+        yield
+        return
+    try:
+        import fcntl
+
+        folder = Path(_fast._integrate._cache._cache_path)  # numba's own cache location
+        folder.mkdir(parents=True, exist_ok=True)
+        lock = open(folder / COMPILE_LOCK_NAME, "a")  # noqa: SIM115 - held across the yield
+    except (ImportError, AttributeError, OSError):
+        yield
+        return
+    with lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes, or the process dies
+        yield
+
+
+def _run_every_compiled_path() -> None:
+    """A tiny scenario through every compiled path, then each jump-rule kernel once."""
     data = {
         "units": "si",
         "duration": 0.6,
@@ -176,8 +215,6 @@ def warm_up() -> float:
     kern.place_at_level(y, model.params, 0, -1e-12)  # the driver's free-start margin
     # the observers' values at root states (a tiny run above may have no observer root)
     _fast._observe_all(np.ascontiguousarray(y[None, :]), model.params, u, 0)
-    _WARM = True
-    return time.perf_counter() - started
 
 
 def _fast_entry_points() -> list:

@@ -6,6 +6,7 @@ from fastapi import APIRouter
 
 import slosh
 
+from .. import service
 from ..deps import SettingsDep, StoreDep
 from ..problems import problem_responses
 from ..schemas import Health
@@ -18,14 +19,15 @@ router = APIRouter(prefix="/v1", tags=["health"], route_class=StrictRoute)
 @router.get("/health", response_model=Health, responses=problem_responses())
 def health(store: StoreDep, settings: SettingsDep) -> dict:
     """Liveness plus what the queue and the workers are doing."""
-    window = max(settings.lease_seconds, 3 * settings.heartbeat_seconds)
-    workers = store.live_workers(window)
+    workers = service.live_workers(store, settings)
+    compute = service.compute_state(workers)
     if settings.protect_reads:  # open to all: states and seconds, nothing that names a run or host
         workers = [{**w, "id": None, "host": None, "pid": None, "run_id": None} for w in workers]
     return {
         "status": "ok",
         "version": slosh.__version__,
         "schema_version": store.schema_version(),
+        "compute": compute,
         "workers": len(workers),
         "worker_states": workers,
         "queue": store.queue_counts(),

@@ -58,6 +58,9 @@ def create_sweep(
     resource, _ = service.submit_sweep(
         store, settings, body, idempotency_key, submitted=submitted, reserved_names=reserved
     )
+    waiting = service.not_ready_warning(service.live_workers(store, settings))
+    if waiting is not None:
+        resource = {**resource, "warnings": [*resource["warnings"], waiting]}
     body = SweepOut.model_validate(resource).model_dump(mode="json", exclude_unset=True)
     return FiniteJSONResponse(body, status_code=202, headers={"Location": f"/v1/sweeps/{resource['id']}"})
 
