@@ -1,8 +1,12 @@
 """Time histories packed as one compressed blob per run (no Python loop over samples).
 
-Layout: b"SLH1", a 4-byte little-endian header length, a JSON header (sample count,
-channel names, shapes and dtypes, units, events), then zlib of the raw little-endian
-arrays, `t` first, concatenated in header order.
+Layout: b"SLH2", a 4-byte little-endian header length, a JSON header (sample count,
+channel names, shapes and dtypes, units, events), then zlib (run-length strategy) of the
+little-endian arrays, `t` first, concatenated in header order, each byte-shuffled: its
+values' first bytes, then their second bytes, and so on. Shuffled, the slowly varying
+sign-and-exponent bytes of a float channel sit together, so that zlib's cheapest
+strategy packs the Apollo base case's history to 58.4 kB in 0.28 ms, where plain zlib at
+level 6 (the SLH1 layout, still read) took 1.33 ms for 60.9 kB (bench/worker_cost.py).
 
 `decode` unpacks a whole blob; `decode_from` reads one in pieces from a file-like
 handle (the store's incremental blob I/O) and keeps only `t` and the channels asked for,
@@ -21,7 +25,9 @@ from typing import Protocol
 
 import numpy as np
 
-MAGIC = b"SLH1"
+MAGIC = b"SLH2"  # written; SLH1 (the same without shuffling, zlib level 6) is still read
+MAGIC_UNSHUFFLED = b"SLH1"
+MAGICS = (MAGIC, MAGIC_UNSHUFFLED)
 READ_BYTES = 1 << 20  # compressed bytes read at a time by decode_from
 INFLATE_BYTES = 4 << 20  # most raw bytes inflated at a time (zeros inflate ~1000-fold)
 
@@ -71,27 +77,41 @@ def encode(
             "events": _jsonable(list(events)),
         }
     ).encode()
-    payload = b"".join(a.tobytes() for a in arrays)
-    return MAGIC + struct.pack("<I", len(header)) + header + zlib.compress(payload, 6)
+    packer = zlib.compressobj(1, zlib.DEFLATED, zlib.MAX_WBITS, 9, zlib.Z_RLE)
+    payload = packer.compress(b"".join(_shuffled(a) for a in arrays)) + packer.flush()
+    return MAGIC + struct.pack("<I", len(header)) + header + payload
+
+
+def _shuffled(a: np.ndarray) -> bytes:
+    """The array's bytes, byte-shuffled: every value's byte 0, then every value's byte 1, ..."""
+    return np.frombuffer(a.tobytes(), dtype=np.uint8).reshape(-1, a.dtype.itemsize).T.tobytes()
+
+
+def _unshuffled(raw: bytes | bytearray, dtype: np.dtype, shape: list[int], shuffled: bool) -> np.ndarray:
+    """The array whose bytes `raw` holds, shuffled by `_shuffled` or (SLH1) not."""
+    if not shuffled:
+        return np.frombuffer(raw, dtype=dtype).reshape(shape)
+    planes = np.frombuffer(raw, dtype=np.uint8).reshape(dtype.itemsize, -1)
+    return planes.T.copy().view(dtype).reshape(shape)
 
 
 def decode(blob: bytes) -> StoredHistory:
     """Unpack a blob written by `encode`."""
-    if blob[:4] != MAGIC:
+    if blob[:4] not in MAGICS:
         raise ValueError("not a slosh history blob")
+    shuffled = blob[:4] == MAGIC
     (length,) = struct.unpack("<I", blob[4:8])
     header = json.loads(blob[8 : 8 + length])
-    payload = zlib.decompress(blob[8 + length :])
+    payload = memoryview(zlib.decompress(blob[8 + length :]))
     n = header["n"]
-    t = np.frombuffer(payload, dtype="<f8", count=n)
+    t = _unshuffled(payload[: 8 * n], np.dtype("<f8"), [n], shuffled)
     offset = t.nbytes
     channels = {}
     for meta in header["channels"]:
         dtype = np.dtype(meta["dtype"])
-        count = int(np.prod(meta["shape"]))
-        a = np.frombuffer(payload, dtype=dtype, count=count, offset=offset).reshape(meta["shape"])
-        offset += a.nbytes
-        channels[meta["name"]] = a
+        size = dtype.itemsize * int(np.prod(meta["shape"]))
+        channels[meta["name"]] = _unshuffled(payload[offset : offset + size], dtype, meta["shape"], shuffled)
+        offset += size
     return StoredHistory(t=t, channels=channels, units=header["units"], events=header["events"])
 
 
@@ -113,7 +133,8 @@ def decode_from(source: Readable, channels: Iterable[str] | None = None) -> Stor
     the last wanted one. The events are left out (an empty list): a reader of a few
     channels has no use for up to 200,000 of them.
     """
-    if _exactly(source, 4) != MAGIC:
+    magic = _exactly(source, 4)
+    if magic not in MAGICS:
         raise ValueError("not a slosh history blob")
     (length,) = struct.unpack("<I", _exactly(source, 4))
     header = json.loads(_exactly(source, length))
@@ -144,7 +165,7 @@ def decode_from(source: Readable, channels: Iterable[str] | None = None) -> Stor
                 buffer[lo - start : hi - start] = raw[lo - position : hi - position]
         position += len(raw)
     arrays = {
-        name: np.frombuffer(buffer, dtype=dtype).reshape(shape)
+        name: _unshuffled(buffer, dtype, shape, magic == MAGIC)
         for (name, _, dtype, shape), buffer in zip(spans, buffers, strict=True)
     }
     t = arrays.pop("t")

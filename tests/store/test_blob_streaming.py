@@ -80,3 +80,50 @@ def test_open_history_streams_a_stored_blob(tmp_path):
         assert handle is None
     with store.open_history("nope") as handle:
         assert handle is None
+
+
+def _slh1(t, channels, units, events) -> bytes:
+    """A blob as the SLH1 layout wrote it (before byte shuffling): stores hold such blobs."""
+    import json
+    import struct
+    import zlib
+
+    arrays = [np.ascontiguousarray(t, dtype="<f8"), *(np.ascontiguousarray(a) for a in channels.values())]
+    meta = [
+        {"name": k, "shape": list(a.shape), "dtype": a.dtype.str}
+        for k, a in zip(channels, arrays[1:], strict=True)
+    ]
+    header = json.dumps({"n": len(t), "channels": meta, "units": units, "events": events}).encode()
+    payload = zlib.compress(b"".join(a.tobytes() for a in arrays), 6)
+    return b"SLH1" + struct.pack("<I", len(header)) + header + payload
+
+
+def _mixed(n: int = 1001):
+    t, channels, units, events = _history(n)
+    channels["event_count"] = np.arange(n, dtype="<i8")  # integers and flags travel too
+    channels["on_wall"] = np.arange(n) % 3 == 0
+    channels["tank_rho"] = np.random.default_rng(5).standard_normal((n, 2, 3)).astype("<f4")
+    return t, channels, {**units, "event_count": "", "on_wall": "", "tank_rho": "ft"}, events
+
+
+@pytest.mark.parametrize("writer", [encode, _slh1])
+def test_both_layouts_decode_bit_for_bit(writer):
+    t, channels, units, events = _mixed()
+    blob = writer(t, channels, units, events)
+    for h in (decode(blob), decode_from(io.BytesIO(blob))):
+        assert h.t.tobytes() == t.tobytes()
+        for name, values in channels.items():
+            assert h.channels[name].dtype == values.dtype and h.channels[name].shape == values.shape
+            assert h.channels[name].tobytes() == values.tobytes(), name
+    assert decode(blob).events == events
+
+
+def test_the_written_layout_is_shuffled_and_no_larger_than_zlib_at_level_6():
+    """Shuffled float histories pack at least as small as the unshuffled level-6 layout did,
+    with zlib's cheapest strategy (the worker's CPU per run: bench/worker_cost.py)."""
+    n = 2000
+    t = np.arange(n) * 1.0
+    smooth = {f"c{i}": np.sin(t / (50.0 + i)) * 10.0 ** i for i in range(6)}
+    blob = encode(t, smooth, {}, [])
+    assert blob[:4] == b"SLH2"
+    assert len(blob) <= len(_slh1(t, smooth, {}, []))

@@ -382,7 +382,8 @@ def test_history_blob_roundtrip():
     h = decode(blob)
     assert np.array_equal(h.t, t) and np.array_equal(h.channels["v"], channels["v"])
     assert h.units == {"a": "ft"} and h.events == [{"t": 0.5, "kind": "contact"}]
-    assert len(blob) < t.nbytes * 6
+    quiet = np.zeros(100_000)  # a channel that never moves (no contact) packs to almost nothing
+    assert len(encode(quiet, {"contact": quiet}, {}, [])) < quiet.nbytes / 100
 
 
 def _race(path: str, worker: str, out, ready, go) -> None:
