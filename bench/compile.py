@@ -67,7 +67,9 @@ def _folder_bytes(path: str) -> tuple[int, int]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--top", type=int, default=25, help="how many functions to list")
     parser.add_argument("--root", help="a checkout to import slosh from instead of this one")
     args = parser.parse_args()

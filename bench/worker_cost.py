@@ -25,7 +25,9 @@ import sys
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--runs", type=int, default=400, help="grid runs to work (the study's first ones)")
     parser.add_argument("--profile", type=int, default=0, help="profile this many runs instead of timing")
     parser.add_argument("--root", help="a checkout to import slosh from")

@@ -8,15 +8,24 @@ and at this commit; a change that lowers one should lower its pin too.
 
 from __future__ import annotations
 
+import json
+import sys
+
 from fastapi.testclient import TestClient
 
-from slosh.app import create_app
+import slosh.engine as engine
+from slosh.app import create_app, service
 from slosh.engine import simulate, warm_up
 from slosh.presets import get_preset
 from slosh.scenario import Scenario
 from slosh.settings import Settings
 from slosh.store import Store
+from slosh.store.blobs import encode
 from slosh.store.database import Database
+from slosh.sweeps import SweepRequest
+from slosh.worker import process
+from tests.engine.inline_size import expanded_statements
+from tests.service_helpers import short_scenario, small_grid
 from tests.store.test_store_queue import make_sweep, summary
 
 # The Apollo base case on the fast engine (history off): accepted steps and right-hand-side
@@ -29,6 +38,18 @@ BATCH = 8
 BATCH_STATEMENTS = 84
 # SQL statements of one status poll (GET /v1/sweeps/{id}): 6 measured, BEGIN/COMMIT included.
 POLL_STATEMENTS = 6
+# What compiling the fast engine type-infers (tests/engine/inline_size.py): 1,674 statements
+# with numba's inlined copies counted at each call site, 2,743 at 6fc2375 (a 108.8-s compile,
+# 46.0 s now: bench/compile.py). And the functions Python calls in it, compiled one signature each.
+INLINE_EXPANDED_STATEMENTS = 1_760
+COMPILED_ENTRY_SIGNATURES = 13
+# The Apollo base case's stored history (preset's 1 s grid, every channel: 606 samples) and its
+# summary JSON, in bytes: 59,754 and 1,859 measured (62,270-byte blob in the SLH1 layout).
+BASE_CASE_HISTORY_BYTES = 61_000
+BASE_CASE_SUMMARY_BYTES = 1_950
+# Python function calls (and C calls from Python) a worker makes per run outside `simulate`,
+# over a batch of 8 short runs with histories: 850 measured (729 at 6fc2375).
+CALLS_PER_RUN_OUTSIDE_THE_ENGINE = 900
 
 
 def test_the_base_case_takes_its_recorded_steps_and_right_hand_side_evaluations():
@@ -72,3 +93,67 @@ def test_a_status_poll_is_a_few_statements(tmp_path, monkeypatch):
     monkeypatch.setattr(Database, "_conn", traced)
     assert client.get("/v1/sweeps/s1").status_code == 200
     assert 0 < len(sent) <= POLL_STATEMENTS, sent
+
+
+def test_the_fast_engine_compiles_no_more_source_than_it_did():
+    """A large function made `inline="always"` and called from several kernels is compiled
+    once per caller; this count grows with each copy (and the compile time with it)."""
+    total, per_function = expanded_statements()
+    largest = sorted(per_function.items(), key=lambda item: -item[1])[:5]
+    assert total <= INLINE_EXPANDED_STATEMENTS, (total, largest)
+    warm_up()
+    signatures = sum(len(d.signatures) for d in engine._fast_entry_points())
+    assert signatures <= COMPILED_ENTRY_SIGNATURES, signatures
+
+
+def test_the_base_case_stores_its_recorded_bytes():
+    warm_up()
+    result = simulate(Scenario.model_validate(get_preset("apollo-sm-jettison")["scenario"]), history=True)
+    h = result.history
+    blob = encode(h.t, h.channels, h.units, h.events)
+    assert len(blob) <= BASE_CASE_HISTORY_BYTES, len(blob)
+    assert len(json.dumps(result.summary)) <= BASE_CASE_SUMMARY_BYTES
+
+
+def _calls_outside(work, skipped) -> int:
+    """Python and C function calls made while `work()` runs, not counting those inside `skipped`."""
+    calls, depth = [0], [0]
+
+    def profile(frame, event, arg):
+        if event == "call":
+            if frame.f_code is skipped:
+                depth[0] += 1
+            elif depth[0] == 0:
+                calls[0] += 1
+        elif event == "return" and frame.f_code is skipped:
+            depth[0] -= 1
+        elif event == "c_call" and depth[0] == 0:
+            calls[0] += 1
+
+    sys.setprofile(profile)
+    try:
+        work()
+    finally:
+        sys.setprofile(None)
+    return calls[0]
+
+
+def test_a_worker_makes_few_calls_per_run_outside_the_engine(tmp_path):
+    """Validation, summary, history encoding and the store's fenced writes, counted per run
+    (the compute thread's work done in this thread, so that the profile sees it)."""
+    warm_up()
+    settings = Settings(db=str(tmp_path / "s.db"), workers=0)
+    worker = process.Worker(settings)
+    grid = small_grid(cf=[100.0, 200.0, 300.0, 400.0])  # x 2 fills: 8 runs
+    request = SweepRequest.model_validate({"scenario": short_scenario(), "grid": grid})
+    service.submit_sweep(worker.store, settings, request, None)
+    worker.process = lambda claim: process.charge_budget(
+        process.compute(claim, engine.Interrupt()), settings.run_timeout_seconds
+    )
+    claims = worker.store.claim(worker.id, batch=BATCH, lease_seconds=60, max_attempts=3)
+    worker._hold(claims)
+    calls = _calls_outside(lambda: worker.process_batch(claims), engine.simulate.__code__)
+    worker._pool.shutdown()
+    stored = worker.store._conn().execute("SELECT count(*) FROM results").fetchone()[0]
+    assert len(claims) == BATCH and stored == BATCH
+    assert calls / BATCH <= CALLS_PER_RUN_OUTSIDE_THE_ENGINE, calls / BATCH

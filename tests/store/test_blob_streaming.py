@@ -123,7 +123,7 @@ def test_the_written_layout_is_shuffled_and_no_larger_than_zlib_at_level_6():
     with zlib's cheapest strategy (the worker's CPU per run: bench/worker_cost.py)."""
     n = 2000
     t = np.arange(n) * 1.0
-    smooth = {f"c{i}": np.sin(t / (50.0 + i)) * 10.0 ** i for i in range(6)}
+    smooth = {f"c{i}": np.sin(t / (50.0 + i)) * 10.0**i for i in range(6)}
     blob = encode(t, smooth, {}, [])
     assert blob[:4] == b"SLH2"
     assert len(blob) <= len(_slh1(t, smooth, {}, []))
