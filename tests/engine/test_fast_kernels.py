@@ -11,7 +11,6 @@ import hashlib
 import math
 from pathlib import Path
 
-import numba
 import numpy as np
 import pytest
 
@@ -24,6 +23,7 @@ from slosh.scenario import Scenario
 from . import _dop853_source, cases
 
 N = k.N_STATE
+STATES = 1000  # random states per mode and gravity (the Python kernels take about a second a thousand)
 NP = fast.padded_width(N)  # 32: the stepper's buffers for one tank
 
 
@@ -100,8 +100,9 @@ def test_unrolled_combinations_equal_the_generic_sums():
             assert F[3 + r, N] == 0.0
 
 
-@numba.njit(cache=False)
 def _fused_and_separate(kinds, y, p, u, mode, stop_radius, dy, g_fused, g_separate):
+    """The node values as the stepper forms them from one stage evaluation, and each event
+    function evaluated on its own (run as Python: the same source the engine compiles)."""
     ws = np.zeros((1, k.WS_COLS))
     a_bm = k.rhs_into_and_wall(y, p, u, mode, dy, ws)
     c_val, g_norm = ws[0, k.WS_C], ws[0, k.WS_G_NORM]
@@ -116,6 +117,24 @@ def _fused_and_separate(kinds, y, p, u, mode, stop_radius, dy, g_fused, g_separa
     c_separate = k.constraint_value(c, p, 0)
     excess, c_ddot_separate = k.wall_release(y, p, u, mode, 0, ws)
     return c_val, c_separate, g_norm * lam - p[k.P_FADH], excess, c_ddot_free, c_ddot_separate
+
+
+def _compiled_equals_python(y, p, u, mode) -> None:
+    """The fast engine's compiled kernels (numba's cache: no compile here) give the Python
+    kernels' values bit for bit, the right-hand side's core (`accelerations_and_wall`) among them."""
+    compiled, ws_c, ws_p = fast.KERNELS, np.zeros((1, k.WS_COLS)), np.zeros((1, k.WS_COLS))
+    pairs = [
+        (compiled.separation_observables(y, p, u, mode, ws_c), k.separation_observables(y, p, u, mode, ws_p)),
+        (compiled.surface_value(y, p, 0), k.surface_value(y, p, 0)),
+        (compiled.normal_acceleration(y, p, u, mode, 0, ws_c), k.normal_acceleration(y, p, u, mode, 0, ws_p)),
+    ]
+    if mode == k.MODE_WALL:
+        pairs.append(
+            (compiled.release_indicator(y, p, u, mode, 0, ws_c), k.release_indicator(y, p, u, mode, 0, ws_p))
+        )
+    for got, want in pairs:
+        assert np.array_equal(np.asarray(got), np.asarray(want)), (got, want)
+    assert np.array_equal(ws_c, ws_p)
 
 
 def _random_states(model, rng, n, on_wall):
@@ -150,7 +169,7 @@ def test_node_event_values_from_the_stage_evaluation_equal_the_separate_kernels(
     g_fused = np.empty(kinds.size)
     g_separate = np.empty(kinds.size)
     n_checked = 0
-    for y in _random_states(model, rng, 2000, on_wall=mode == k.MODE_WALL):
+    for y in _random_states(model, rng, STATES, on_wall=mode == k.MODE_WALL):
         u = rng.normal(0.0, 300.0, k.N_CONTROL)
         stop_radius = math.sqrt(float(np.dot(y[0:3] + y[6:9], y[0:3] + y[6:9]))) * 0.999
         c_val, c_sep, excess, excess_sep, cdd, cdd_sep = _fused_and_separate(
@@ -164,8 +183,9 @@ def test_node_event_values_from_the_stage_evaluation_equal_the_separate_kernels(
         assert np.array_equal(dy, k.rhs(y, p, u, mode))
         if mode == k.MODE_WALL:
             assert (c_val, excess, cdd) == (c_sep, excess_sep, cdd_sep)
+        _compiled_equals_python(y, p, u, mode)
         n_checked += 1
-    assert n_checked == 2000
+    assert n_checked == STATES
 
 
 def test_dense_evaluation_equals_scipys_row_by_row_horner_scheme():
