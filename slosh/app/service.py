@@ -492,9 +492,12 @@ _SAMPLE_FILTER = re.compile(
 )
 
 
-def sample_filters(query: str, variables: list[dict]) -> list[tuple[str, str, Any]]:
+def sample_filters(
+    query: str, variables: list[dict], factors: list[dict] = ()
+) -> list[tuple[str, str, Any]]:
     """The (JSON path, operator, value) triples of the `sample.NAME<op>VALUE` terms of a
-    raw query string; a 422 naming the term for an unknown variable or a bad value.
+    raw query string; a 422 naming the term for an unknown variable or a bad value (a
+    grid factor's name gets a pointer to `NAME=LEVEL`, how a factor is chosen).
 
     A rotation compares by its angle (degrees), a ball point by its axial coordinate.
     """
@@ -515,6 +518,11 @@ def sample_filters(query: str, variables: list[dict]) -> list[tuple[str, str, An
         if text[:1] in ("<", ">", "=", "!"):  # sample.x=>0, sample.x==0: a typo, not a value "=0"
             raise bad(f"{term!r} is not a filter sample.NAME<op>VALUE with op one of = != < <= > >=")
         if name not in kinds:
+            if name in {f["name"] for f in factors}:
+                raise bad(
+                    f"{name!r} is a grid factor of this sweep, not a dispersed variable: choose its"
+                    f" levels with {name}=LEVEL (sample.NAME terms compare Monte Carlo draws)"
+                )
             raise bad(f"this sweep has no dispersed variable {name!r}; its variables: {list(kinds)}")
         try:
             value = loads_query(text)
@@ -548,7 +556,7 @@ def resolve_filters(terms: RunFilterTerms, row: dict) -> dict:
         "terminated_by": terms.terminated_by,
         "incomplete": terms.incomplete,
         "levels": level_selection(row, terms.levels),
-        "sample": sample_filters(terms.query, row["variables"]),
+        "sample": sample_filters(terms.query, row["variables"], row["factors"]),
     }
 
 

@@ -131,3 +131,10 @@ def test_a_vector_level_is_named_by_its_json(tmp_path):
         runs = local.get(f"/v1/sweeps/{sid}/runs", params={"w": text}).json()["runs"]
         assert [r["factors"]["w"] for r in runs] == [levels[1]], text
     _problem(local.get(f"/v1/sweeps/{sid}/runs", params={"w": "[0,0,0.002]"}), "w")
+
+
+def test_a_drawn_value_term_naming_a_grid_factor_points_to_its_levels(anon, there_and_back):
+    """`where=["F_back<0"]` on a grid sweep: the 422 says how a grid factor is chosen."""
+    r = anon.get(f"/v1/sweeps/{there_and_back['id']}/runs?sample.F_back%3C0")
+    assert r.status_code == 422, r.text
+    assert "grid factor" in r.json()["detail"] and "F_back=LEVEL" in r.json()["detail"], r.text

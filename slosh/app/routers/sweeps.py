@@ -281,7 +281,7 @@ def read_tally(
         row,
         names,
         levels=service.level_selection(row, levels),
-        sample=service.sample_filters(query, row["variables"]),
+        sample=service.sample_filters(query, row["variables"], row["factors"]),
         method=choice.method,
         confidence=choice.confidence,
     )
