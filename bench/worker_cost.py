@@ -31,6 +31,8 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=400, help="grid runs to work (the study's first ones)")
     parser.add_argument("--profile", type=int, default=0, help="profile this many runs instead of timing")
     parser.add_argument("--root", help="a checkout to import slosh from")
+    parser.add_argument("--sort", default="tottime", help="the profile's order (tottime, cumulative)")
+    parser.add_argument("--top", type=int, default=30, help="the profile's rows")
     args = parser.parse_args()
     if args.root:
         sys.path.insert(0, args.root)
@@ -97,7 +99,7 @@ def main() -> None:
           f"  outside the engine={outside:.2f} ms/run")  # fmt: skip
     if args.profile:
         stats = pstats.Stats(profiler)
-        stats.sort_stats("tottime").print_stats(30)
+        stats.sort_stats(args.sort).print_stats(args.top)
 
 
 if __name__ == "__main__":

@@ -6,4 +6,7 @@ cd "$(dirname "$0")/.."
 [ -x .venv/bin/python ] || python3 -m venv .venv
 .venv/bin/python -m pip install --quiet --disable-pip-version-check -e '.[test,dask]'
 .venv/bin/ruff check .
-exec .venv/bin/python -m pytest "$@"
+# Two test processes, each taking whole files (module and package fixtures stay together):
+# most of the suite's time is spent waiting on the services and workers it starts, so two
+# halve it even on two cores. SLOSH_TEST_PROCESSES=0 runs it in this process.
+exec .venv/bin/python -m pytest -n "${SLOSH_TEST_PROCESSES:-2}" --dist loadfile "$@"
