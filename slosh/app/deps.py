@@ -33,11 +33,11 @@ _bearer = HTTPBearer(
 )
 
 
-def get_settings(request: Request) -> Settings:
+async def get_settings(request: Request) -> Settings:
     return request.app.state.settings
 
 
-def get_store(request: Request) -> Store:
+async def get_store(request: Request) -> Store:
     return request.app.state.store
 
 
@@ -45,7 +45,7 @@ SettingsDep = Annotated[Settings, Depends(get_settings)]
 StoreDep = Annotated[Store, Depends(get_store)]
 
 
-def get_submitted_json(request: Request) -> Any:
+async def get_submitted_json(request: Request) -> Any:
     """The request body as the client sent it, parsed (strict_json.StrictRequest), before
     validation filled in defaults: what a sweep keeps as its `request`."""
     return getattr(request.state, "submitted_json", None)
@@ -54,7 +54,7 @@ def get_submitted_json(request: Request) -> Any:
 SubmittedJson = Annotated[Any, Depends(get_submitted_json)]
 
 
-def require_api_key(
+async def require_api_key(
     settings: SettingsDep,
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> None:
@@ -71,13 +71,13 @@ def require_api_key(
         )
 
 
-def require_read_key(
+async def require_read_key(
     settings: SettingsDep,
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> None:
     """With SLOSH_PROTECT_READS, reads need the key as well (every router but health's has this)."""
     if settings.protect_reads:
-        require_api_key(settings, credentials)
+        await require_api_key(settings, credentials)
 
 
 ApiKey = Depends(require_api_key)
@@ -155,16 +155,7 @@ def _position(token: str) -> int:
 class Page:
     """`page_size` and an opaque `page_token` (a keyset position) from the query."""
 
-    def __init__(
-        self,
-        page_size: Annotated[
-            int, Query(ge=1, le=1000, description=with_unit("count", "Items per page."))
-        ] = 100,
-        page_token: Annotated[
-            str | None,
-            Query(description="From `next_page_token`; anything else is a 400 naming page_token."),
-        ] = None,
-    ) -> None:
+    def __init__(self, page_size: int = 100, page_token: str | None = None) -> None:
         self.size = page_size
         self.position: int | None = _position(page_token) if page_token else None
 
@@ -173,7 +164,18 @@ class Page:
         return base64.urlsafe_b64encode(json.dumps({"k": position}).encode()).decode().rstrip("=")
 
 
-PageDep = Annotated[Page, Depends(Page)]
+async def page_params(
+    page_size: Annotated[int, Query(ge=1, le=1000, description=with_unit("count", "Items per page."))] = 100,
+    page_token: Annotated[
+        str | None,
+        Query(description="From `next_page_token`; anything else is a 400 naming page_token."),
+    ] = None,
+) -> Page:
+    """The page a query asks for (an async dependency: FastAPI runs a plain one in a thread)."""
+    return Page(page_size, page_token)
+
+
+PageDep = Annotated[Page, Depends(page_params)]
 
 
 def etag_json(
@@ -213,7 +215,7 @@ class IntervalChoice:
     confidence: float
 
 
-def interval_choice(
+async def interval_choice(
     method: Annotated[
         Literal[intervals.METHODS], Query(description="Interval method of every `interval`.")
     ] = intervals.DEFAULT_METHOD,
@@ -292,14 +294,14 @@ def _shape(request: Request) -> QueryShape:
     return QueryShape(frozenset(), frozenset(), True, True)
 
 
-def get_reserved_factor_names(request: Request) -> frozenset[str]:
+async def get_reserved_factor_names(request: Request) -> frozenset[str]:
     return request.app.state.reserved_factor_names
 
 
 ReservedFactorNames = Annotated[frozenset[str], Depends(get_reserved_factor_names)]
 
 
-def reject_unknown_query(request: Request) -> None:
+async def reject_unknown_query(request: Request) -> None:
     """A 422 naming the first query parameter an operation of the API does not take (every
     route has this; pages outside the OpenAPI document, the dashboard's and /docs, are let be)."""
     route = request.scope.get("route")
@@ -326,7 +328,7 @@ def reject_unknown_query(request: Request) -> None:
         raise ApiError(422, msg, slug="validation", errors=[{"loc": ["query", key], "msg": msg}])
 
 
-def factor_levels(request: Request) -> list[tuple[str, str]]:
+async def factor_levels(request: Request) -> list[tuple[str, str]]:
     """The query's factor-level terms: every (name, value) the route does not declare, bar the
     `sample.` terms. slosh.app.service.level_selection checks them against the sweep."""
     declared = _shape(request).declared
@@ -337,7 +339,7 @@ def factor_levels(request: Request) -> list[tuple[str, str]]:
 FactorLevels = Annotated[list[tuple[str, str]], Depends(factor_levels)]
 
 
-def sample_terms(request: Request) -> str:
+async def sample_terms(request: Request) -> str:
     """The raw query, for its `sample.NAME<op>VALUE` terms (slosh.app.service.sample_filters
     parses them once the sweep's variables are known; `<` and `>` do not split as `=` does)."""
     return request.url.query
@@ -379,7 +381,7 @@ class RunFilterTerms:
     query: str  # the raw query, for its `sample.NAME<op>VALUE` terms
 
 
-def run_filters(
+async def run_filters(
     levels: FactorLevels,
     query: SampleTerms,
     status: Annotated[RunStatus | None, Query()] = None,

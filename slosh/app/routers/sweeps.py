@@ -186,7 +186,7 @@ def export_runs_parquet(sweep_id: str, store: StoreDep, filters: RunFilters) -> 
     return _export(store, service.find_sweep(store, sweep_id), filters, exports.PARQUET_MEDIA_TYPE)
 
 
-def history_window(
+async def history_window(
     channels: Channels = None,
     start: WindowStart = None,
     end: WindowEnd = None,
