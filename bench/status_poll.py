@@ -19,6 +19,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 import httpx
 
@@ -31,16 +32,18 @@ def _free_port() -> int:
 
 def _cpu_seconds(pid: int) -> float:
     """User + system CPU of the process and its children (the worker-less serve is one)."""
-    children = open(f"/proc/{pid}/task/{pid}/children").read().split()
+    children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
     total = 0
     for p in [pid, *map(int, children)]:
-        fields = open(f"/proc/{p}/stat").read().rsplit(")", 1)[1].split()
+        fields = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
         total += int(fields[11]) + int(fields[12])
     return total / os.sysconf("SC_CLK_TCK")
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--polls", type=int, default=500)
     parser.add_argument("--root", help="a checkout to serve slosh from instead of this one")
     args = parser.parse_args()
@@ -69,7 +72,8 @@ def main() -> None:
         finally:
             server.send_signal(signal.SIGTERM)
             server.wait(timeout=60)
-    print(f"{args.root or 'this checkout'}: server CPU per status poll {1e3 * per_poll:.2f} ms ({args.polls} polls)")
+    who = args.root or "this checkout"
+    print(f"{who}: server CPU per status poll {1e3 * per_poll:.2f} ms ({args.polls} polls)")
 
 
 if __name__ == "__main__":

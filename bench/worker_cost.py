@@ -94,8 +94,9 @@ def main() -> None:
         worker._pool.shutdown()
     per_run = {name: 1e3 * seconds / done for name, seconds in spent.items()}
     outside = 1e3 * whole / done - per_run["simulate"]
+    python = per_run["simulate"] - per_run["integrate"]
     print(f"runs={done} whole={1e3 * whole / done:.2f} ms/run CPU  simulate={per_run['simulate']:.2f}"
-          f"  compiled loop={per_run['integrate']:.2f}  engine Python={per_run['simulate'] - per_run['integrate']:.2f}"
+          f"  compiled loop={per_run['integrate']:.2f}  engine Python={python:.2f}"
           f"  outside the engine={outside:.2f} ms/run")  # fmt: skip
     if args.profile:
         stats = pstats.Stats(profiler)
