@@ -427,7 +427,7 @@ class Plan:
         canonical JSON); its `factors` and `sample` are those every run that maps to it
         agrees on (for the Apollo grid: sequence and fill, since the bus mass includes the
         particle mass)."""
-        key = hashlib.sha256(_canonical(_nominal_doc(model)).encode()).digest()
+        key = hashlib.sha256(_canonical(_nominal_key_doc(model)).encode()).digest()
         found = self._nominal.get(key)
         if found is None:
             self._nominal[key] = _Nominal(
@@ -482,6 +482,17 @@ class _Runs(Sequence):
 
 def _nominal_doc(model: Scenario) -> dict:
     return nominal_scenario(model).model_dump(mode="json")
+
+
+def _nominal_key_doc(model: Scenario) -> dict:
+    """What `nominal_scenario` validates for this run (the liquid's mass in the bus, no tanks),
+    not validated: the key that tells the distinct baselines apart. Validation is a pure
+    function of it, so equal keys are equal baselines, and a grid of 1,260 runs validates
+    its 6 baselines instead of 1,260 (`nominal_runs` validates each from its first run)."""
+    data = model.model_dump(mode="json")
+    data["spacecraft"]["mass"] += sum(tank.particle.mass for tank in model.tanks)
+    data["tanks"] = []
+    return data
 
 
 def expand(
