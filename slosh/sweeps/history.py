@@ -109,10 +109,21 @@ def stored_channels(spec: dict | None, *, has_particle: bool) -> list[str]:
 
 
 def on_grid(t: np.ndarray, interval: float, *, keep_last: bool = True) -> np.ndarray:
-    """Mask of the samples at whole multiples of `interval`, plus (with `keep_last`) the
-    last sample wherever it lies."""
+    """Mask of the samples at whole multiples of `interval`, one per multiple, plus (with
+    `keep_last`) the last sample wherever it lies.
+
+    `t` is in time order. An event at a grid time (a separation when the thrust ends at
+    2.0 s) leaves two samples there, the state the run reached and the state after the
+    event's jump (its contact flag changed); the first is the grid's, so that every run's
+    grid holds each time once and the runs stack (the event's sample stays in the run's
+    own history, beside its event).
+    """
     t = np.asarray(t, dtype=float)
-    keep = np.abs(t - np.rint(t / interval) * interval) <= ON_GRID_RTOL * np.maximum(interval, np.abs(t))
+    points = np.rint(t / interval)
+    keep = np.abs(t - points * interval) <= ON_GRID_RTOL * np.maximum(interval, np.abs(t))
+    kept = np.flatnonzero(keep)
+    repeated = kept[1:][points[kept[1:]] == points[kept[:-1]]]  # a multiple already kept
+    keep[repeated] = False
     if keep.size and keep_last:
         keep[-1] = True
     return keep

@@ -13,7 +13,7 @@ from tests.service_helpers import ROOT, Service, _clean_env
 
 def test_the_notebook_runs_as_written(tmp_path):
     cells = re.findall(r"```python\n(.*?)```", (ROOT / "docs" / "notebook.md").read_text(), re.S)
-    assert len(cells) == 3
+    assert len(cells) == 4
     script = tmp_path / "notebook.py"
     script.write_text("\n".join(cells))
     service = Service(tmp_path / "slosh.db", workers=2).start()
@@ -32,3 +32,6 @@ def test_the_notebook_runs_as_written(tmp_path):
     assert "succeeded 1266 runs" in done.stdout
     assert re.search(r"original fill 3: +\d+/210 ", done.stdout)
     assert Path(tmp_path / "apollo-closest-approach.png").stat().st_size > 10_000
+    # the whole study's histories stack on one grid (40 of its runs separate at a grid time)
+    assert "1266 histories on one grid of 601 times" in done.stdout
+    assert Path(tmp_path / "apollo-separation-envelope.png").stat().st_size > 10_000
