@@ -111,6 +111,26 @@ class SweepPage(BaseModel):
     next_page_token: str | None = Field(description="Pass as page_token for the next page; null on the last.")
 
 
+class RunVerification(BaseModel):
+    """A grid run against its verify re-run (request `verify`): slosh.store.settled."""
+
+    settled: bool = Field(
+        description="The re-run at the tighter solver settings gave the same retrograde flag and the same"
+        " contact and separation counts."
+    )
+    changed: list[Literal["retrograde", "contacts", "separations"]] = Field(
+        description="Those of the three that differ; empty when settled."
+    )
+    closest_approach_spread: float | None = Field(
+        description=with_unit_phrase(
+            f"the scenario's length unit, {unit_name('length', 'english')} or {unit_name('length', 'si')}"
+            " (the summary's `units.closest_approach`)",
+            "|closest approach - the re-run's|: how far the run's own figure is from a converged one;"
+            " null where either run has no closest approach.",
+        )
+    )
+
+
 class RunOut(_Open):
     id: str = Field(description="The run's id.")
     index: int = _dimensionless(
@@ -130,6 +150,11 @@ class RunOut(_Open):
     summary: RunSummary | None = Field(
         description="What the run returned, in the scenario's units (its `units` names each field's); "
         "null without a result."
+    )
+    verification: RunVerification | None = Field(
+        default=None,
+        description="For a grid run with a succeeded verify re-run (and for that re-run): whether the run"
+        " is settled, what changed and the closest approach's spread; null otherwise.",
     )
     terminated_by: str | None = Field(
         description="How the run ended: its summary's terminated_by, or 'budget' for a run stopped by a "
@@ -159,10 +184,11 @@ class Counts(BaseModel):
     """How the succeeded runs of a tally cell came out; docs/service.md, "Runs that ended early"."""
 
     runs: int = _count("Succeeded runs.")
-    retrograde: int = _count("Runs flagged retrograde, incomplete ones included.")
+    retrograde: int = _count("Runs flagged retrograde, incomplete ones included, unsettled ones not.")
     incomplete: int = _count("Runs that ended early (terminated_by not duration/stop_radius).")
     not_retrograde: int = _count(
-        "Complete runs not flagged retrograde; an incomplete unflagged run is unknown, not here."
+        "Complete runs not flagged retrograde; an incomplete unflagged run is unknown, not here,"
+        " and so is an unsettled one."
     )
     failed: int = Field(
         default=0,
@@ -170,6 +196,15 @@ class Counts(BaseModel):
             "count",
             "Runs that failed (an error, or a limit: no result); in no other count, and unknown "
             "in the interval.",
+        ),
+    )
+    unsettled: int = Field(
+        default=0,
+        description=with_unit(
+            "count",
+            "Succeeded runs whose verify re-run (request `verify`, tighter solver) came out the other"
+            " way: in neither retrograde nor not_retrograde, and unknown in the interval. 0 for the"
+            " runs without a finished re-run, whose answer is taken as computed.",
         ),
     )
 
@@ -190,7 +225,7 @@ class QuotedCounts(Counts):
     )
     interval: IntervalOut | None = Field(
         description="Confidence interval on the fraction, widened to cover every way the unknown runs "
-        "(incomplete, not flagged) could have gone; null for a cell without runs."
+        "(incomplete and not flagged, failed, unsettled) could have gone; null for a cell without runs."
     )
 
 
@@ -224,6 +259,22 @@ class Stat(BaseModel):
     unit: str | None = Field(description="The unit's name, as the units table names it; null if none.")
 
 
+class SpreadOut(BaseModel):
+    runs: int = _count("Pairs where both runs have a closest approach.")
+    median: float | None = Field(
+        description=with_unit_phrase(
+            f"the scenario's length unit, {unit_name('length', 'english')} or {unit_name('length', 'si')}",
+            "Median spread; null without such pairs.",
+        )
+    )
+    max: float | None = Field(
+        description=with_unit_phrase(
+            f"the scenario's length unit, {unit_name('length', 'english')} or {unit_name('length', 'si')}",
+            "Largest spread; null without such pairs.",
+        )
+    )
+
+
 class VerificationOut(BaseModel):
     """The verification re-runs of a sweep (request `verify`), against their grid runs."""
 
@@ -234,6 +285,14 @@ class VerificationOut(BaseModel):
     fraction: float | None = _dimensionless("flag_changes / verified.")
     interval: IntervalOut | None = Field(
         description="Confidence interval on the fraction; null without pairs."
+    )
+    settled: int = _count(
+        "Pairs that both succeeded whose retrograde flags and contact and separation counts agree"
+        " (each grid run's `verification`)."
+    )
+    event_count_changes: int = _count("Pairs that both succeeded whose contact or separation counts differ.")
+    closest_approach_spread: SpreadOut = Field(
+        description="|closest approach - the re-run's| over the pairs where both have one."
     )
 
 

@@ -423,10 +423,11 @@ def _verification(store: Store, row: dict, method: str, confidence: float) -> di
     total = sum(counts.values())
     if total == 0:
         return None
-    known = [
-        (rg, rv) for _, rg, ig, rv, iv in store.verify_pairs(row["seq"]) if (rg or not ig) and (rv or not iv)
-    ]
+    pairs = store.verify_pairs(row["seq"])
+    known = [(rg, rv) for _, rg, ig, rv, iv, _ in pairs if (rg or not ig) and (rv or not iv)]
     changes = sum(1 for rg, rv in known if rg != rv)
+    compared = [pair[-1] for pair in pairs]
+    spreads = sorted(s for s in (c["closest_approach_spread"] for c in compared) if s is not None)
     interval = intervals.retrograde_interval(
         changes, len(known) - changes, method=method, confidence=confidence
     )
@@ -437,6 +438,13 @@ def _verification(store: Store, row: dict, method: str, confidence: float) -> di
         "flag_changes": changes,
         "fraction": intervals.fraction(changes, len(known) - changes),
         "interval": None if interval is None else interval.as_dict(),
+        "settled": sum(c["settled"] for c in compared),
+        "event_count_changes": sum(bool({"contacts", "separations"} & set(c["changed"])) for c in compared),
+        "closest_approach_spread": {
+            "runs": len(spreads),
+            "median": float(np.median(spreads)) if spreads else None,
+            "max": spreads[-1] if spreads else None,
+        },
     }
 
 

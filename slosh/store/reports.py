@@ -13,6 +13,7 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any, NamedTuple
 
+from . import settled
 from .database import Database
 from .schema import STAT_FIELDS, RunRole, RunStatus, _load
 
@@ -22,13 +23,21 @@ from .schema import STAT_FIELDS, RunRole, RunStatus, _load
 # result's, or the run's own for a run that failed on a limit).
 RUN_WITH_RESULT = """
     SELECT r.*, r.terminated_by AS run_terminated_by, res.summary,
-        res.terminated_by AS summary_terminated_by, res.incomplete"""
+        res.terminated_by AS summary_terminated_by, res.incomplete, twr.summary AS twin_summary"""
+# A grid run's twin is its verify re-run, a verify run's its grid run (succeeded, with their
+# results as `twr`; no twin for a baseline): what slosh.sweeps.settled compares.
+TWIN_RESULT = f"""
+    LEFT JOIN runs tw ON tw.sweep_seq = r.sweep_seq AND tw.idx = r.idx AND r.nominal != {RunRole.NOMINAL}
+        AND tw.nominal = {RunRole.VERIFY} + {RunRole.GRID} - r.nominal AND tw.status = '{RunStatus.SUCCEEDED}'
+    LEFT JOIN results twr ON twr.run_seq = tw.seq"""
 # The runs of one sweep, grid or nominal, after an index; list_runs adds its filters
 # ("AND column = ?") and "ORDER BY r.idx LIMIT ?".
 LIST_RUNS = (
     RUN_WITH_RESULT
     + """
-    FROM runs r LEFT JOIN results res ON res.run_seq = r.seq
+    FROM runs r LEFT JOIN results res ON res.run_seq = r.seq"""
+    + TWIN_RESULT
+    + """
     WHERE r.sweep_seq = ? AND r.nominal = ? AND r.idx > ?"""
 )
 # The columns list_runs can filter on (each "= ?"), by filter.
@@ -50,7 +59,7 @@ OUTCOME_ROWS = """
 # Pairs of a grid run and its VERIFY re-run (same index) that both succeeded, with both
 # outcomes (grid first).
 VERIFY_PAIRS = f"""
-    SELECT g.idx, rg.retrograde, rg.incomplete, rv.retrograde, rv.incomplete
+    SELECT g.idx, rg.retrograde, rg.incomplete, rv.retrograde, rv.incomplete, rg.summary, rv.summary
     FROM runs g JOIN results rg ON rg.run_seq = g.seq
     JOIN runs v ON v.sweep_seq = g.sweep_seq AND v.idx = g.idx AND v.nominal = {RunRole.VERIFY}
     JOIN results rv ON rv.run_seq = v.seq
@@ -62,7 +71,9 @@ GET_RUN = (
     + """, s.id AS sweep_id,
         EXISTS (SELECT 1 FROM histories h WHERE h.run_seq = r.seq) AS has_history
     FROM runs r JOIN sweeps s ON s.seq = r.sweep_seq
-    LEFT JOIN results res ON res.run_seq = r.seq WHERE r.id = ?"""
+    LEFT JOIN results res ON res.run_seq = r.seq"""
+    + TWIN_RESULT
+    + " WHERE r.id = ?"
 )
 # Every run's output interval (its scenario's output.interval), by run id.
 OUTPUT_INTERVALS = "SELECT id, json_extract(scenario, '$.output.interval') FROM runs WHERE sweep_seq = ?"
@@ -103,18 +114,41 @@ SUCCEEDED_GRID_RESULTS = f"""
     WHERE r.sweep_seq = ? AND r.nominal = 0 AND r.status = '{RunStatus.SUCCEEDED}'"""
 # The succeeded and the failed grid runs of a sweep, with their results (a failed run has
 # none): what every tally counts.
-TALLIED_GRID_RUNS = f"""
+COUNTED_GRID_RUNS = f"""
     FROM runs r LEFT JOIN results res ON res.run_seq = r.seq
     WHERE r.sweep_seq = ? AND r.nominal = 0
         AND r.status IN ('{RunStatus.SUCCEEDED}', '{RunStatus.FAILED}')"""
-# The five numbers of a TallyCounts, in its order. A run that ended early without the
+# The five numbers of a TallyCounts as the runs computed them (no verify re-run consulted:
+# what a stop rule judges, run by run as they finish). A run that ended early without the
 # retrograde flag is in `runs` and `incomplete` but in neither of the next two; a failed
 # run is only in `failed`.
-TALLY_COUNTS = f"""
+COMPUTED_COUNTS = f"""
     COALESCE(SUM(r.status = '{RunStatus.SUCCEEDED}'), 0), COALESCE(SUM(res.retrograde), 0),
     COALESCE(SUM(res.incomplete), 0),
     COALESCE(SUM(res.incomplete = 0 AND COALESCE(res.retrograde, 0) = 0), 0),
     COALESCE(SUM(r.status = '{RunStatus.FAILED}'), 0)"""
+# The same runs, each with its verify re-run's result (`vres`, NULL without a finished one).
+TALLIED_GRID_RUNS = f"""
+    FROM runs r LEFT JOIN results res ON res.run_seq = r.seq
+    LEFT JOIN runs vr ON vr.sweep_seq = r.sweep_seq AND vr.idx = r.idx AND vr.nominal = {RunRole.VERIFY}
+        AND vr.status = '{RunStatus.SUCCEEDED}'
+    LEFT JOIN results vres ON vres.run_seq = vr.seq
+    WHERE r.sweep_seq = ? AND r.nominal = 0
+        AND r.status IN ('{RunStatus.SUCCEEDED}', '{RunStatus.FAILED}')"""
+# A grid run whose answer its tightened re-run did not confirm: both succeeded with a known
+# answer (flagged, or complete), and the retrograde flags differ.
+UNSETTLED = """(vres.run_seq IS NOT NULL AND (res.retrograde OR NOT res.incomplete)
+    AND (vres.retrograde OR NOT vres.incomplete)
+    AND COALESCE(res.retrograde, 0) != COALESCE(vres.retrograde, 0))"""
+# The six numbers of a TallyCounts, in its order, over TALLIED_GRID_RUNS: COMPUTED_COUNTS,
+# but an unsettled run is in `runs` and `unsettled` only (its answer is unknown).
+TALLY_COUNTS = f"""
+    COALESCE(SUM(r.status = '{RunStatus.SUCCEEDED}'), 0),
+    COALESCE(SUM(res.retrograde AND NOT {UNSETTLED}), 0),
+    COALESCE(SUM(res.incomplete), 0),
+    COALESCE(SUM(res.incomplete = 0 AND COALESCE(res.retrograde, 0) = 0 AND NOT {UNSETTLED}), 0),
+    COALESCE(SUM(r.status = '{RunStatus.FAILED}'), 0),
+    COALESCE(SUM({UNSETTLED}), 0)"""
 # Every tally query below takes {subset}: the AT_LEVEL and SAMPLE_COMPARISONS clauses (SQL
 # constants, their values parameters) of the runs asked for, after the sweep parameter.
 # The counts over all those runs.
@@ -160,6 +194,7 @@ class TallyCounts(NamedTuple):
     incomplete: int
     not_retrograde: int
     failed: int = 0
+    unsettled: int = 0
 
     @property
     def unknown(self) -> int:
@@ -197,6 +232,9 @@ def _summary(row: sqlite3.Row) -> dict | None:
 
 
 def _run_dict(row: sqlite3.Row, *, scenario: bool = False) -> dict:
+    summary = _summary(row)
+    twin = _load(row["twin_summary"]) if row["twin_summary"] else None
+    grid, verify = (twin, summary) if row["nominal"] == RunRole.VERIFY else (summary, twin)
     out = {
         "id": row["id"],
         "index": row["idx"],
@@ -205,7 +243,8 @@ def _run_dict(row: sqlite3.Row, *, scenario: bool = False) -> dict:
         "factors": _load(row["factors"]),
         "sample": _load(row["sample"]) if row["sample"] else None,
         "status": row["status"],
-        "summary": _summary(row),
+        "summary": summary,
+        "verification": settled.compare(grid, verify),
         "error": row["error"],
         "attempts": row["tries"],
         "terminated_by": row["summary_terminated_by"] or row["run_terminated_by"],
@@ -307,14 +346,15 @@ class ReportQueries(Database):
                 for row in conn.execute(OUTCOME_ROWS, (sweep_seq,))
             ]
 
-    def verify_pairs(self, sweep_seq: int) -> list[tuple[int, bool, bool, bool, bool]]:
+    def verify_pairs(self, sweep_seq: int) -> list[tuple[int, bool, bool, bool, bool, dict]]:
         """(index, retrograde, incomplete of the grid run, retrograde, incomplete of its
-        verify re-run) for every pair that both succeeded."""
+        verify re-run, their comparison: settled.compare) for every pair that both succeeded."""
         with self._read() as conn:
             return [
-                (row[0], bool(row[1]), bool(row[2]), bool(row[3]), bool(row[4]))
+                (row[0], bool(row[1]), bool(row[2]), bool(row[3]), bool(row[4]),
+                 settled.compare(_load(row[5]), _load(row[6])))
                 for row in conn.execute(VERIFY_PAIRS, (sweep_seq,))
-            ]
+            ]  # fmt: skip
 
     # ----- histories ----------------------------------------------------------------------
 

@@ -15,7 +15,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 from .database import Database
-from .reports import TALLIED_GRID_RUNS, TALLY_COUNTS
+from .reports import COMPUTED_COUNTS, COUNTED_GRID_RUNS
 from .schema import SQL_ACTIVE, RunRole, RunStatus, _dump, _load, sql_marks, utcnow
 
 # The sweep created earlier under an idempotency key, and the hash of its request.
@@ -93,10 +93,10 @@ STOP_PENDING = f"""
         {{of_runs}}"""
 # STOP_PENDING's restriction to the sweeps of some runs ({marks}: their seqs).
 OF_RUNS = "AND s.seq IN (SELECT sweep_seq FROM runs WHERE seq IN ({marks}))"
-# The tally's counts (reports.TALLY_COUNTS) of the succeeded and failed grid runs of a
+# The counts as computed (reports.COMPUTED_COUNTS) of the succeeded and failed grid runs of a
 # sweep below an index, by grid cell (index mod step) (parameters: step, sweep, index).
 STOP_COUNTS_BELOW = (
-    "SELECT r.idx % ? AS cell, " + TALLY_COUNTS + TALLIED_GRID_RUNS + " AND r.idx < ? GROUP BY cell"
+    "SELECT r.idx % ? AS cell, " + COMPUTED_COUNTS + COUNTED_GRID_RUNS + " AND r.idx < ? GROUP BY cell"
 )
 # The grid runs of a sweep from an index up to another (excluded), in index order, with
 # their outcome (NULLs without a result).

@@ -246,7 +246,7 @@ def test_tally_is_sql(tmp_path):
         store.complete(c, "W", summary(i, retro=i % 2 == 0), None)
     t = store.tally(seq, [0])
     assert t["total"] == TallyCounts(runs=5, retrograde=3, incomplete=0, not_retrograde=2)
-    assert t["marginals"][0] == {i: (1, int(i % 2 == 0), 0, int(i % 2 == 1), 0) for i in range(5)}
+    assert t["marginals"][0] == {i: (1, int(i % 2 == 0), 0, int(i % 2 == 1), 0, 0) for i in range(5)}
     stat = t["stats"]["closest_approach"]
     assert (stat["min"], stat["median"], stat["max"], stat["runs"], stat["unit"]) == (0.0, 2.0, 4.0, 5, "ft")
     assert stat["incomplete"] == 0
@@ -262,15 +262,16 @@ def test_tally_counts_runs_that_ended_early(tmp_path):
     store = Store(str(tmp_path / "s.db"))
     t = store.tally(store.get_sweep("ended")["seq"], [0, 1])
     assert t["total"] == TallyCounts(runs=6, retrograde=3, incomplete=3, not_retrograde=1)
-    assert t["marginals"][0] == {0: (2, 1, 0, 1, 0), 1: (2, 1, 2, 0, 0), 2: (2, 1, 1, 0, 0)}  # by C_f
-    assert t["marginals"][1] == {0: (3, 1, 2, 1, 0), 1: (3, 2, 1, 0, 0)}  # by fill
+    by_cf = {0: (2, 1, 0, 1, 0, 0), 1: (2, 1, 2, 0, 0, 0), 2: (2, 1, 1, 0, 0, 0)}
+    assert t["marginals"][0] == by_cf  # by C_f
+    assert t["marginals"][1] == {0: (3, 1, 2, 1, 0, 0), 1: (3, 2, 1, 0, 0, 0)}  # by fill
     assert t["cross"] == {
-        (0, 0): (1, 0, 0, 1, 0),
-        (0, 1): (1, 1, 0, 0, 0),
-        (1, 0): (1, 1, 1, 0, 0),  # came back, then ended early: retrograde all the same
-        (1, 1): (1, 0, 1, 0, 0),  # ended early unflagged: unknown, not "not retrograde"
-        (2, 0): (1, 0, 1, 0, 0),  # old summary: event_limit without `incomplete`
-        (2, 1): (1, 1, 0, 0, 0),  # old summary: no terminated_by at all, so complete
+        (0, 0): (1, 0, 0, 1, 0, 0),
+        (0, 1): (1, 1, 0, 0, 0, 0),
+        (1, 0): (1, 1, 1, 0, 0, 0),  # came back, then ended early: retrograde all the same
+        (1, 1): (1, 0, 1, 0, 0, 0),  # ended early unflagged: unknown, not "not retrograde"
+        (2, 0): (1, 0, 1, 0, 0, 0),  # old summary: event_limit without `incomplete`
+        (2, 1): (1, 1, 0, 0, 0, 0),  # old summary: no terminated_by at all, so complete
     }
     assert (t["stats"]["closest_approach"]["runs"], t["stats"]["closest_approach"]["incomplete"]) == (3, 1)
     assert (t["stats"]["min_separation_speed"]["runs"], t["stats"]["min_separation_speed"]["incomplete"]) == (

@@ -153,7 +153,7 @@ def test_a_running_run_bounds_the_check_and_one_beyond_the_stop_loses_its_lease(
     assert row["not_needed"] == {"runs": 5, "verify": 0}
     # Run 2 failed: the sweep failed, as any sweep with a failed run does.
     assert sweep_resource(row)["status"] == RunStatus.FAILED
-    assert store.tally(seq, [])["total"] == (14, 0, 0, 14, 1)  # 14 succeeded, run 2 failed
+    assert store.tally(seq, [])["total"] == (14, 0, 0, 14, 1, 0)  # 14 succeeded, run 2 failed
 
 
 def test_a_sweep_without_a_rule_is_never_stopped(tmp_path):
@@ -211,7 +211,7 @@ def test_a_rule_whose_last_run_failed_without_a_workers_write_is_still_judged(tm
     row = store.get_sweep("mc")
     assert row["stopped_at"] == 6 and row["finished_at"] is not None
     assert sweep_resource(row)["status"] == RunStatus.FAILED  # run 0 failed
-    assert store.tally(seq, [])["total"] == (5, 0, 0, 5, 1)
+    assert store.tally(seq, [])["total"] == (5, 0, 0, 5, 1, 0)
 
 
 def test_a_rule_never_met_finishes_the_sweep_once_every_length_is_judged(tmp_path):
