@@ -3,7 +3,8 @@
 One row per run: the grid runs in index order, then the nominal baselines (`nominal`
 true). Columns, the same for every row of a sweep:
 
-- `run_id`, `index`, `nominal`, `status`, `terminated_by`;
+- `run_id`, `index`, `nominal`, `status`, `terminated_by`, `settled` (the run's
+  `verification.settled`: null without a finished verify re-run);
 - every grid factor (its level's label, or its value for a `path` factor, with the unit of
   the field it sets: slosh.scenario.fields);
 - every dispersed variable (a number or a choice's value, with the unit of its field, none
@@ -35,7 +36,7 @@ from .summary_model import column_type
 PAGE = 500  # runs read and written at a time
 CSV_MEDIA_TYPE = "text/csv"
 PARQUET_MEDIA_TYPE = "application/vnd.apache.parquet"
-BASE_COLUMNS = ("run_id", "index", "nominal", "status", "terminated_by")
+BASE_COLUMNS = ("run_id", "index", "nominal", "status", "terminated_by", "settled")
 
 
 def _media_ranges(accept: str) -> list[tuple[str, float]]:
@@ -116,6 +117,8 @@ BASE = (
     Column("nominal", None, "bool", lambda r: r["nominal"]),
     Column("status", None, "str", lambda r: r["status"]),
     Column("terminated_by", None, "str", lambda r: r["terminated_by"]),
+    # the run against its verify re-run (request `verify`): null without a finished one
+    Column("settled", None, "bool", lambda r: (r.get("verification") or {}).get("settled")),
 )
 
 

@@ -111,3 +111,19 @@ def test_the_tally_counts_a_run_whose_flag_the_rerun_flipped_apart(sweep):
         1,
     )
     assert verify["closest_approach_spread"] == {"runs": 4, "median": 0.0, "max": 0.5}
+
+
+def test_the_runs_table_has_a_settled_column(sweep, tmp_path):
+    import csv
+    import io
+
+    from slosh.app import create_app
+    from slosh.settings import Settings
+    from tests.service_helpers import InProcess
+
+    store, row = sweep
+    local = InProcess(create_app(Settings(db=store.path, workers=0)))
+    answer = local.get(f"/v1/sweeps/{row['id']}/runs.csv")
+    assert answer.status_code == 200, answer.text
+    rows = list(csv.DictReader(io.StringIO(answer.text)))
+    assert [r["settled"] for r in rows] == ["True", "False", "False", "False", "", ""]
