@@ -287,17 +287,22 @@ class VerificationOut(BaseModel):
         description="Confidence interval on the fraction; null without pairs."
     )
     settled: int = _count(
-        "Pairs that both succeeded whose retrograde flags and contact and separation counts agree"
+        "Of the verified pairs, those whose retrograde flags and contact and separation counts agree"
         " (each grid run's `verification`)."
     )
-    event_count_changes: int = _count("Pairs that both succeeded whose contact or separation counts differ.")
+    event_count_changes: int = _count(
+        "Of the verified pairs, those whose contact or separation counts differ."
+    )
     closest_approach_spread: SpreadOut = Field(
-        description="|closest approach - the re-run's| over the pairs where both have one."
+        description="|closest approach - the re-run's| over the verified pairs where both have one."
     )
 
 
 class TallyOut(QuotedCounts):
-    complete: bool = Field(description="False while grid runs are still queued or running.")
+    complete: bool = Field(
+        description="False while grid runs, or the verify re-runs that can make them unsettled, are"
+        " still queued or running."
+    )
     pending: int = _count("Grid runs still queued or running (not in any count yet).")
     by: dict[str, list[LevelTally]] = Field(description="Per factor, by name: the tally of each level.")
     cross: CrossTable | None = Field(description="The cross table of the first two factors; null with fewer.")

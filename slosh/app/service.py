@@ -402,9 +402,12 @@ def tally(
             for j, lb in enumerate(factors[b]["levels"])
         ]
         cross = {"factors": [names[a], names[b]], "cells": cells}
+    verify_counts = row["counts"]["verify"]
+    verify_pending = verify_counts[RunStatus.QUEUED] + verify_counts[RunStatus.RUNNING]
     return {
         **_cell(raw["total"]),
-        "complete": raw["pending"] == 0,
+        # final only once the verify re-runs are done too: they move runs to `unsettled`
+        "complete": raw["pending"] == 0 and verify_pending == 0,
         "pending": raw["pending"],
         "by": out_by,
         "cross": cross,
@@ -426,7 +429,7 @@ def _verification(store: Store, row: dict, method: str, confidence: float) -> di
     pairs = store.verify_pairs(row["seq"])
     known = [(rg, rv) for _, rg, ig, rv, iv, _ in pairs if (rg or not ig) and (rv or not iv)]
     changes = sum(1 for rg, rv in known if rg != rv)
-    compared = [pair[-1] for pair in pairs]
+    compared = [pair[-1] for pair in pairs if (pair[1] or not pair[2]) and (pair[3] or not pair[4])]
     spreads = sorted(s for s in (c["closest_approach_spread"] for c in compared) if s is not None)
     interval = intervals.retrograde_interval(
         changes, len(known) - changes, method=method, confidence=confidence

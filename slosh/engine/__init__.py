@@ -51,6 +51,8 @@ from ._results import (
 ENGINE_VERSION = "0.1.0"
 # The file in numba's cache folder that a compiling process holds locked (`warm_up`).
 COMPILE_LOCK_NAME = "slosh-compile.lock"
+COMPILE_LOCK_WAIT_SECONDS = 900.0  # longer than any compile seen (46 s quiet, minutes when busy)
+COMPILE_LOCK_POLL_SECONDS = 0.2
 ENGINES = {
     "reference": Integrator("reference", _reference.integrate_segment, _kernels),
     "fast": Integrator("fast", _fast.integrate_segment, _fast.KERNELS),
@@ -148,24 +150,47 @@ def _one_compile_per_machine() -> Iterator[None]:
 
     Workers started together on a cold cache would each compile the same code at once (two
     workers on two cores: each twice as slow). With the lock the first compiles, the others
-    wait for it and then load what it cached. A cache already warm, or off, takes no lock.
-    Where no lock can be taken (no `fcntl`, a read-only folder) each process compiles.
+    wait for it and then load what it cached (the lock let go at once once the cache is
+    warm). A cache already warm, or off, takes no lock. Where no lock can be taken (no
+    `fcntl`, a read-only folder, a file system without flock) or it is not had within
+    COMPILE_LOCK_WAIT_SECONDS (a holder stopped but not dead), this process compiles anyway.
     """
-    if fast_engine_state() != "cold" or not _fast._CACHE:
+    lock = _compile_lock() if fast_engine_state() == "cold" and _fast._CACHE else None
+    try:
         yield
-        return
+    finally:
+        if lock is not None:
+            lock.close()  # releases the flock
+
+
+def _compile_lock():
+    """The cache folder's lock file, held (flock), or None: where none can be had in time,
+    or the cache turned warm while this process waited (another one compiled it)."""
     try:
         import fcntl
 
         folder = Path(_fast._integrate._cache._cache_path)  # numba's own cache location
         folder.mkdir(parents=True, exist_ok=True)
-        lock = open(folder / COMPILE_LOCK_NAME, "a")  # noqa: SIM115 - held across the yield
+        lock = open(folder / COMPILE_LOCK_NAME, "a")  # noqa: SIM115 - held by the caller
     except (ImportError, AttributeError, OSError):
-        yield
-        return
-    with lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes, or the process dies
-        yield
+        return None
+    deadline = time.monotonic() + COMPILE_LOCK_WAIT_SECONDS
+    while True:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            break
+        except BlockingIOError:  # held by a compiling process
+            if time.monotonic() > deadline:
+                lock.close()
+                return None
+            time.sleep(COMPILE_LOCK_POLL_SECONDS)
+        except OSError:  # flock not supported here
+            lock.close()
+            return None
+    if fast_engine_state() != "cold":  # compiled by the holder we waited for: load, unlocked
+        lock.close()
+        return None
+    return lock
 
 
 def _run_every_compiled_path() -> None:

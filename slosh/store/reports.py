@@ -137,9 +137,10 @@ TALLIED_GRID_RUNS = f"""
         AND r.status IN ('{RunStatus.SUCCEEDED}', '{RunStatus.FAILED}')"""
 # A grid run whose answer its tightened re-run did not confirm: both succeeded with a known
 # answer (flagged, or complete), and the retrograde flags differ.
-UNSETTLED = """(vres.run_seq IS NOT NULL AND (res.retrograde OR NOT res.incomplete)
-    AND (vres.retrograde OR NOT vres.incomplete)
-    AND COALESCE(res.retrograde, 0) != COALESCE(vres.retrograde, 0))"""
+UNSETTLED = """COALESCE(vres.run_seq IS NOT NULL
+    AND (COALESCE(res.retrograde, 0) OR NOT res.incomplete)
+    AND (COALESCE(vres.retrograde, 0) OR NOT vres.incomplete)
+    AND COALESCE(res.retrograde, 0) != COALESCE(vres.retrograde, 0), 0)"""
 # The six numbers of a TallyCounts, in its order, over TALLIED_GRID_RUNS: COMPUTED_COUNTS,
 # but an unsettled run is in `runs` and `unsettled` only (its answer is unknown).
 TALLY_COUNTS = f"""

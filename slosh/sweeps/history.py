@@ -124,7 +124,8 @@ def on_grid(t: np.ndarray, interval: float, *, keep_last: bool = True) -> np.nda
     kept = np.flatnonzero(keep)
     repeated = kept[1:][points[kept[1:]] == points[kept[:-1]]]  # a multiple already kept
     keep[repeated] = False
-    if keep.size and keep_last:
+    last_on_grid = kept.size > 0 and kept[-1] == keep.size - 1  # kept already, or a repeat
+    if keep.size and keep_last and not last_on_grid:
         keep[-1] = True
     return keep
 

@@ -44,7 +44,36 @@ def test_a_second_compile_waits_for_the_first(tmp_path, monkeypatch):
 
 def test_a_warm_cache_takes_no_lock(tmp_path, monkeypatch):
     monkeypatch.setattr(engine, "fast_engine_state", lambda: "cached")
+    monkeypatch.setattr(_fast, "_CACHE", True)
     monkeypatch.setattr(_fast._integrate._cache, "_cache_path", str(tmp_path))
     with engine._one_compile_per_machine():
         pass
     assert not (tmp_path / engine.COMPILE_LOCK_NAME).exists()
+
+
+def test_a_lock_not_had_in_time_compiles_anyway(tmp_path, monkeypatch):
+    """A holder stopped but not dead (Ctrl-Z on `slosh warm-up`) cannot keep workers from starting."""
+    import fcntl
+
+    monkeypatch.setattr(engine, "fast_engine_state", lambda: "cold")
+    monkeypatch.setattr(_fast, "_CACHE", True)
+    monkeypatch.setattr(_fast._integrate._cache, "_cache_path", str(tmp_path))
+    monkeypatch.setattr(engine, "COMPILE_LOCK_WAIT_SECONDS", 0.5)
+    with open(tmp_path / engine.COMPILE_LOCK_NAME, "a") as held:
+        fcntl.flock(held, fcntl.LOCK_EX)
+        started = time.monotonic()
+        with engine._one_compile_per_machine():
+            waited = time.monotonic() - started
+    assert 0.5 <= waited < 30, waited
+
+
+def test_a_waiter_that_finds_the_cache_warm_lets_the_lock_go(tmp_path, monkeypatch):
+    states = iter(["cold", "cached"])  # cold when it asked, compiled by the holder once it had waited
+    monkeypatch.setattr(engine, "fast_engine_state", lambda: next(states))
+    monkeypatch.setattr(_fast, "_CACHE", True)
+    monkeypatch.setattr(_fast._integrate._cache, "_cache_path", str(tmp_path))
+    with engine._one_compile_per_machine():
+        import fcntl
+
+        with open(tmp_path / engine.COMPILE_LOCK_NAME, "a") as other:
+            fcntl.flock(other, fcntl.LOCK_EX | fcntl.LOCK_NB)  # free: this process holds nothing

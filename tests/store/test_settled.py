@@ -127,3 +127,32 @@ def test_the_runs_table_has_a_settled_column(sweep, tmp_path):
     assert answer.status_code == 200, answer.text
     rows = list(csv.DictReader(io.StringIO(answer.text)))
     assert [r["settled"] for r in rows] == ["True", "False", "False", "False", "", ""]
+
+
+def test_a_retrograde_run_whose_rerun_has_no_answer_stays_retrograde(tmp_path):
+    """A re-run that ended early without the flag (its answer unknown, `retrograde` null)
+    confirms nothing and refutes nothing: the grid run counts by its own flag."""
+    store = Store(str(tmp_path / "s.db"))
+    runs = [NewRun(0, False, {}, [], {"run": 0}), NewRun(0, False, {}, [], {"verify": 0}, verify=True)]
+    store.create_sweep(
+        sweep_id="n", name=None, request={}, factors=[], store_history=False, engine="fast", runs=runs
+    )
+    unknown = {"retrograde": None, "terminated_by": "event_limit", "incomplete": True}
+    for claim in store.claim("W", batch=2, **LEASE):
+        assert store.complete(claim, "W", unknown if "-v" in claim.run_id else _summary(True), None)
+    row = store.get_sweep("n")
+    assert store.tally(row["seq"], [])["total"] == TallyCounts(1, 1, 0, 0, 0, 0)
+
+
+def test_the_tally_is_complete_only_once_the_reruns_are_done(tmp_path):
+    store = Store(str(tmp_path / "s.db"))
+    runs = [NewRun(0, False, {}, [], {"run": 0}), NewRun(0, False, {}, [], {"verify": 0}, verify=True)]
+    store.create_sweep(
+        sweep_id="p", name=None, request={}, factors=[], store_history=False, engine="fast", runs=runs
+    )
+    grid, rerun = sorted(store.claim("W", batch=2, **LEASE), key=lambda c: "-v" in c.run_id)
+    assert store.complete(grid, "W", _summary(True), None)
+    assert service.tally(store, store.get_sweep("p"), [])["complete"] is False  # its re-run may flip it
+    assert store.complete(rerun, "W", _summary(False), None)
+    tally = service.tally(store, store.get_sweep("p"), [])
+    assert tally["complete"] is True and (tally["retrograde"], tally["unsettled"]) == (0, 1)
