@@ -38,7 +38,7 @@ from typing import Literal
 from scipy.integrate import quad
 from scipy.optimize import brentq
 
-from .units import unit_name
+from .units import DEGREES, unit_name
 
 TankKind = Literal["capsule", "sphere"]
 TANK_KINDS: tuple[str, ...] = ("capsule", "sphere")
@@ -437,6 +437,7 @@ REPORT_KINDS: dict[str, str] = {
     "lying_liquid_depth": "length",
     "density": "density",
     "particle_mass": "mass",
+    "locus_worst_miss": "length",
 }
 
 
@@ -454,6 +455,9 @@ def sizing_report(
     if unit_system not in ("english", "si"):
         raise SizingInputError("units", f"units must be 'english' or 'si', not {unit_system!r}")
     s = size_tank(kind, radius, cylinder_length, fill_ratio, density)
+    from .tank_locus import locus_report  # its quadratures: a sizing's cost, not an import's
+
+    locus = locus_report(s.radius, s.cylinder_length, s.fill_ratio)
     return {
         "unit_system": unit_system,
         "kind": s.kind,
@@ -467,9 +471,14 @@ def sizing_report(
         "lying_liquid_depth": s.lying_liquid_depth,
         "density": s.density,
         "particle_mass": s.mass,
+        "locus_worst_miss": locus["worst_miss"],
+        "locus_worst_miss_tilt": locus["worst_miss_tilt_deg"],
         "units": {
-            name: unit_name(k, unit_system)  # type: ignore[arg-type]
-            for name, k in REPORT_KINDS.items()
-            if k != "dimensionless"
+            **{
+                name: unit_name(k, unit_system)  # type: ignore[arg-type]
+                for name, k in REPORT_KINDS.items()
+                if k != "dimensionless"
+            },
+            "locus_worst_miss_tilt": DEGREES,
         },
     }

@@ -50,6 +50,8 @@ def test_a_capsule_answers_the_semi_axes_the_scenario_would_compute(api):
         "lying_liquid_depth": "ft",
         "density": "lbm/ft^3",
         "particle_mass": "lbm",
+        "locus_worst_miss": "ft",
+        "locus_worst_miss_tilt": "deg",
     }
 
 
