@@ -509,15 +509,16 @@ class TankSizingOut(BaseModel):
     particle_mass: float | None = _request_unit(
         "mass", "fill_ratio x density x tank_volume: a scenario particle's mass; null without a density."
     )
-    locus_worst_miss: float = _request_unit(
+    locus_worst_miss: float | None = _request_unit(
         "length",
         "How far the ellipsoid's rest point can lie from the liquid's true centroid: the largest, over"
         " gravity directions tilted 0 to 90 deg from the tank axis in 5-deg steps, of the distance from"
         " the centroid of the liquid below a flat surface to the point of the ellipsoid whose normal is"
-        " that direction (docs/model.md, 'The centroid locus'); 0 for a sphere.",
+        " that direction (docs/model.md, 'The centroid locus'); 0 for a sphere; null for a fill"
+        " within 1e-5 of empty or full, a film thinner than the integration resolves.",
     )
-    locus_worst_miss_tilt: float = Field(
-        description=with_unit("angle_degrees", "The tilt from the axis of that largest miss.")
+    locus_worst_miss_tilt: float | None = Field(
+        description=with_unit("angle_degrees", "The tilt from the axis of that largest miss; null with it.")
     )
     units: dict[str, str] = Field(
         description="The unit of each dimensional number of this answer, by field name, as the units "

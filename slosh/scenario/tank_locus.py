@@ -16,15 +16,19 @@ are in the radius's unit.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
-from scipy.integrate import quad
+from scipy.integrate import IntegrationWarning, quad
 from scipy.optimize import brentq, least_squares
 
 from .tank_sizing import semi_axes, tank_volume
 
 # Tilts the locus is sampled at (degrees): 0 and 90 are the sizing's own points.
 LOCUS_TILTS_DEG = tuple(float(t) for t in np.linspace(0.0, 90.0, 19))
+# The fills the locus is computed for: nearer empty or full the liquid (or the void) is a
+# film thinner than the quadratures resolve against the tank, and the miss is not reported.
+LOCUS_FILLS = (1e-5, 1.0 - 1e-5)  # the sphere test holds at both ends (1e-8 of R)
 QUAD_EPSREL = 1e-11
 QUAD_LIMIT = 400
 BRENTQ_RTOL = 1e-13
@@ -57,11 +61,15 @@ def _liquid(R: float, L: float, tilt: float, c: float) -> tuple[float, float, fl
 
     points = [p for p in (-0.5 * L, 0.5 * L) if -half < p < half]
     options = {"epsrel": QUAD_EPSREL, "limit": QUAD_LIMIT, "points": points or None}
-    volume = quad(lambda x: part(x)[0], -half, half, epsabs=0.0, **options)[0]
-    # the moments to an absolute tolerance of their scale: either can be near 0 (a sphere's x)
-    scale = QUAD_EPSREL * max(volume, 1e-300) * half
-    x_moment = quad(lambda x: x * part(x)[0], -half, half, epsabs=scale, **options)[0]
-    y_moment = quad(lambda x: part(x)[1], -half, half, epsabs=scale, **options)[0]
+    with warnings.catch_warnings():
+        # QUAD_EPSREL asks more than round-off gives where the liquid is a film (near the
+        # fills' limits); what the answer is worth there is what the sphere test measures
+        warnings.simplefilter("ignore", IntegrationWarning)
+        volume = quad(lambda x: part(x)[0], -half, half, epsabs=0.0, **options)[0]
+        # the moments to an absolute tolerance of their scale: either can be near 0 (a sphere's x)
+        scale = QUAD_EPSREL * max(volume, 1e-300) * half
+        x_moment = quad(lambda x: x * part(x)[0], -half, half, epsabs=scale, **options)[0]
+        y_moment = quad(lambda x: part(x)[1], -half, half, epsabs=scale, **options)[0]
     return volume, x_moment, y_moment
 
 
@@ -115,22 +123,27 @@ def fitted_semi_axes(
         rest = np.array([rest_point(a[0], a[1], t) for t in tilts_deg])
         return (rest - points).ravel()
 
-    fit = least_squares(residuals, x0=np.asarray(start, dtype=float), bounds=(1e-12, np.inf), xtol=1e-12)
+    start = np.asarray(start, dtype=float)
+    fit = least_squares(residuals, x0=start, bounds=(1e-6 * start.min(), np.inf), xtol=1e-12)
     return float(fit.x[0]), float(fit.x[1])
 
 
-def locus_report(R: float, L: float, f: float) -> dict:
+def locus_report(R: float, L: float, f: float) -> dict | None:
     """The sizing's ellipsoid against the locus over LOCUS_TILTS_DEG: its worst miss and the
-    tilt of it, the least-squares ellipsoid and its worst miss (lengths in R's unit)."""
-    a1, a2 = semi_axes(R, L, f)
-    points = locus(R, L, f)
+    tilt of it, the least-squares ellipsoid and its worst miss (lengths in R's unit); None
+    for a fill outside LOCUS_FILLS."""
+    if not LOCUS_FILLS[0] <= f <= LOCUS_FILLS[1]:
+        return None
+    ell = L / R  # computed for R = 1, then scaled: the locus is similar at every size
+    a1, a2 = semi_axes(1.0, ell, f)
+    points = locus(1.0, ell, f)
     miss = misses(points, a1, a2)
     fit = fitted_semi_axes(points, (a1, a2))
     fit_miss = misses(points, *fit)
     return {
-        "worst_miss": float(miss.max()),
+        "worst_miss": R * float(miss.max()),
         "worst_miss_tilt_deg": LOCUS_TILTS_DEG[int(miss.argmax())],
-        "fitted_semi_axes": list(fit),
-        "fitted_worst_miss": float(fit_miss.max()),
+        "fitted_semi_axes": [R * fit[0], R * fit[1]],
+        "fitted_worst_miss": R * float(fit_miss.max()),
         "fitted_worst_miss_tilt_deg": LOCUS_TILTS_DEG[int(fit_miss.argmax())],
     }

@@ -471,8 +471,8 @@ def sizing_report(
         "lying_liquid_depth": s.lying_liquid_depth,
         "density": s.density,
         "particle_mass": s.mass,
-        "locus_worst_miss": locus["worst_miss"],
-        "locus_worst_miss_tilt": locus["worst_miss_tilt_deg"],
+        "locus_worst_miss": None if locus is None else locus["worst_miss"],
+        "locus_worst_miss_tilt": None if locus is None else locus["worst_miss_tilt_deg"],
         "units": {
             **{
                 name: unit_name(k, unit_system)  # type: ignore[arg-type]

@@ -64,3 +64,23 @@ def test_the_sizing_report_says_the_worst_miss():
     assert report["locus_worst_miss"] > 1.0 and report["locus_worst_miss_tilt"] == 85.0
     assert report["units"]["locus_worst_miss"] == "ft" and report["units"]["locus_worst_miss_tilt"] == "deg"
     assert sizing_report("sphere", 2.0, None, 0.3, "si")["locus_worst_miss"] < 1e-8
+
+
+@pytest.mark.parametrize("f", [1e-5, 1.0 - 1e-5])
+def test_the_edges_of_the_fills_it_reports_still_give_the_spheres_circle(f):
+    assert tl.locus_report(1.0, 0.0, f)["worst_miss"] < 1e-8
+
+
+def test_nearer_empty_or_full_it_reports_nothing_rather_than_a_wrong_number():
+    """Below 1e-5 the liquid is a film the slices do not resolve (a sphere missed by R/2)."""
+    assert tl.locus_report(1.0, 0.0, 1e-6) is None and tl.locus_report(1.0, 10.0, 1.0 - 1e-6) is None
+    report = sizing_report("capsule", 1.0, 1e6, 1e-300, "si")
+    assert report["locus_worst_miss"] is None and report["locus_worst_miss_tilt"] is None
+
+
+def test_the_miss_scales_with_the_tank():
+    small = tl.locus_report(1e-100, 4e-100, 0.2)
+    large = tl.locus_report(1e100, 4e100, 0.2)
+    unit = tl.locus_report(1.0, 4.0, 0.2)
+    assert math.isclose(small["worst_miss"] * 1e100, unit["worst_miss"], rel_tol=1e-12)
+    assert math.isclose(large["worst_miss"] / 1e100, unit["worst_miss"], rel_tol=1e-12)
