@@ -133,6 +133,26 @@ def warm_engine_cache() -> None:
     warm_up()
 
 
+def synchronous_worker(settings):
+    """A worker of `settings`' store that computes each claim in the calling thread (a profile
+    or a trace sees it), with the worker's own validation, summary, encoding and fenced writes."""
+    from slosh.engine import Interrupt
+    from slosh.worker import process
+
+    worker = process.Worker(settings)
+    worker.process = lambda claim: process.charge_budget(
+        process.compute(claim, Interrupt()), settings.run_timeout_seconds
+    )
+    return worker
+
+
+def claimed(worker, batch: int) -> list:
+    """Up to `batch` queued runs claimed and held by `worker`, as its loop takes them."""
+    claims = worker.store.claim(worker.id, batch=batch, lease_seconds=60, max_attempts=3)
+    worker._hold(claims)
+    return claims
+
+
 class Service:
     """A `slosh serve` subprocess on its own port and database file."""
 

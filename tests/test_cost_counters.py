@@ -23,9 +23,8 @@ from slosh.store import Store
 from slosh.store.blobs import encode
 from slosh.store.database import Database
 from slosh.sweeps import SweepRequest
-from slosh.worker import process
 from tests.engine.inline_size import expanded_statements
-from tests.service_helpers import short_scenario, small_grid
+from tests.service_helpers import claimed, short_scenario, small_grid, synchronous_worker
 from tests.store.test_store_queue import make_sweep, summary
 
 # The Apollo base case on the fast engine (history off): accepted steps and right-hand-side
@@ -143,15 +142,11 @@ def test_a_worker_makes_few_calls_per_run_outside_the_engine(tmp_path):
     (the compute thread's work done in this thread, so that the profile sees it)."""
     warm_up()
     settings = Settings(db=str(tmp_path / "s.db"), workers=0)
-    worker = process.Worker(settings)
+    worker = synchronous_worker(settings)
     grid = small_grid(cf=[100.0, 200.0, 300.0, 400.0])  # x 2 fills: 8 runs
     request = SweepRequest.model_validate({"scenario": short_scenario(), "grid": grid})
     service.submit_sweep(worker.store, settings, request, None)
-    worker.process = lambda claim: process.charge_budget(
-        process.compute(claim, engine.Interrupt()), settings.run_timeout_seconds
-    )
-    claims = worker.store.claim(worker.id, batch=BATCH, lease_seconds=60, max_attempts=3)
-    worker._hold(claims)
+    claims = claimed(worker, BATCH)
     calls = _calls_outside(lambda: worker.process_batch(claims), engine.simulate.__code__)
     worker._pool.shutdown()
     stored = worker.store._conn().execute("SELECT count(*) FROM results").fetchone()[0]

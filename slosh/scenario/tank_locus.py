@@ -128,15 +128,32 @@ def fitted_semi_axes(
     return float(fit.x[0]), float(fit.x[1])
 
 
-def locus_report(R: float, L: float, f: float) -> dict | None:
-    """The sizing's ellipsoid against the locus over LOCUS_TILTS_DEG: its worst miss and the
-    tilt of it, the least-squares ellipsoid and its worst miss (lengths in R's unit); None
-    for a fill outside LOCUS_FILLS."""
+def _unit_locus(R: float, L: float, f: float) -> tuple[np.ndarray, float, float] | None:
+    """(the locus, a1, a2) for R = 1 (the locus is similar at every size); None outside LOCUS_FILLS."""
     if not LOCUS_FILLS[0] <= f <= LOCUS_FILLS[1]:
         return None
-    ell = L / R  # computed for R = 1, then scaled: the locus is similar at every size
+    ell = L / R
     a1, a2 = semi_axes(1.0, ell, f)
-    points = locus(1.0, ell, f)
+    return locus(1.0, ell, f), a1, a2
+
+
+def worst_miss(R: float, L: float, f: float) -> tuple[float, float] | None:
+    """(the sizing ellipsoid's largest miss of the locus, in R's unit; its tilt, degrees) over
+    LOCUS_TILTS_DEG: what a sizing answer reports. None for a fill outside LOCUS_FILLS."""
+    unit = _unit_locus(R, L, f)
+    if unit is None:
+        return None
+    miss = misses(*unit)
+    return R * float(miss.max()), LOCUS_TILTS_DEG[int(miss.argmax())]
+
+
+def locus_report(R: float, L: float, f: float) -> dict | None:
+    """`worst_miss`, and the least-squares ellipsoid with its worst miss (lengths in R's
+    unit; docs/model.md's table); None for a fill outside LOCUS_FILLS."""
+    unit = _unit_locus(R, L, f)
+    if unit is None:
+        return None
+    points, a1, a2 = unit
     miss = misses(points, a1, a2)
     fit = fitted_semi_axes(points, (a1, a2))
     fit_miss = misses(points, *fit)

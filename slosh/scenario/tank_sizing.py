@@ -455,9 +455,9 @@ def sizing_report(
     if unit_system not in ("english", "si"):
         raise SizingInputError("units", f"units must be 'english' or 'si', not {unit_system!r}")
     s = size_tank(kind, radius, cylinder_length, fill_ratio, density)
-    from .tank_locus import locus_report  # its quadratures: a sizing's cost, not an import's
+    from .tank_locus import worst_miss  # imports this module: here, not at the top
 
-    locus = locus_report(s.radius, s.cylinder_length, s.fill_ratio)
+    locus = worst_miss(s.radius, s.cylinder_length, s.fill_ratio)
     return {
         "unit_system": unit_system,
         "kind": s.kind,
@@ -471,8 +471,8 @@ def sizing_report(
         "lying_liquid_depth": s.lying_liquid_depth,
         "density": s.density,
         "particle_mass": s.mass,
-        "locus_worst_miss": None if locus is None else locus["worst_miss"],
-        "locus_worst_miss_tilt": None if locus is None else locus["worst_miss_tilt_deg"],
+        "locus_worst_miss": None if locus is None else locus[0],
+        "locus_worst_miss_tilt": None if locus is None else locus[1],
         "units": {
             **{
                 name: unit_name(k, unit_system)  # type: ignore[arg-type]

@@ -22,6 +22,7 @@ from pydantic import ValidationError
 
 from slosh.scenario import Scenario, nominal_scenario
 from slosh.scenario.fields import field_unit
+from slosh.scenario.nominal import nominal_document
 
 from . import paths
 from .dispersion_models import Dispersions
@@ -485,14 +486,9 @@ def _nominal_doc(model: Scenario) -> dict:
 
 
 def _nominal_key_doc(model: Scenario) -> dict:
-    """What `nominal_scenario` validates for this run (the liquid's mass in the bus, no tanks),
-    not validated: the key that tells the distinct baselines apart. Validation is a pure
-    function of it, so equal keys are equal baselines, and a grid of 1,260 runs validates
-    its 6 baselines instead of 1,260 (`nominal_runs` validates each from its first run)."""
-    data = model.model_dump(mode="json")
-    data["spacecraft"]["mass"] += sum(tank.particle.mass for tank in model.tanks)
-    data["tanks"] = []
-    return data
+    """The key that tells the distinct baselines apart, not validated: a grid of 1,260 runs
+    validates its 6 baselines instead of 1,260 (`nominal_runs` validates each from its first run)."""
+    return nominal_document(model, mode="json")
 
 
 def expand(

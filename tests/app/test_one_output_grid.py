@@ -14,14 +14,13 @@ import numpy as np
 import pytest
 
 from slosh.app import create_app, service
-from slosh.engine import Interrupt, simulate, warm_up
+from slosh.engine import simulate, warm_up
 from slosh.presets import get_preset
 from slosh.scenario import Scenario
 from slosh.settings import Settings
 from slosh.sweeps import Grid, SweepRequest
 from slosh.sweeps.grid import expand
-from slosh.worker import process
-from tests.service_helpers import InProcess
+from tests.service_helpers import InProcess, claimed, synchronous_worker
 
 DURATION = 4.0
 # Run 66 of the Apollo grid separates from its wall at 2.0 s, as the first firing ends.
@@ -42,15 +41,10 @@ def finished(tmp_path_factory) -> tuple[InProcess, str, float]:
     warm_up()
     db = tmp_path_factory.mktemp("grid") / "slosh.db"
     settings = Settings(db=str(db), workers=0)
-    worker = process.Worker(settings)
+    worker = synchronous_worker(settings)
     request = SweepRequest.model_validate({"scenario": _separating_scenario(), "include_nominal": True})
     sweep, _ = service.submit_sweep(worker.store, settings, request, None)
-    worker.process = lambda claim: process.charge_budget(
-        process.compute(claim, Interrupt()), settings.run_timeout_seconds
-    )
-    claims = worker.store.claim(worker.id, batch=8, lease_seconds=60, max_attempts=3)
-    worker._hold(claims)
-    worker.process_batch(claims)
+    worker.process_batch(claimed(worker, 8))
     worker._pool.shutdown()
     interval = float(_separating_scenario()["output"]["interval"])
     return InProcess(create_app(settings), db), sweep["id"], interval
