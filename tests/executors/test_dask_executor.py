@@ -301,21 +301,23 @@ def test_a_poison_run_fails_alone(ready):
     """Whenever run 3 computes, its Dask worker is killed: the scheduler gives it up after
     ALLOWED_FAILURES + 1 deaths (KilledWorker) and the run fails alone; the others succeed."""
     cluster, svc = ready
-    # Run 3 computes for seconds (the others for about 0.4 s), so that this test sees it
-    # computing on each worker it goes to (asking that worker alone: quick).
+    # Run 3 computes for about 40 s (the others for about 0.4 s), so that this test sees it
+    # computing on each worker it goes to, however slowly a loaded machine lets it look
+    # (asking that worker alone: quick); killed each time, it never computes that long.
     levels = [
         {"label": f"r{i}", "set": {"tanks.0.friction_coefficient": 100.0 + 50 * i, "duration": SLOW}}
         for i in range(8)
     ]
-    levels[3]["set"]["duration"] = 10 * SLOW
+    levels[3]["set"]["duration"] = 100 * SLOW
     body = {**slow_sweep("poison"), "grid": {"factors": [{"name": "case", "levels": levels}]}}
     pids: dict[str, int] = {}
     killed: set[int] = set()
     with svc.client() as c:
         sid = c.post("/v1/sweeps", json=body).json()["id"]
         poison = f"slosh-{sid}-3-a1"
-        deadline = time.monotonic() + 60
-        while c.get(f"/v1/runs/{sid}-3").json()["status"] != "failed":
+        deadline = time.monotonic() + 120  # a hang's guard: the test takes a few seconds
+        while (status := c.get(f"/v1/runs/{sid}-3").json()["status"]) != "failed":
+            assert status != "succeeded", f"the poison run finished before {ALLOWED_FAILURES + 1} kills"
             assert time.monotonic() < deadline, "the poison run never failed"
             for address, keys in cluster.client().processing().items():
                 if poison in keys and cluster.computes(address, poison):
