@@ -28,24 +28,28 @@ from tests.service_helpers import claimed, short_scenario, small_grid, synchrono
 from tests.store.test_store_queue import make_sweep, summary
 
 # The Apollo base case on the fast engine (history off): accepted steps and right-hand-side
-# evaluations, exactly (a change of either changes the run).
-BASE_CASE_STEPS = 23_333
-BASE_CASE_RHS_EVALUATIONS = 298_818
+# evaluations, exactly (a change of either changes the run). 23,333 and 298,818 before light
+# contacts, which end one segment 0.16 ms before the release it led to.
+BASE_CASE_STEPS = 23_331
+BASE_CASE_RHS_EVALUATIONS = 298_631
 # SQL statements a worker sends for a batch of 8 runs (claim, begin each, store them
 # together): 82 measured; BEGIN/COMMIT included.
 BATCH = 8
 BATCH_STATEMENTS = 84
 # SQL statements of one status poll (GET /v1/sweeps/{id}): 6 measured, BEGIN/COMMIT included.
 POLL_STATEMENTS = 6
-# What compiling the fast engine type-infers (tests/engine/inline_size.py): 1,674 statements
-# with numba's inlined copies counted at each call site, 2,743 at 6fc2375 (a 108.8-s compile,
-# 46.0 s now: bench/compile.py). And the functions Python calls in it, compiled one signature each.
-INLINE_EXPANDED_STATEMENTS = 1_760
-COMPILED_ENTRY_SIGNATURES = 13
+# What compiling the fast engine type-infers (tests/engine/inline_size.py): 1,757 statements
+# with numba's inlined copies counted at each call site (1,674 before light contacts), 2,743 at
+# 6fc2375 (a 108.8-s compile, 46.0 s at 1,674 statements, 50.8 s against 53.9 s for the tree
+# before light contacts in one sitting: bench/compile.py). And the functions Python calls in it,
+# compiled one signature each (14: `wall_release` joined for the light contact's start).
+INLINE_EXPANDED_STATEMENTS = 1_850
+COMPILED_ENTRY_SIGNATURES = 14
 # The Apollo base case's stored history (preset's 1 s grid, every channel: 606 samples) and its
-# summary JSON, in bytes: 59,754 and 1,859 measured (62,270-byte blob in the SLH1 layout).
+# summary JSON, in bytes: 59,922 and 1,950 measured (62,270-byte blob in the SLH1 layout; 59,754
+# and 1,859 before light contacts added two events and two summary fields).
 BASE_CASE_HISTORY_BYTES = 61_000
-BASE_CASE_SUMMARY_BYTES = 1_950
+BASE_CASE_SUMMARY_BYTES = 2_050
 # Python function calls (and C calls from Python) a worker makes per run outside `simulate`,
 # over a batch of 8 short runs with histories: 850 measured (729 at 6fc2375).
 CALLS_PER_RUN_OUTSIDE_THE_ENGINE = 900

@@ -53,6 +53,13 @@ MEANINGS: dict[str, tuple[type, str]] = {
         "The largest |C| of a wall constraint while its particle is on the wall.",
     ),
     "max_held_tension": (float, "The largest pull of the wall on a particle that stayed on it."),
+    "light_contacts": (
+        int,
+        "Times a particle began a light contact: sliding on its wall with the wall force at its limit "
+        "(the adhesion force, 0 by default) and a share of its friction acting, so that the wall never "
+        "pulls beyond it.",
+    ),
+    "light_contact_time": (float, "The time some particle spent in light contact (all tanks)."),
     "chatter_guard_trips": (
         int,
         "Times the chattering guard held particles on their walls (a fast chatter, or particles that "

@@ -229,6 +229,7 @@ def _run_every_compiled_path() -> None:
     u = model.segments[0].controls
     kern.surface_value(y, model.params, 0)
     kern.release_indicator(y, model.params, u, _kernels.MODE_WALL, 0, ws)
+    kern.wall_release(y, model.params, u, _kernels.MODE_WALL, 0, ws)
     kern.normal_velocity_and_mass(y, model.params, 0)
     kern.separation_observables(y, model.params, u, _kernels.MODE_WALL, ws)
     kern.resting_rebound_speed(y, model.params, u, _kernels.MODE_WALL, 0, 1e-6, ws)

@@ -30,7 +30,7 @@ from ._limits import (
     StepLimitError,
 )
 from ._model import Model
-from ._segment import CONTACT, FIRST_ONLY, OBSERVER_NAMES, RELEASE, STOP, SegmentResult
+from ._segment import CONTACT, FIRST_ONLY, LIGHT, OBSERVER_NAMES, RELEASE, STOP, SegmentResult
 
 # Chattering guard: this many contact/separation switches, each within CHATTER_WINDOW
 # seconds of the one before, trip the guard; the particle is then held on the wall,
@@ -66,7 +66,7 @@ COMPLETE_ENDINGS = frozenset({DURATION, STOP_RADIUS})
 class Integrator:
     """An engine: how it integrates a segment, and the kernels the jump rules call.
 
-    `kernels` offers surface_value, release_indicator, resting_rebound_speed,
+    `kernels` offers surface_value, release_indicator, wall_release, resting_rebound_speed,
     normal_velocity_and_mass, impact, impulse_coupling, apply_impulse, project_to_wall,
     place_at_level and separation_observables: the `_kernels` module itself for the reference engine,
     compiled versions of the same functions for a compiled one.
@@ -110,6 +110,8 @@ class RawRun:
     rhs_evaluations: int = 0
     max_constraint_violation: float = 0.0
     max_held_tension: float = 0.0
+    light_contacts: int = 0  # light contacts begun (docs/model.md, "Light contact")
+    light_contact_time: float = 0.0  # time some particle spent in light contact
     energy_impacts: float = 0.0
     energy_projection: float = 0.0
     projection_by_tank: dict[int, float] = field(default_factory=dict)
@@ -276,7 +278,61 @@ class _Hybrid:
         return self.kern.resting_rebound_speed(y, self.p, u, mode | (1 << tank), tank, REST_BAND, self.ws)
 
     def settle_on_wall(self, raw: RawRun, t: float, y: np.ndarray, u: np.ndarray, mode: int) -> int:
-        """The separation test on entering a wall (or at a breakpoint while on one).
+        """The separation test on entering a wall (or at a breakpoint while on one), then
+        which of the particles left on their walls are in light contact."""
+        return self.light_contacts(raw, t, y, u, self.separation_test(raw, t, y, u, mode))
+
+    def light_contacts(self, raw: RawRun, t: float, y: np.ndarray, u: np.ndarray, mode: int) -> int:
+        """`mode` with each particle on its wall (with friction) in light contact exactly where
+        its wall would pull beyond f_adh with its friction in full (`light_contact_value` > 0,
+        the first of `wall_release`'s values)."""
+        for i in range(self.model.n_tanks):
+            if not k.on_wall(mode, i):
+                continue
+            bit = 1 << (k.LIGHT_SHIFT + i)
+            light = self.model.params[k.tank_param(i) + k.T_CF] > 0.0 and (
+                self.kern.wall_release(y, self.p, u, mode, i, self.ws)[0] > 0.0
+            )
+            if light != bool(mode & bit):
+                mode = self.light_switch(raw, t, mode, i)
+        return mode
+
+    def light_switch(self, raw: RawRun, t: float, mode: int, tank: int) -> int:
+        """Particle `tank`'s light contact begins or ends at t (an event, counted); returns the mode after."""
+        bit = 1 << (k.LIGHT_SHIFT + tank)
+        if mode & bit:
+            raw.events.append({"t": t, "kind": "light_contact_end", "tank": tank})
+            return mode & ~bit
+        raw.light_contacts += 1
+        raw.events.append({"t": t, "kind": "light_contact", "tank": tank})
+        return mode | bit
+
+    def light_contact_event(
+        self, raw: RawRun, t: float, y: np.ndarray, u: np.ndarray, mode: int, tanks: list[int]
+    ) -> int:
+        """The wall force of the particles in `tanks` reached its limit (tension = f_adh with
+        full friction): a light contact ends, or begins; returns the mode after.
+
+        At the start of one, the freed particle's direction decides: moving inward
+        (c_ddot_free < 0) it leaves its wall (the release root is at this same instant),
+        otherwise it slides on in light contact.
+        """
+        leaving = []
+        for tank in tanks:
+            if k.light(mode, tank):
+                mode = self.light_switch(raw, t, mode, tank)
+                continue
+            _excess, c_ddot_free = self.kern.wall_release(y, self.p, u, mode, tank, self.ws)
+            if c_ddot_free < 0.0 and t >= self.hold_until:
+                leaving.append(tank)
+            else:
+                mode = self.light_switch(raw, t, mode, tank)
+        if leaving:
+            mode = self.release_together(raw, t, y, u, mode, leaving)
+        return mode
+
+    def separation_test(self, raw: RawRun, t: float, y: np.ndarray, u: np.ndarray, mode: int) -> int:
+        """The particles on their walls whose release indicator is positive leave.
 
         With several particles on their walls, the one whose release indicator is the
         most positive leaves first (with any whose indicator equals it to RELEASE_TIE: the
@@ -311,7 +367,9 @@ class _Hybrid:
         the separation test is made again.
         """
         if len(group) > 1:
-            freed = mode & ~sum(1 << tank for tank in group)
+            freed = mode
+            for tank in group:
+                freed = k.without_tank(freed, tank)
             inward = (
                 self.kern.normal_acceleration(y, self.p, u, freed, tank, self.ws) < 0.0 for tank in group
             )
@@ -335,7 +393,7 @@ class _Hybrid:
         raw.events.append({"t": t, "kind": "separation", "tank": tank})
         self.switched(raw, t)
         self.kern.place_at_level(y, self.p, tank, -FREE_START_MARGIN)
-        return mode & ~(1 << tank)
+        return k.without_tank(mode, tank)
 
     def switched(self, raw: RawRun, t: float) -> None:
         recent = self.recent_switches
@@ -395,6 +453,8 @@ class _Hybrid:
                 stop_flag=self.stop_flag, max_steps=m.max_steps - raw.steps,
             )  # fmt: skip
             raw.steps += result.steps
+            if mode >> k.LIGHT_SHIFT:
+                raw.light_contact_time += result.t_end - t
             if result.halted is not None:
                 self.halt(result.halted, result.t_end, raw.steps, result.non_finite)
             raw.rhs_evaluations += result.rhs_evaluations
@@ -438,6 +498,12 @@ class _Hybrid:
                 mode = self.release_together(raw, t, y, u, mode, [result.terminal_tank, *result.tied_tanks])
                 if mode != k.MODE_FREE:
                     mode = self.settle_on_wall(raw, t, y, u, mode)
+            elif result.terminal == LIGHT:
+                mode = self.light_contact_event(
+                    raw, t, y, u, mode, [result.terminal_tank, *result.tied_tanks]
+                )
+                if mode != k.MODE_FREE:
+                    mode = self.separation_test(raw, t, y, u, mode)
             self.record(raw, np.array([t]), y[None, :], mode)
             if len(raw.events) >= MAX_EVENTS:
                 raw.terminated_by = EVENT_LIMIT

@@ -35,7 +35,7 @@ from scipy.integrate._ivp import dop853_coefficients as _coef
 from . import _kernels as k
 from ._kernels import inlined, jitable
 from ._model import Model
-from ._segment import CONTACT, FIRST_ONLY, OBSERVERS, RELEASE, STOP
+from ._segment import CONTACT, FIRST_ONLY, LIGHT, OBSERVERS, RELEASE, STOP
 
 # Event kinds. Observer kinds are OBS_BASE + their index in separation_observables'
 # (d, sdot, d(sdot)/dt, cos theta); CONTACT_RATE (dC/dt while free) is no event of a
@@ -43,9 +43,10 @@ from ._segment import CONTACT, FIRST_ONLY, OBSERVERS, RELEASE, STOP
 # its kind + TANK_KIND * i (tank 0's are the kinds themselves): `event_tank` and
 # `event_base` take a kind apart.
 EV_CONTACT, EV_RELEASE, EV_STOP, EV_CONTACT_RATE, OBS_BASE = 0, 1, 2, 3, 4
+EV_LIGHT = OBS_BASE + 4  # a light contact's start (upward) or end (downward), on the wall
 TANK_KIND_BITS = 4  # the low bits of a kind are its base kind, the high bits its tank
 TANK_KIND = 1 << TANK_KIND_BITS
-TERMINAL_NAMES = {EV_CONTACT: CONTACT, EV_RELEASE: RELEASE, EV_STOP: STOP}
+TERMINAL_NAMES = {EV_CONTACT: CONTACT, EV_RELEASE: RELEASE, EV_STOP: STOP, EV_LIGHT: LIGHT}
 
 
 # Two terminal roots this close in time (s, relative to max(1, |t|)) are one instant: the
@@ -68,7 +69,8 @@ def event_tank(kind):
 
 @jitable
 def event_base(kind):
-    """The kind without its tank: EV_CONTACT, EV_RELEASE, EV_STOP, EV_CONTACT_RATE or an observer."""
+    """The kind without its tank: EV_CONTACT, EV_RELEASE, EV_STOP, EV_CONTACT_RATE, EV_LIGHT or an
+    observer."""
     return kind & (TANK_KIND - 1)
 
 
@@ -110,18 +112,24 @@ _TABLES: dict[tuple, EventTable] = {}
 
 def event_table(model: Model, mode: int, release_enabled: bool, observers: tuple[str, ...]) -> EventTable:
     """The segment's events: its terminal events first (each tank's contact while its particle
-    is free or release while on its wall, in tank order, then the stop radius), then the
-    observers named, in OBSERVERS order."""
+    is free, or release while on its wall and, with friction, the start or end of a light
+    contact, in tank order, then the stop radius), then the observers named, in OBSERVERS
+    order."""
     n_tanks, has_stop = model.n_tanks, model.stop_radius is not None
-    key = (n_tanks, has_stop, mode, release_enabled, observers)
+    rubbing = tuple(bool(model.params[k.tank_param(i) + k.T_CF] > 0.0) for i in range(n_tanks))
+    key = (n_tanks, has_stop, mode, release_enabled, observers, rubbing)
     table = _TABLES.get(key)
     if table is None:
         rows: list[tuple[int, float, bool, str, int | None]] = []
         for i in range(n_tanks):
             if not k.on_wall(mode, i):
                 rows.append((EV_CONTACT + TANK_KIND * i, 1.0, True, CONTACT, i))
-            elif release_enabled:
-                rows.append((EV_RELEASE + TANK_KIND * i, 1.0, True, RELEASE, i))
+            else:
+                if release_enabled:
+                    rows.append((EV_RELEASE + TANK_KIND * i, 1.0, True, RELEASE, i))
+                if rubbing[i]:
+                    direction = -1.0 if k.light(mode, i) else 1.0
+                    rows.append((EV_LIGHT + TANK_KIND * i, direction, True, LIGHT, i))
         if has_stop:
             rows.append((EV_STOP, -1.0, True, STOP, None))
         watched = [(name, i, direction) for name, i, direction in OBSERVERS if name in observers]
@@ -155,6 +163,8 @@ def event_value(kind, y, p, u, mode, stop_radius, ws):
         return k.surface_value(y, p, i)
     if base == EV_RELEASE:
         return k.release_indicator(y, p, u, mode, i, ws)
+    if base == EV_LIGHT:
+        return k.light_contact_value(y, p, u, mode, i, ws)
     if base == EV_STOP:
         return k.stop_value(y, stop_radius)
     if base == EV_CONTACT_RATE:
@@ -184,8 +194,10 @@ def event_values_from(kinds, y, p, stop_radius, a_bm, ws, out, rates, row):
             out[row, j] = k.surface_value(y, p, i)
             rates[row, j] = contact_rate(y, p, i)
         elif base == EV_RELEASE:
-            excess = ws[i, k.WS_G_NORM] * ws[i, k.WS_LAM] - p[k.tank_param(i) + k.T_FADH]
+            excess = ws[i, k.WS_TENSION] - p[k.tank_param(i) + k.T_FADH]
             out[row, j] = min(excess, -ws[i, k.WS_C_DDOT_FREE])
+        elif base == EV_LIGHT:
+            out[row, j] = ws[i, k.WS_TENSION] - p[k.tank_param(i) + k.T_FADH]
         elif kind == EV_STOP:
             out[row, j] = k.stop_value(y, stop_radius)
         elif kind == OBS_BASE + 3:

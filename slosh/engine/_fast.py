@@ -61,7 +61,7 @@ from ._segment import OBSERVER_NAMES, SegmentResult
 # which invalidates the cache; an edit of either without it turns the cache off rather
 # than loading stale physics.
 PHYSICS_SOURCES = (Path(k.__file__), Path(ev.__file__))
-PHYSICS_SHA256 = "cb146287181272aa4cc05f6026379a71e49bb38ef64e6d85a25a5a409bfa1346"
+PHYSICS_SHA256 = "0cf9578d9d7424cdb9a7a0fc8a6f327a95db0ff2f2d5dbf022699c48bbc4b499"
 _CACHE = hashlib.sha256(b"".join(path.read_bytes() for path in PHYSICS_SOURCES)).hexdigest() == PHYSICS_SHA256
 
 # --- DOP853 tables (numba freezes global arrays as constants) -------------------------
@@ -944,8 +944,9 @@ def _march(
 
         # --- the monitor and the step end's event values, from f(y)'s own evaluation -----
         steps += 1
-        if wall:
-            max_c, max_tension = _monitor_wall(max_c, max_tension, ws, p, mode)
+        step_c, step_tension = 0.0, 0.0
+        if wall:  # counted below unless a terminal root ends the segment before this step's end
+            step_c, step_tension = _monitor_wall(0.0, 0.0, ws, p, mode)
         # the attitude back onto the rotations first, so that the step end's event values
         # are those of the state the dense output ends at and the next step starts from
         k.orthonormalize_attitude(y)
@@ -993,6 +994,9 @@ def _march(
                                 root_y[n_root, i] = y_end[i]
                             n_root += 1
                     break
+        if not terminate:  # the step's end is part of the solution
+            max_c = max(max_c, step_c)
+            max_tension = max(max_tension, step_tension)
         for j in range(n_ev):
             node_g[0, j] = node_g[LAST_NODE, j]
             node_rate[0, j] = node_rate[LAST_NODE, j]
@@ -1316,6 +1320,7 @@ def _observe_all(states, p, u, mode):
 KERNELS = SimpleNamespace(
     surface_value=numba.njit(cache=_CACHE)(k.surface_value),
     release_indicator=numba.njit(cache=_CACHE)(k.release_indicator),
+    wall_release=numba.njit(cache=_CACHE)(k.wall_release),
     resting_rebound_speed=numba.njit(cache=_CACHE)(k.resting_rebound_speed),
     normal_velocity_and_mass=numba.njit(cache=_CACHE)(k.normal_velocity_and_mass),
     impact=numba.njit(cache=_CACHE)(k.impact),

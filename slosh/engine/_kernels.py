@@ -114,13 +114,22 @@ WS_B_RELEASED = 26  # WS_B with another particle released (its friction gone): t
 WS_LAM_RELEASED = 27  # the multipliers then
 WS_A = 28  # MAX_TANKS: row i of the multipliers' matrix, by tank
 WS_L = WS_A + MAX_TANKS  # MAX_TANKS: row i of its Cholesky factor
-WS_COLS = WS_L + MAX_TANKS
+WS_TENSION = WS_L + MAX_TANKS  # |n_i| lam with the tank's own friction in full: the release test's
+WS_FRICTION_SHARE = WS_TENSION + 1  # the share of its friction its wall applies (1 but in light contact)
+WS_T_FULL = WS_FRICTION_SHARE + 1  # several tanks in light contact: the tension with every friction in full
+WS_SHARES = WS_T_FULL + 1  # ... the light contacts' equations' right side, then their shares
+WS_M_OWN = WS_SHARES + 1  # ... how much the tank's own friction adds to its tension
+WS_M = WS_M_OWN + 1  # MAX_TANKS: ... row i: how much tank j's friction adds to tank i's tension
+WS_COLS = WS_M + MAX_TANKS
 
 # --- controls: piecewise-constant thruster force and torque, body axes ------------
 U_FORCE, U_TORQUE = 0, 3
 N_CONTROL = 6
 
 MODE_FREE, MODE_WALL = 0, 1
+# Bit LIGHT_SHIFT + i set (with bit i) while particle i slides at its wall-force limit: a
+# light contact, its friction acting in the share that keeps the wall from pulling.
+LIGHT_SHIFT = MAX_TANKS
 
 
 def state_size(n_tanks: int) -> int:
@@ -148,6 +157,18 @@ def tank_param(i):
 def tank_state(i):
     """The offset of tank i's state block (rho, w, E_f) in y."""
     return RHO + TANK_STATE * i
+
+
+@jitable
+def light(mode, i):
+    """Whether particle i is in light contact in `mode` (on its wall, at the force limit)."""
+    return (mode >> (LIGHT_SHIFT + i)) & 1 == 1
+
+
+@jitable
+def without_tank(mode, i):
+    """`mode` with particle i off its wall (and so out of light contact)."""
+    return mode & ~((1 << i) | (1 << (LIGHT_SHIFT + i)))
 
 
 @jitable
@@ -443,6 +464,8 @@ def one_particle(y, p, mode, friction_on, ws, a_bm, omega_dot, a_rel):
         ws[0, WS_C_DDOT_FREE] = 0.0
         ws[0, WS_C] = 0.0
         ws[0, WS_G_NORM] = 0.0
+        ws[0, WS_TENSION] = 0.0
+        ws[0, WS_FRICTION_SHARE] = 1.0
         return a_bm, omega_dot
     rho_b, rhod_b, c = tank_geometry(y, p, 0)
     G = constraint_gradient(c, p, 0)
@@ -452,15 +475,19 @@ def one_particle(y, p, mode, friction_on, ws, a_bm, omega_dot, a_rel):
     inv_mb, inv_mass = p[P_INV_MB], p[P_INV_MASS]
     g_norm = math.sqrt(dot(G, G))
     power = 0.0
-    if friction_on and p[P_CF] > 0.0:
+    rubbing = friction_on and p[P_CF] > 0.0
+    a_bm_0, a_rel_0, omega_dot_0 = a_bm, a_rel, omega_dot  # before friction
+    f_i, domega = a_bm, a_bm  # (typed; set where there is friction)
+    if rubbing:
         nb = scale(G, 1.0 / g_norm)
         slip = axpy(-dot(rhod_b, nb), nb, rhod_b)
         power = p[P_CF] * dot(slip, slip)
         f_b = scale(slip, p[P_CF])
         f_i = mat_t_vec(y, DCM, f_b)
+        domega = mat_vec(p, P_JINV, cross(rho_b, f_b))
         a_bm = axpy(inv_mb, f_i, a_bm)
         a_rel = axpy(-inv_mass, f_i, a_rel)
-        omega_dot = add(omega_dot, mat_vec(p, P_JINV, cross(rho_b, f_b)))
+        omega_dot = add(omega_dot, domega)
     k_rate = p[P_BAUMGARTE]
     c_val = constraint_value(c, p, 0)
     c_dot = dot(G, rhod_b)
@@ -468,6 +495,20 @@ def one_particle(y, p, mode, friction_on, ws, a_bm, omega_dot, a_rel):
     denom = dot(n_i, n_i) * inv_mass + dot(lam_w, jinv_lw)
     stabilization = 2.0 * k_rate * c_dot + k_rate * k_rate * c_val
     lam = -(dot(n_i, a_rel) + dot(lam_w, omega_dot) + ldn + stabilization) / denom
+    tension = g_norm * lam
+    share = 1.0
+    f_adh = p[P_FADH]
+    if rubbing and light(mode, 0):
+        # Light contact: the wall force stays at f_adh and friction acts in the share
+        # that holds it there (`friction_share`); the release test and the light
+        # contact's end read the full-friction tension.
+        lam_0 = -(dot(n_i, a_rel_0) + dot(lam_w, omega_dot_0) + ldn + stabilization) / denom
+        share = friction_share(tension, g_norm * lam_0, f_adh)
+        a_bm = axpy(share * inv_mb, f_i, a_bm_0)
+        a_rel = axpy(-share * inv_mass, f_i, a_rel_0)
+        omega_dot = axpy(share, domega, omega_dot_0)
+        power = share * power
+        lam = -(dot(n_i, a_rel) + dot(lam_w, omega_dot) + ldn + stabilization) / denom
     a_bm = axpy(-lam * inv_mb, n_i, a_bm)
     omega_dot = axpy(lam, jinv_lw, omega_dot)
     ws_set(ws, 0, WS_A_REL, axpy(lam * inv_mass, n_i, a_rel))
@@ -476,7 +517,24 @@ def one_particle(y, p, mode, friction_on, ws, a_bm, omega_dot, a_rel):
     ws[0, WS_C_DDOT_FREE] = c_ddot_free
     ws[0, WS_C] = c_val
     ws[0, WS_G_NORM] = g_norm
+    ws[0, WS_TENSION] = tension
+    ws[0, WS_FRICTION_SHARE] = share
     return a_bm, omega_dot
+
+
+@jitable
+def friction_share(tension, tension_frictionless, f_adh):
+    """The share s of its friction at which a wall's tension is f_adh (light contact).
+
+    The tension is linear in s (friction enters the multiplier's right side linearly):
+    T(s) = T(0) + s (T(1) - T(0)), so s = (f_adh - T(0)) / (T(1) - T(0)). A light contact
+    begins where T(1) = f_adh (s = 1) and ends there or at the release; past its end, on
+    a stage beyond the root, s > 1 continues the same smooth function. It is 0 where the
+    wall would pull even without friction (the drift correction alone can make it).
+    """
+    if tension_frictionless >= f_adh:
+        return 0.0
+    return (f_adh - tension_frictionless) / (tension - tension_frictionless)
 
 
 @jitable
@@ -484,9 +542,94 @@ def several_particles(y, p, mode, friction_on, ws, a_bm, omega_dot, thrust_i, r_
     """`accelerations_and_wall` for a run of several tanks, given the bus's accelerations
     before any wall force or friction: returns (a_bm, omega_dot) and fills ws[i] per tank.
 
+    With particles in light contact the tensions are affine in their friction shares s:
+    T(s) = T(1) + M (s - 1), M's column j what tank j's friction adds (found by evaluating
+    with s_j = 0, the others' in full). The shares solve T_i(s) = f_adh,i for the tanks i in
+    light contact (`light_shares`), and the equations are evaluated at them. WS_TENSION is
+    then each tank's tension with its own friction in full and the others' at their
+    shares: the applied tension, or f_adh + M_ii (1 - s_i) in light contact (what the
+    release test and the light contact's end read, as `one_particle` gives it for one tank).
+
     A function of its own, called and not inlined: its loops are compiled once, not once
     in each kernel that inlines `accelerations_and_wall` (a one-tank run never enters it).
     """
+    n_tanks = int(p[P_N_TANKS])
+    lightly = 0
+    for i in range(n_tanks):
+        ws[i, WS_FRICTION_SHARE] = 1.0
+        if friction_on and light(mode, i) and p[tank_param(i) + T_CF] > 0.0:
+            lightly |= 1 << i
+    a_full, omega_dot_full = particles_at_shares(
+        y, p, mode, friction_on, ws, a_bm, omega_dot, thrust_i, r_b, b_terms
+    )
+    for i in range(n_tanks):
+        ws[i, WS_TENSION] = ws[i, WS_G_NORM] * ws[i, WS_LAM]
+    if lightly == 0:
+        return a_full, omega_dot_full
+    for i in range(n_tanks):
+        ws[i, WS_T_FULL] = ws[i, WS_TENSION]
+    for j in range(n_tanks):
+        if lightly & (1 << j):
+            ws[j, WS_FRICTION_SHARE] = 0.0
+            particles_at_shares(y, p, mode, friction_on, ws, a_bm, omega_dot, thrust_i, r_b, b_terms)
+            for i in range(n_tanks):
+                ws[i, WS_M + j] = ws[i, WS_T_FULL] - ws[i, WS_G_NORM] * ws[i, WS_LAM]
+            ws[j, WS_M_OWN] = ws[j, WS_M + j]
+            ws[j, WS_FRICTION_SHARE] = 1.0
+    light_shares(ws, p, n_tanks, lightly)
+    for i in range(n_tanks):
+        if lightly & (1 << i):
+            ws[i, WS_FRICTION_SHARE] = ws[i, WS_SHARES]
+    a_bm, omega_dot = particles_at_shares(
+        y, p, mode, friction_on, ws, a_bm, omega_dot, thrust_i, r_b, b_terms
+    )
+    for i in range(n_tanks):
+        ws[i, WS_TENSION] = ws[i, WS_G_NORM] * ws[i, WS_LAM]
+        if lightly & (1 << i):
+            ws[i, WS_TENSION] += ws[i, WS_M_OWN] * (1.0 - ws[i, WS_FRICTION_SHARE])
+    return a_bm, omega_dot
+
+
+@jitable
+def light_shares(ws, p, n_tanks, lightly):
+    """The friction shares s of the tanks in light contact (bit mask `lightly`), into ws[:, WS_SHARES].
+
+    They solve M_LL (s_L - 1) = f_adh,L - T(1)_L (Gauss-Jordan with partial pivoting, in
+    ws, over the light tanks' rows and columns of WS_M); a share below 0 is 0, where the
+    wall would pull even without that friction (`friction_share`), and a friction that
+    adds nothing to the tensions (a particle at rest on its wall) keeps its share 1.
+    """
+    for i in range(n_tanks):
+        if lightly & (1 << i):
+            ws[i, WS_SHARES] = p[tank_param(i) + T_FADH] - ws[i, WS_T_FULL]
+    for j in range(n_tanks):
+        if not lightly & (1 << j):
+            continue
+        pivot = j
+        for r in range(j + 1, n_tanks):
+            if lightly & (1 << r) and abs(ws[r, WS_M + j]) > abs(ws[pivot, WS_M + j]):
+                pivot = r
+        if pivot != j:
+            for c in range(n_tanks):
+                ws[j, WS_M + c], ws[pivot, WS_M + c] = ws[pivot, WS_M + c], ws[j, WS_M + c]
+            ws[j, WS_SHARES], ws[pivot, WS_SHARES] = ws[pivot, WS_SHARES], ws[j, WS_SHARES]
+        if ws[j, WS_M + j] == 0.0:
+            continue
+        for q in range(n_tanks):
+            if q != j and lightly & (1 << q):
+                factor = ws[q, WS_M + j] / ws[j, WS_M + j]
+                for c in range(n_tanks):
+                    ws[q, WS_M + c] -= factor * ws[j, WS_M + c]
+                ws[q, WS_SHARES] -= factor * ws[j, WS_SHARES]
+    for j in range(n_tanks):
+        if lightly & (1 << j):
+            pivot = ws[j, WS_M + j]
+            ws[j, WS_SHARES] = 1.0 if pivot == 0.0 else max(0.0, 1.0 + ws[j, WS_SHARES] / pivot)
+
+
+@jitable
+def particles_at_shares(y, p, mode, friction_on, ws, a_bm, omega_dot, thrust_i, r_b, b_terms):
+    """`several_particles` with tank i's friction scaled by ws[i, WS_FRICTION_SHARE]."""
     inv_mb = p[P_INV_MB]
     mu = p[P_MU]
     n_tanks = int(p[P_N_TANKS])
@@ -537,8 +680,9 @@ def several_particles(y, p, mode, friction_on, ws, a_bm, omega_dot, thrust_i, r_
             rho_b, rhod_b, c = tank_geometry(y, p, i)
             nb = scale(constraint_gradient(c, p, i), 1.0 / ws[i, WS_G_NORM])
             slip = axpy(-dot(rhod_b, nb), nb, rhod_b)
-            ws[i, WS_POWER] = p[pt + T_CF] * dot(slip, slip)
-            f_b = scale(slip, p[pt + T_CF])
+            c_f = p[pt + T_CF] * ws[i, WS_FRICTION_SHARE]
+            ws[i, WS_POWER] = c_f * dot(slip, slip)
+            f_b = scale(slip, c_f)
             f_i = mat_t_vec(y, DCM, f_b)
             domega = mat_vec(p, P_JINV, cross(rho_b, f_b))
             a_bm = axpy(inv_mb, f_i, a_bm)
@@ -696,12 +840,23 @@ def surface_value(y, p, i):
 def wall_release(y, p, u, mode, i, ws):
     """(tension - f_adh, c_ddot_free) of particle i while on its wall, in contact mode `mode`.
 
-    tension = (n . n_i) lam = |n_i| lam is the outward normal force the wall exerts on
-    the particle (negative while it pushes). The particle may leave when tension
-    exceeds f_adh and its free normal acceleration points inward (c_ddot_free < 0).
+    tension = (n . n_i) lam = |n_i| lam is the outward normal force the wall would exert
+    on the particle with its friction in full (negative while it pushes; in light contact
+    the force it does exert is f_adh, see `one_particle`). The particle may leave when
+    tension exceeds f_adh and its free normal acceleration points inward (c_ddot_free < 0);
+    where it exceeds f_adh and the freed particle would not move inward, it slides in
+    light contact.
     """
     accelerations_and_wall(y, p, u, mode, True, ws)
-    return ws[i, WS_G_NORM] * ws[i, WS_LAM] - p[tank_param(i) + T_FADH], ws[i, WS_C_DDOT_FREE]
+    return ws[i, WS_TENSION] - p[tank_param(i) + T_FADH], ws[i, WS_C_DDOT_FREE]
+
+
+@jitable
+def light_contact_value(y, p, u, mode, i, ws):
+    """tension - f_adh of particle i on its wall, its friction in full: a light contact begins
+    where it crosses 0 upward (and the particle does not leave) and ends where it crosses 0
+    downward."""
+    return wall_release(y, p, u, mode, i, ws)[0]
 
 
 @jitable
@@ -871,14 +1026,17 @@ def wall_monitor(max_c, max_tension, ws, p, mode):
     """(largest |C|, largest held tension) so far, with what ws holds of the walls in contact.
 
     A held tension is one the wall exerts beyond f_adh while the particle's free normal
-    acceleration points outward (c_ddot_free >= 0), so that it does not leave.
+    acceleration points outward (c_ddot_free >= 0), so that it does not leave. In light
+    contact the wall force is f_adh by construction (to round-off, which is not counted)
+    unless even no friction leaves it pulling (its share 0: the drift correction's pull).
     """
     for i in range(int(p[P_N_TANKS])):
         if on_wall(mode, i):
             max_c = max(max_c, abs(ws[i, WS_C]))
             f_adh = p[tank_param(i) + T_FADH]
             excess = ws[i, WS_G_NORM] * ws[i, WS_LAM] - f_adh
-            if excess > 0.0 and ws[i, WS_C_DDOT_FREE] >= 0.0:
+            at_limit = light(mode, i) and ws[i, WS_FRICTION_SHARE] > 0.0
+            if excess > 0.0 and ws[i, WS_C_DDOT_FREE] >= 0.0 and not at_limit:
                 max_tension = max(max_tension, excess + f_adh)
     return max_c, max_tension
 

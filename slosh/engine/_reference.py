@@ -246,8 +246,9 @@ def integrate_segment(
             rhs.non_finite = False
             steps += 1
             calls = list(rhs.calls)
-            if mode != k.MODE_FREE:
-                max_c, max_tension = k.wall_monitor(max_c, max_tension, calls[-1][1][1], p, mode)
+            step_c, step_tension = 0.0, 0.0
+            if mode != k.MODE_FREE:  # counted below unless a terminal root ends the segment first
+                step_c, step_tension = k.wall_monitor(0.0, 0.0, calls[-1][1][1], p, mode)
             for s in NODE_STAGES:
                 _node_values(table, calls[s - 1], p, stop_radius, node_g, node_rate, int(ev.NODE_ROW[s]))
             # the attitude back onto the rotations first, as _fast does, then the step end
@@ -274,6 +275,8 @@ def integrate_segment(
                     ]
                     break
                 roots.append((table.names[j], float(t_root), y_root))
+            if terminal is None:  # the step's end is part of the solution
+                max_c, max_tension = max(max_c, step_c), max(max_tension, step_tension)
             node_g[0] = node_g[LAST_NODE]
             node_rate[0] = node_rate[LAST_NODE]
 

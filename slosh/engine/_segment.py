@@ -20,6 +20,7 @@ from . import _kernels as k
 CONTACT = "contact"  # free: C crosses 0 upward
 RELEASE = "release"  # wall: min(tension - f_adh, -c_ddot_free) crosses 0 upward
 STOP = "stop"  # any mode: |r_b| - radius_below crosses 0 downward
+LIGHT = "light"  # wall, with friction: tension - f_adh crosses 0 (up: a light contact starts, down: ends)
 
 # Observer roots (non-terminal).
 SDOT_DOWN = "sdot_down"  # separation speed crosses 0 downward: retrograde onset

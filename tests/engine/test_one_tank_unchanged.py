@@ -6,6 +6,12 @@ commit c41c629) returned for six cases on the fast engine and five on the refere
 every event's time and kind, the number of history samples and every channel at about 50
 of them, the last included. The engine today must give the same: the same steps and events, and
 every number to 1e-12 relative (measured: identical, bit for bit).
+
+The two Apollo cases have one light contact each (0.16 ms before a release: docs/model.md,
+"Light contact"), which changed them by up to 1e-5 relative; they are held instead to
+`data/one_tank_light_contact.json`, recorded by this module (`python -m
+tests.engine.test_one_tank_unchanged`) when light contacts came, and every other case
+to the record from before several tanks.
 """
 
 from __future__ import annotations
@@ -21,7 +27,12 @@ from slosh.scenario import Scenario
 
 from . import cases
 
-BEFORE = json.loads((Path(__file__).parent / "data" / "one_tank_before_several.json").read_text())
+DATA = Path(__file__).parent / "data"
+LIGHT_RECORD = DATA / "one_tank_light_contact.json"
+BEFORE = json.loads((DATA / "one_tank_before_several.json").read_text())
+# the cases with a light contact, held to their record from when light contacts came
+BEFORE |= json.loads(LIGHT_RECORD.read_text())
+WITH_LIGHT_CONTACT = ("apollo_60", "apollo_base")
 CASES = {
     "isolated_slide": lambda: cases.isolated(duration=30.0, friction=40.0),
     "isolated_bounce": lambda: cases.isolated(duration=30.0, restitution=0.6),
@@ -45,6 +56,7 @@ def test_a_one_tank_run_is_the_run_it_was(key):
     before = BEFORE[key]
     result = simulate(Scenario.model_validate(CASES[name]()), history=True, engine=engine)
     summary = result.summary
+    assert (summary["light_contacts"] > 0) == (name in WITH_LIGHT_CONTACT)  # why its record is the one it is
     for field, value in before["summary"].items():
         if field not in NOT_COMPARED:
             assert _close(summary[field], value), (field, summary[field], value)
@@ -58,3 +70,27 @@ def test_a_one_tank_run_is_the_run_it_was(key):
         got, expected = result.history.channels[channel][index], np.asarray(values, dtype=float)
         scale = np.nanmax(np.abs(expected)) or 1.0  # (hill_r is NaN without an orbit)
         np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12 * scale, equal_nan=True)
+
+
+def _record(key: str) -> dict:
+    """What `test_a_one_tank_run_is_the_run_it_was` compares, for the case and engine of `key`."""
+    name, engine = key.split("/")
+    result = simulate(Scenario.model_validate(CASES[name]()), history=True, engine=engine)
+    n = result.history.t.size
+    index = sorted({round(x) for x in np.linspace(0, n - 1, 50)} | {n - 1})
+    return {
+        "summary": {k: v for k, v in result.summary.items() if k not in ("units", "tanks", "wall_time")},
+        "events": [[e["t"], e["kind"]] for e in result.history.events],
+        "samples": n,
+        "sampled": {
+            "index": index,
+            "t": result.history.t[index].tolist(),
+            "channels": {c: np.asarray(v)[index].tolist() for c, v in result.history.channels.items()},
+        },
+    }
+
+
+if __name__ == "__main__":  # re-record the light-contact cases (only on purpose: say why in the commit)
+    LIGHT_RECORD.write_text(
+        json.dumps({key: _record(key) for key in sorted(BEFORE) if key.split("/")[0] in WITH_LIGHT_CONTACT})
+    )
