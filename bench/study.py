@@ -8,6 +8,10 @@ runs of the grid (evenly spread) with the SciPy reference engine in this process
 and the preset's base case with both engines, and prints the speed-up ratios.
 
     .venv/bin/python bench/study.py [--engine fast] [--workers 2] [--reference-runs 20]
+        [--verify FRACTION]
+
+`--verify 1` asks the sweep to re-run every grid run tightened (docs/model.md, "Settled
+runs"); the tally then counts the unsettled runs apart.
 """
 
 from __future__ import annotations
@@ -90,7 +94,7 @@ def all_runs(client: httpx.Client, sweep: str) -> list[dict]:
             return runs
 
 
-def study(engine: str, workers: int, grid: dict) -> tuple[list[dict], dict]:
+def study(engine: str, workers: int, grid: dict, verify: float | None = None) -> tuple[list[dict], dict]:
     port = free_port()
     with tempfile.TemporaryDirectory() as tmp:
         db = Path(tmp) / "study.db"
@@ -107,10 +111,13 @@ def study(engine: str, workers: int, grid: dict) -> tuple[list[dict], dict]:
                 "engine": engine,
                 "grid": grid,
             }
+            if verify is not None:
+                body["verify"] = {"fraction": verify, "seed": 1}  # (a grid without dispersions needs one)
             started = time.perf_counter()
             response = client.post("/v1/sweeps", json=body)
             submitted = time.perf_counter() - started
-            response.raise_for_status()
+            if response.is_error:
+                raise SystemExit(f"POST /v1/sweeps: {response.status_code} {response.text}")
             sweep = response.json()["id"]
             while client.get(f"/v1/sweeps/{sweep}").json()["status"] in ("queued", "running"):
                 time.sleep(0.05)
@@ -155,6 +162,7 @@ def main() -> None:
     parser.add_argument(
         "--rtol", type=float, help="solver.rtol for the study's runs (default: the scenario's)"
     )
+    parser.add_argument("--verify", type=float, help="the sweep's verify fraction (default: none)")
     args = parser.parse_args()
     if args.reference_runs < 0:
         parser.error("--reference-runs: must be 0 or more")
@@ -164,7 +172,7 @@ def main() -> None:
     if args.rtol is not None:  # the preset's grid with the tolerance set on every run
         grid["factors"].append({"name": "rtol", "path": "solver.rtol", "values": [args.rtol]})
         preset["scenario"]["solver"] = {"rtol": args.rtol}
-    runs, f = study(args.engine, args.workers, grid)
+    runs, f = study(args.engine, args.workers, grid, args.verify)
     print(
         f"study: engine={args.engine} rtol={args.rtol or 'default'} workers={args.workers} runs={f['runs']}"
     )
@@ -175,7 +183,7 @@ def main() -> None:
     print(f"  per-run engine time median    {f['median_ms']:8.1f} ms   p95 {f['p95_ms']:.1f} ms")
     print(f"  worker peak RSS               {f['worker_peak_rss_mib']:8.1f} MiB")
     print(f"  stored bytes per run          {f['stored_bytes_per_run']:8.0f} B")
-    print("  tally:", json.dumps({k: f["tally"][k] for k in ("runs", "retrograde", "by")}))
+    print("  tally:", json.dumps({k: f["tally"].get(k) for k in ("runs", "retrograde", "unsettled", "by")}))
 
     # The reference engine on runs spread over the grid, side by side with the study's times.
     step = max(1, len(runs) // max(1, args.reference_runs))
