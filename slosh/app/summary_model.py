@@ -52,6 +52,11 @@ MEANINGS: dict[str, tuple[type, str]] = {
         float,
         "The largest |C| of a wall constraint while its particle is on the wall.",
     ),
+    "max_normal_speed": (
+        float,
+        "The largest speed of a particle on its wall along the wall's normal, relative to the wall "
+        "(0 on the constraint: how well the drift correction holds it).",
+    ),
     "max_held_tension": (float, "The largest pull of the wall on a particle that stayed on it."),
     "light_contacts": (
         int,

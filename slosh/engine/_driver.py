@@ -110,6 +110,7 @@ class RawRun:
     rhs_evaluations: int = 0
     max_constraint_violation: float = 0.0
     max_held_tension: float = 0.0
+    max_normal_speed: float = 0.0
     light_contacts: int = 0  # light contacts begun (docs/model.md, "Light contact")
     light_contact_time: float = 0.0  # time some particle spent in light contact
     energy_impacts: float = 0.0
@@ -460,6 +461,7 @@ class _Hybrid:
             raw.rhs_evaluations += result.rhs_evaluations
             raw.max_constraint_violation = max(raw.max_constraint_violation, result.max_constraint_violation)
             raw.max_held_tension = max(raw.max_held_tension, result.max_held_tension)
+            raw.max_normal_speed = max(raw.max_normal_speed, result.max_normal_speed)
             observed = None if result.root_observables is None else result.root_observables.tolist()
             for n, (name, t_root, y_root) in enumerate(result.roots):
                 if name in FIRST_ONLY:

@@ -61,7 +61,7 @@ from ._segment import OBSERVER_NAMES, SegmentResult
 # which invalidates the cache; an edit of either without it turns the cache off rather
 # than loading stale physics.
 PHYSICS_SOURCES = (Path(k.__file__), Path(ev.__file__))
-PHYSICS_SHA256 = "0cf9578d9d7424cdb9a7a0fc8a6f327a95db0ff2f2d5dbf022699c48bbc4b499"
+PHYSICS_SHA256 = "b8cf60661e5ee7e4192d48bb61fb8aeb3a3863d4f512c0afbecbbc0419de1a8b"
 _CACHE = hashlib.sha256(b"".join(path.read_bytes() for path in PHYSICS_SOURCES)).hexdigest() == PHYSICS_SHA256
 
 # --- DOP853 tables (numba freezes global arrays as constants) -------------------------
@@ -104,7 +104,7 @@ NON_FINITE_WHAT = {
 
 # The step loop's carried state between `_march` calls: floats in st, integers in ist
 # (IS_Y, IS_Y_OLD, IS_Y_NEW: the rows of the work array that hold y, y_old, y_new).
-ST_T, ST_H_ABS, ST_T_END, ST_MAX_C, ST_MAX_TENSION = range(5)
+ST_T, ST_H_ABS, ST_T_END, ST_MAX_C, ST_MAX_TENSION, ST_MAX_SPEED = range(6)
 IS_STEPS, IS_NFEV, IS_N_OUT, IS_N_ROOT, IS_T_EVAL_I, IS_TERMINAL_EV, IS_Y, IS_Y_OLD, IS_Y_NEW = range(9)
 IS_NON_FINITE = 9  # what went non-finite (NON_FINITE_*), for a NUMERICAL halt
 N_WORK = 12  # rows of the work array: ytmp, ybuf, three state rows, f, two spare, err5, err3
@@ -737,9 +737,10 @@ def _dense_table(K, h, y, y_old, f, ytmp, F, p, u, mode, ws):
 
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False, inline="always")
-def _monitor_wall(max_c, max_tension, ws, p, mode):
-    """The reference's monitor at an accepted step's end: the largest |C| and held tension."""
-    return k.wall_monitor(max_c, max_tension, ws, p, mode)
+def _monitor_wall(max_c, max_speed, max_tension, ws, p, mode):
+    """The reference's monitor at an accepted step's end: the largest |C|, normal speed and
+    held tension."""
+    return k.wall_monitor(max_c, max_speed, max_tension, ws, p, mode)
 
 
 # --- events of an accepted step: find_active_events, with the interior nodes ----------------
@@ -888,6 +889,7 @@ def _march(
     t_end = st[ST_T_END]
     max_c = st[ST_MAX_C]
     max_tension = st[ST_MAX_TENSION]
+    max_speed = st[ST_MAX_SPEED]
     steps = ist[IS_STEPS]
     nfev = ist[IS_NFEV]
     n_out = ist[IS_N_OUT]
@@ -944,9 +946,9 @@ def _march(
 
         # --- the monitor and the step end's event values, from f(y)'s own evaluation -----
         steps += 1
-        step_c, step_tension = 0.0, 0.0
+        step_c, step_speed, step_tension = 0.0, 0.0, 0.0
         if wall:  # counted below unless a terminal root ends the segment before this step's end
-            step_c, step_tension = _monitor_wall(0.0, 0.0, ws, p, mode)
+            step_c, step_speed, step_tension = _monitor_wall(0.0, 0.0, 0.0, ws, p, mode)
         # the attitude back onto the rotations first, so that the step end's event values
         # are those of the state the dense output ends at and the next step starts from
         k.orthonormalize_attitude(y)
@@ -973,7 +975,7 @@ def _march(
                 _dense_eval(t_root, t_old, h, y_old, F, root_y[n_root])
                 k.orthonormalize_attitude(root_y[n_root])
                 if wall:
-                    max_c = k.wall_violation(max_c, root_y[n_root], p, mode)
+                    max_c, max_speed = k.wall_violation(max_c, max_speed, root_y[n_root], p, mode)
                 n_root += 1
                 if first_only[j] and t_root > 0.0:
                     watching[j] = False
@@ -996,6 +998,7 @@ def _march(
                     break
         if not terminate:  # the step's end is part of the solution
             max_c = max(max_c, step_c)
+            max_speed = max(max_speed, step_speed)
             max_tension = max(max_tension, step_tension)
         for j in range(n_ev):
             node_g[0, j] = node_g[LAST_NODE, j]
@@ -1015,7 +1018,7 @@ def _march(
                 _dense_eval(t_eval[q], t_old, h, y_old, F, out_y[n_out])
                 k.orthonormalize_attitude(out_y[n_out])
                 if wall:  # the largest |C| counts every point of the solution the run reports
-                    max_c = k.wall_violation(max_c, out_y[n_out], p, mode)
+                    max_c, max_speed = k.wall_violation(max_c, max_speed, out_y[n_out], p, mode)
                 n_out += 1
             t_eval_i = i_new
 
@@ -1031,6 +1034,7 @@ def _march(
     st[ST_T_END] = t_end
     st[ST_MAX_C] = max_c
     st[ST_MAX_TENSION] = max_tension
+    st[ST_MAX_SPEED] = max_speed
     ist[IS_STEPS] = steps
     ist[IS_NFEV] = nfev
     ist[IS_N_OUT] = n_out
@@ -1105,13 +1109,13 @@ def _integrate(
     if t1 == t0:
         return (
             OK, -1, t0, y_end, out_t[:0], out_y[:0], root_ev[:0], root_t[:0], root_y[:0], 0, nfev, 0.0, 0.0,
-            NON_FINITE_NONE,
+            0.0, NON_FINITE_NONE,
         )  # fmt: skip
     for i in range(n):
         if not (math.isfinite(y[i]) and math.isfinite(f[i])):
             return (
                 NUMERICAL, -1, t0, y_end, out_t[:0], out_y[:0], root_ev[:0], root_t[:0], root_y[:0], 0, nfev,
-                0.0, 0.0, NON_FINITE_START,
+                0.0, 0.0, 0.0, NON_FINITE_START,
             )  # fmt: skip
 
     # --- select_initial_step ---------------------------------------------------------
@@ -1140,7 +1144,7 @@ def _integrate(
         node_g[0, j] = ev.event_value(kinds[j], y, p, u, mode, stop_radius, ws)
         if contact[j]:
             node_rate[0, j] = ev.contact_rate(y, p, ev.event_tank(kinds[j]))
-    st = np.array([t, h_abs, t1, 0.0, 0.0])
+    st = np.array([t, h_abs, t1, 0.0, 0.0, 0.0])
     ist = np.array([0, nfev, 0, 0, 0, -1, 2, 3, 4, NON_FINITE_NONE], dtype=np.int64)
     while True:
         status = _march(
@@ -1177,6 +1181,7 @@ def _integrate(
         ist[IS_NFEV],
         st[ST_MAX_C],
         st[ST_MAX_TENSION],
+        st[ST_MAX_SPEED],
         ist[IS_NON_FINITE],
     )
 
@@ -1229,6 +1234,7 @@ def integrate_segment(
         nfev,
         max_c,
         max_tension,
+        max_speed,
         non_finite,
     ) = _integrate(
         model.params,
@@ -1257,7 +1263,8 @@ def integrate_segment(
     if status in HALTS:
         return SegmentResult(
             t_end=float(t_end), y_end=y_end, terminal=None, steps=int(steps), rhs_evaluations=int(nfev),
-            max_constraint_violation=float(max_c), max_held_tension=float(max_tension), halted=HALTS[status],
+            max_constraint_violation=float(max_c), max_held_tension=float(max_tension),
+            max_normal_speed=float(max_speed), halted=HALTS[status],
             non_finite=NON_FINITE_WHAT.get(int(non_finite)),
         )  # fmt: skip
     if status != OK:
@@ -1299,6 +1306,7 @@ def integrate_segment(
         rhs_evaluations=int(nfev),
         max_constraint_violation=float(max_c),
         max_held_tension=float(max_tension),
+        max_normal_speed=float(max_speed),
         root_observables=observed,
     )
 

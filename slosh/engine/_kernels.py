@@ -516,6 +516,7 @@ def one_particle(y, p, mode, friction_on, ws, a_bm, omega_dot, a_rel):
     ws[0, WS_POWER] = power
     ws[0, WS_C_DDOT_FREE] = c_ddot_free
     ws[0, WS_C] = c_val
+    ws[0, WS_C_DOT] = c_dot
     ws[0, WS_G_NORM] = g_norm
     ws[0, WS_TENSION] = tension
     ws[0, WS_FRICTION_SHARE] = share
@@ -1022,8 +1023,10 @@ def orthonormalize_attitude(y):
 
 # --- the wall monitor -------------------------------------------------------------------
 @jitable
-def wall_monitor(max_c, max_tension, ws, p, mode):
-    """(largest |C|, largest held tension) so far, with what ws holds of the walls in contact.
+def wall_monitor(max_c, max_speed, max_tension, ws, p, mode):
+    """(largest |C|, largest normal speed, largest held tension) so far, with what ws holds of
+    the walls in contact. The normal speed is |dC/dt| / |G|, the particle's velocity along the
+    wall's normal relative to the wall (0 on the constraint; the drift correction's measure).
 
     A held tension is one the wall exerts beyond f_adh while the particle's free normal
     acceleration points outward (c_ddot_free >= 0), so that it does not leave. In light
@@ -1033,21 +1036,25 @@ def wall_monitor(max_c, max_tension, ws, p, mode):
     for i in range(int(p[P_N_TANKS])):
         if on_wall(mode, i):
             max_c = max(max_c, abs(ws[i, WS_C]))
+            max_speed = max(max_speed, abs(ws[i, WS_C_DOT]) / ws[i, WS_G_NORM])
             f_adh = p[tank_param(i) + T_FADH]
             excess = ws[i, WS_G_NORM] * ws[i, WS_LAM] - f_adh
             at_limit = light(mode, i) and ws[i, WS_FRICTION_SHARE] > 0.0
             if excess > 0.0 and ws[i, WS_C_DDOT_FREE] >= 0.0 and not at_limit:
                 max_tension = max(max_tension, excess + f_adh)
-    return max_c, max_tension
+    return max_c, max_speed, max_tension
 
 
 @jitable
-def wall_violation(max_c, y, p, mode):
-    """max(max_c, |C|) over the walls in contact at the state y."""
+def wall_violation(max_c, max_speed, y, p, mode):
+    """(max(max_c, |C|), max(max_speed, normal speed)) over the walls in contact at the state y."""
     for i in range(int(p[P_N_TANKS])):
         if on_wall(mode, i):
-            max_c = max(max_c, abs(surface_value(y, p, i)))
-    return max_c
+            rho_b, rhod_b, c = tank_geometry(y, p, i)
+            G = constraint_gradient(c, p, i)
+            max_c = max(max_c, abs(constraint_value(c, p, i)))
+            max_speed = max(max_speed, abs(dot(G, rhod_b)) / math.sqrt(dot(G, G)))
+    return max_c, max_speed
 
 
 # --- observables ----------------------------------------------------------------------

@@ -216,7 +216,7 @@ def integrate_segment(
     out_t: list[float] = []
     out_y: list[np.ndarray] = []
     roots: list[tuple[str, float, np.ndarray]] = []
-    steps, max_c, max_tension = 0, 0.0, 0.0
+    steps, max_c, max_tension, max_speed = 0, 0.0, 0.0, 0.0
     terminal, t_end, y_end = None, t1, y
     terminal_tank, tied = None, []
     nfev = 1
@@ -236,7 +236,7 @@ def integrate_segment(
                 return SegmentResult(
                     t_end=float(solver.t), y_end=np.array(solver.y, dtype=float), terminal=None,
                     steps=steps, rhs_evaluations=int(solver.nfev), max_constraint_violation=max_c,
-                    max_held_tension=max_tension, halted=halted,
+                    max_held_tension=max_tension, max_normal_speed=max_speed, halted=halted,
                 )  # fmt: skip
             message = solver.step()
             if solver.status == "failed":
@@ -246,9 +246,9 @@ def integrate_segment(
             rhs.non_finite = False
             steps += 1
             calls = list(rhs.calls)
-            step_c, step_tension = 0.0, 0.0
+            step_c, step_speed, step_tension = 0.0, 0.0, 0.0
             if mode != k.MODE_FREE:  # counted below unless a terminal root ends the segment first
-                step_c, step_tension = k.wall_monitor(0.0, 0.0, calls[-1][1][1], p, mode)
+                step_c, step_speed, step_tension = k.wall_monitor(0.0, 0.0, 0.0, calls[-1][1][1], p, mode)
             for s in NODE_STAGES:
                 _node_values(table, calls[s - 1], p, stop_radius, node_g, node_rate, int(ev.NODE_ROW[s]))
             # the attitude back onto the rotations first, as _fast does, then the step end
@@ -261,7 +261,7 @@ def integrate_segment(
             for n_found, (t_root, j) in enumerate(found):
                 y_root = _rotation_kept(step.sol()(t_root))
                 if mode != k.MODE_FREE:
-                    max_c = k.wall_violation(max_c, y_root, p, mode)
+                    max_c, max_speed = k.wall_violation(max_c, max_speed, y_root, p, mode)
                 if table.first_only[j] and t_root > 0.0:
                     watching[j] = False
                 if table.terminal[j]:
@@ -277,6 +277,7 @@ def integrate_segment(
                 roots.append((table.names[j], float(t_root), y_root))
             if terminal is None:  # the step's end is part of the solution
                 max_c, max_tension = max(max_c, step_c), max(max_tension, step_tension)
+                max_speed = max(max_speed, step_speed)
             node_g[0] = node_g[LAST_NODE]
             node_rate[0] = node_rate[LAST_NODE]
 
@@ -285,7 +286,7 @@ def integrate_segment(
                 out_t.append(float(t_out))
                 out_y.append(_rotation_kept(step.sol()(t_out)))
                 if mode != k.MODE_FREE:  # the largest |C| counts every point the run reports
-                    max_c = k.wall_violation(max_c, out_y[-1], p, mode)
+                    max_c, max_speed = k.wall_violation(max_c, max_speed, out_y[-1], p, mode)
             t_eval_i = t_eval_new
             if terminal is not None:
                 break
@@ -313,4 +314,5 @@ def integrate_segment(
         rhs_evaluations=int(nfev),
         max_constraint_violation=max_c,
         max_held_tension=max_tension,
+        max_normal_speed=max_speed,
     )

@@ -63,6 +63,7 @@ class SegmentResult:
     rhs_evaluations: int = 0
     max_constraint_violation: float = 0.0
     max_held_tension: float = 0.0
+    max_normal_speed: float = 0.0  # the largest |dC/dt| / |G| of a particle on its wall
     # (d, sdot, d(sdot)/dt) at each root, when the integrator computed them already
     root_observables: np.ndarray | None = None
     # set when a limit stopped the segment at t_end (_limits.HALT_INTERRUPT, HALT_STEP_LIMIT

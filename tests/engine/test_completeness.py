@@ -125,8 +125,8 @@ def test_bounces_on_an_accelerating_wall_settle_into_sliding(engine, restitution
 def test_the_attitude_stays_a_rotation_and_the_particle_on_its_wall_between_steps():
     """The Apollo base case, 600 s at the fast engine's default tolerance, sampled every 0.05 s:
     C_bi stays orthonormal to 1e-12 at every sample, every on-wall sample has |C| < 1e-6 and a
-    normal relative velocity below 1e-6 a1/s, and the reported max |C| is no smaller than what
-    the samples show."""
+    normal relative velocity below 1e-6 a1/s, and the reported max |C| and normal speed are no
+    smaller than what the samples show."""
     data = cases.apollo(600.0, **{"output.interval": 0.05})
     model, raw = raw_run(data, engine="fast")
     t, Y = states(raw)
@@ -139,7 +139,7 @@ def test_the_attitude_stays_a_rotation_and_the_particle_on_its_wall_between_step
     assert raw.terminated_by == "duration"
     assert np.abs(C_end @ C_end.T - np.eye(3)).max() < 1e-12
     order = np.argsort(np.concatenate(raw.rows_t), kind="stable")
-    wall = np.concatenate(raw.rows_mode)[order] == k.MODE_WALL
+    wall = (np.concatenate(raw.rows_mode)[order].astype(int) & k.MODE_WALL) != 0  # (light contact too)
     C = np.abs([k.surface_value(y, model.params, 0) for y in Y[wall]])
     assert C.max() < 1e-6
     assert raw.max_constraint_violation >= C.max()
@@ -147,3 +147,6 @@ def test_the_attitude_stays_a_rotation_and_the_particle_on_its_wall_between_step
     w_n = np.abs([k.normal_velocity_and_mass(y, model.params, 0)[0] for y in Y[wall]])
     a1 = 1.0 / math.sqrt(model.params[k.P_W])
     assert w_n.max() < 1e-6 * a1, w_n.max()
+    # and the reported largest normal speed (step ends and reported states) covers the samples'
+    # (to the round-off between its formula and normal_velocity_and_mass's)
+    assert w_n.max() <= raw.max_normal_speed * (1 + 1e-9) and raw.max_normal_speed < 1e-6 * a1

@@ -33,7 +33,12 @@ from . import cases
 
 REL = 1e-6
 TIME_TOLERANCE = 1e-9  # s
-ABSOLUTE_FLOORS = {"max_constraint_violation": 1e-12, "energy_dissipated_projection": 1e-9}
+# max_normal_speed is the drift's own size (1e-9 m/s at rtol 1e-10): the engines agree on it to 1e-10 m/s
+ABSOLUTE_FLOORS = {
+    "max_constraint_violation": 1e-12,
+    "energy_dissipated_projection": 1e-9,
+    "max_normal_speed": 1e-10,
+}
 NOT_COMPARED = {"wall_time", "engine"}
 
 PRESET = get_preset("apollo-sm-jettison")

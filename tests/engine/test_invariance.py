@@ -54,6 +54,7 @@ NOT_COMPARED = {
     "engine_version",
     "energy_dissipated_projection",
     "max_constraint_violation",
+    "max_normal_speed",  # (like |C|, the drift's size: round-off decides its digits)
 }
 
 
