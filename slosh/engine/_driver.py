@@ -38,6 +38,13 @@ from ._segment import CONTACT, FIRST_ONLY, LIGHT, OBSERVER_NAMES, RELEASE, STOP,
 CHATTER_SWITCHES = 20
 CHATTER_WINDOW = 1e-6
 CHATTER_HOLD = 1e-3
+# ... and, whatever their spacing, this many returns of one particle to its wall in a row, each
+# at a normal speed below its rest speed (1e-6 a1 per second) right after it left: that particle
+# is held on its wall for CHATTER_HOLD (a trip, counted), its release disabled, the others' not.
+CHATTER_RETURNS = 3
+# The separation test and the light contacts' decision are made again until the mode no longer
+# changes, at most this many times (settle_on_wall).
+SETTLE_PASSES = 2 * 8 + 2
 # A free flight that starts on the wall (after a separation or a bounce) starts this far
 # inside it, in C = s^T W s - 1 (about 1e-12 of the tank size): exactly on it, round-off
 # could put C(t0) a hair above zero, and a return to the wall within the first step would
@@ -133,7 +140,9 @@ class _Hybrid:
         self.kern = integrator.kernels
         self.history = history
         self.recent_switches: list[float] = []
-        self.hold_until = -np.inf
+        self.held_until = np.full(max(model.n_tanks, 1), -np.inf)  # each particle's release off until then
+        self.gentle_returns = [0] * model.n_tanks  # returns in a row below the rest speed, per tank
+        self.just_left = [False] * model.n_tanks  # its last event was a separation
         self.first_found: set[str] = set()  # FIRST_ONLY observers whose first root is marked
 
     # --- jump rules -------------------------------------------------------------------
@@ -187,6 +196,8 @@ class _Hybrid:
                 "bounce": e > 0.0,
             }
         )
+        self.returned(raw, t, tank, w_n, self.just_left[tank])
+        self.just_left[tank] = False
         self.switched(raw, t)
         if e > 0.0:
             self.kern.place_at_level(y, self.p, tank, -FREE_START_MARGIN)
@@ -257,6 +268,8 @@ class _Hybrid:
                         "bounce": bool(restitution[a] > 0.0),
                     }
                 )
+                self.returned(raw, t, j, float(w_n[a]), self.just_left[j])
+                self.just_left[j] = False
         for a, j in enumerate(walls):
             taken = impulses[a] != 0.0 or held[a]
             if j in hitting and taken and restitution[a] == 0.0:
@@ -278,24 +291,48 @@ class _Hybrid:
         """The rebound speed below which particle `tank`'s bounce that left y rests."""
         return self.kern.resting_rebound_speed(y, self.p, u, mode | (1 << tank), tank, REST_BAND, self.ws)
 
-    def settle_on_wall(self, raw: RawRun, t: float, y: np.ndarray, u: np.ndarray, mode: int) -> int:
-        """The separation test on entering a wall (or at a breakpoint while on one), then
-        which of the particles left on their walls are in light contact."""
-        return self.light_contacts(raw, t, y, u, self.separation_test(raw, t, y, u, mode))
+    def settle_on_wall(
+        self, raw: RawRun, t: float, y: np.ndarray, u: np.ndarray, mode: int, decided: tuple[int, ...] = ()
+    ) -> int:
+        """The separation test on entering a wall (or at a breakpoint, or a light contact's
+        start or end, while on one), then which of the particles left on their walls are in
+        light contact, again until neither changes: each particle's light contact changes
+        the others' tensions and free normal accelerations. Releases only ever remove
+        particles; where the light contacts find no fixed point in SETTLE_PASSES (two tanks'
+        each off when the other is on), those that kept changing are in light contact: one
+        whose wall would not pull anyway has its friction in full (its share 1), as in an
+        ordinary contact. The particles in `decided` keep their light contact as it is: their
+        event just decided it, where the tension's sign is round-off's (deciding it again by
+        the sign toggled it back and forth, 100,000 times in a four-tank run). The light
+        contacts that begin or end are events once, for the mode it ends in."""
+        before = mode
+        for _ in range(SETTLE_PASSES):
+            released = self.separation_test(raw, t, y, u, mode)
+            settled = self.light_contacts(y, u, released, decided)
+            if settled == mode:
+                break
+            toggling = (settled ^ released) >> k.LIGHT_SHIFT
+            mode = settled
+        else:
+            mode |= toggling << k.LIGHT_SHIFT
+        for i in range(self.model.n_tanks):
+            bit = 1 << (k.LIGHT_SHIFT + i)
+            if k.on_wall(mode, i) and bool(mode & bit) != bool(before & bit):
+                self.light_switch(raw, t, before, i)
+        return mode
 
-    def light_contacts(self, raw: RawRun, t: float, y: np.ndarray, u: np.ndarray, mode: int) -> int:
+    def light_contacts(self, y: np.ndarray, u: np.ndarray, mode: int, decided: tuple[int, ...] = ()) -> int:
         """`mode` with each particle on its wall (with friction) in light contact exactly where
         its wall would pull beyond f_adh with its friction in full (`light_contact_value` > 0,
-        the first of `wall_release`'s values)."""
+        the first of `wall_release`'s values), in tank order."""
         for i in range(self.model.n_tanks):
-            if not k.on_wall(mode, i):
+            if not k.on_wall(mode, i) or i in decided:
                 continue
             bit = 1 << (k.LIGHT_SHIFT + i)
             light = self.model.params[k.tank_param(i) + k.T_CF] > 0.0 and (
                 self.kern.wall_release(y, self.p, u, mode, i, self.ws)[0] > 0.0
             )
-            if light != bool(mode & bit):
-                mode = self.light_switch(raw, t, mode, i)
+            mode = mode | bit if light else mode & ~bit
         return mode
 
     def light_switch(self, raw: RawRun, t: float, mode: int, tank: int) -> int:
@@ -324,7 +361,7 @@ class _Hybrid:
                 mode = self.light_switch(raw, t, mode, tank)
                 continue
             _excess, c_ddot_free = self.kern.wall_release(y, self.p, u, mode, tank, self.ws)
-            if c_ddot_free < 0.0 and t >= self.hold_until:
+            if c_ddot_free < 0.0 and not self.held(tank, t):
                 leaving.append(tank)
             else:
                 mode = self.light_switch(raw, t, mode, tank)
@@ -340,14 +377,14 @@ class _Hybrid:
         mirror images of a symmetric vehicle), and the test is made again for the others
         (their multipliers change when it leaves).
         """
-        if t < self.hold_until:
-            return mode
         while mode != k.MODE_FREE:
             indicators = {
                 i: self.kern.release_indicator(y, self.p, u, mode, i, self.ws)
                 for i in range(self.model.n_tanks)
-                if k.on_wall(mode, i)
+                if k.on_wall(mode, i) and not self.held(i, t)
             }
+            if not indicators:
+                break
             most = max(indicators.values())
             if most <= 0.0:
                 break
@@ -383,7 +420,7 @@ class _Hybrid:
                 raw.events.append(
                     {"t": t, "kind": "chatter_guard", "hold": CHATTER_HOLD, "tanks": list(group)}
                 )
-                self.hold_until = t + CHATTER_HOLD
+                self.hold(group, t)
                 return mode
         for tank in group:
             mode = self.release(raw, t, y, mode, tank)
@@ -392,6 +429,7 @@ class _Hybrid:
     def release(self, raw: RawRun, t: float, y: np.ndarray, mode: int, tank: int) -> int:
         """Particle `tank` leaves its wall; returns the mode after."""
         raw.events.append({"t": t, "kind": "separation", "tank": tank})
+        self.just_left[tank] = True
         self.switched(raw, t)
         self.kern.place_at_level(y, self.p, tank, -FREE_START_MARGIN)
         return k.without_tank(mode, tank)
@@ -404,8 +442,28 @@ class _Hybrid:
         if len(recent) >= CHATTER_SWITCHES:
             raw.chatter_guard_trips += 1
             raw.events.append({"t": t, "kind": "chatter_guard", "hold": CHATTER_HOLD})
-            self.hold_until = t + CHATTER_HOLD
+            self.hold(range(self.model.n_tanks), t)
             recent.clear()
+
+    def hold(self, tanks, t: float) -> None:
+        """The particles in `tanks` stay on their walls (release off) for CHATTER_HOLD from t."""
+        for tank in tanks:
+            self.held_until[tank] = t + CHATTER_HOLD
+
+    def held(self, tank: int, t: float) -> bool:
+        """Whether particle `tank`'s release is off at t (a chattering-guard hold)."""
+        return t < self.held_until[tank]
+
+    def returned(self, raw: RawRun, t: float, tank: int, w_n: float, after_separation: bool) -> None:
+        """Particle `tank` reached its wall at normal speed w_n: CHATTER_RETURNS returns in a row
+        below its rest speed, each right after it left, trip the guard for it alone."""
+        gentle = after_separation and w_n < self.model.rest_speed[tank]
+        self.gentle_returns[tank] = self.gentle_returns[tank] + 1 if gentle else 0
+        if self.gentle_returns[tank] >= CHATTER_RETURNS:
+            self.gentle_returns[tank] = 0
+            raw.chatter_guard_trips += 1
+            raw.events.append({"t": t, "kind": "chatter_guard", "hold": CHATTER_HOLD, "tanks": [tank]})
+            self.hold([tank], t)
 
     # --- the loop -----------------------------------------------------------------------
     def initial_mode(self, raw: RawRun, y: np.ndarray, u: np.ndarray) -> int:
@@ -444,13 +502,14 @@ class _Hybrid:
             segment = segments[index]
             u = segment.controls
             t_stop = segment.end
-            if self.hold_until > t:
-                t_stop = min(t_stop, self.hold_until)
+            holds = self.held_until[self.held_until > t]
+            if holds.size:  # a hold's end is a breakpoint: the separation test is made there
+                t_stop = min(t_stop, float(holds.min()))
             outputs = grid[(grid > t) & (grid <= t_stop)] if self.history else grid[:0]
             raw.marks.append(self.mark(t, "boundary_post", y, p, u, mode))
             observers = tuple(name for name in OBSERVER_NAMES if name not in self.first_found)
             result = self.integrate(
-                m, mode, t, y, t_stop, u, outputs, release_enabled=t >= self.hold_until, observers=observers,
+                m, mode, t, y, t_stop, u, outputs, release_enabled=self.release_mask(t), observers=observers,
                 stop_flag=self.stop_flag, max_steps=m.max_steps - raw.steps,
             )  # fmt: skip
             raw.steps += result.steps
@@ -501,11 +560,10 @@ class _Hybrid:
                 if mode != k.MODE_FREE:
                     mode = self.settle_on_wall(raw, t, y, u, mode)
             elif result.terminal == LIGHT:
-                mode = self.light_contact_event(
-                    raw, t, y, u, mode, [result.terminal_tank, *result.tied_tanks]
-                )
+                tanks = (result.terminal_tank, *result.tied_tanks)
+                mode = self.light_contact_event(raw, t, y, u, mode, list(tanks))
                 if mode != k.MODE_FREE:
-                    mode = self.separation_test(raw, t, y, u, mode)
+                    mode = self.settle_on_wall(raw, t, y, u, mode, decided=tanks)
             self.record(raw, np.array([t]), y[None, :], mode)
             if len(raw.events) >= MAX_EVENTS:
                 raw.terminated_by = EVENT_LIMIT
@@ -515,6 +573,10 @@ class _Hybrid:
         if self.history and (not raw.rows_t or raw.rows_t[-1][-1] < t):
             self.record(raw, np.array([t]), y[None, :], mode)
         return raw
+
+    def release_mask(self, t: float) -> int:
+        """The tanks whose release is watched at t, as a bit mask (the held ones' is not)."""
+        return sum(1 << i for i in range(self.model.n_tanks) if not self.held(i, t))
 
     def halt(self, how: str, t: float, steps: int, non_finite: str | None = None) -> None:
         """A run limit or a non-finite number stopped the run at t: it has no result (`_limits`)."""

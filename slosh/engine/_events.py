@@ -110,12 +110,17 @@ class EventTable:
 _TABLES: dict[tuple, EventTable] = {}
 
 
-def event_table(model: Model, mode: int, release_enabled: bool, observers: tuple[str, ...]) -> EventTable:
+def event_table(
+    model: Model, mode: int, release_enabled: bool | int, observers: tuple[str, ...]
+) -> EventTable:
     """The segment's events: its terminal events first (each tank's contact while its particle
     is free, or release while on its wall and, with friction, the start or end of a light
     contact, in tank order, then the stop radius), then the observers named, in OBSERVERS
-    order."""
+    order. `release_enabled` is every tank's (True or False) or a bit mask by tank (a
+    chattering-guard hold turns off one particle's release)."""
     n_tanks, has_stop = model.n_tanks, model.stop_radius is not None
+    if isinstance(release_enabled, bool):
+        release_enabled = (1 << n_tanks) - 1 if release_enabled else 0
     rubbing = tuple(bool(model.params[k.tank_param(i) + k.T_CF] > 0.0) for i in range(n_tanks))
     key = (n_tanks, has_stop, mode, release_enabled, observers, rubbing)
     table = _TABLES.get(key)
@@ -125,7 +130,7 @@ def event_table(model: Model, mode: int, release_enabled: bool, observers: tuple
             if not k.on_wall(mode, i):
                 rows.append((EV_CONTACT + TANK_KIND * i, 1.0, True, CONTACT, i))
             else:
-                if release_enabled:
+                if (release_enabled >> i) & 1:
                     rows.append((EV_RELEASE + TANK_KIND * i, 1.0, True, RELEASE, i))
                 if rubbing[i]:
                     direction = -1.0 if k.light(mode, i) else 1.0

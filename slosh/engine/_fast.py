@@ -61,7 +61,7 @@ from ._segment import OBSERVER_NAMES, SegmentResult
 # which invalidates the cache; an edit of either without it turns the cache off rather
 # than loading stale physics.
 PHYSICS_SOURCES = (Path(k.__file__), Path(ev.__file__))
-PHYSICS_SHA256 = "b8cf60661e5ee7e4192d48bb61fb8aeb3a3863d4f512c0afbecbbc0419de1a8b"
+PHYSICS_SHA256 = "07d4f667f16c131330ed7f8cd7f53d6d359a0e6e1da3b7adaaf1223f710c87b5"
 _CACHE = hashlib.sha256(b"".join(path.read_bytes() for path in PHYSICS_SOURCES)).hexdigest() == PHYSICS_SHA256
 
 # --- DOP853 tables (numba freezes global arrays as constants) -------------------------
@@ -1201,7 +1201,7 @@ def integrate_segment(
     t1: float,
     u: np.ndarray,
     output_times: np.ndarray,
-    release_enabled: bool = True,
+    release_enabled: bool | int = True,
     observers: tuple[str, ...] = OBSERVER_NAMES,
     stop_flag: np.ndarray | None = None,
     max_steps: int | None = None,

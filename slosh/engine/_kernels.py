@@ -120,7 +120,8 @@ WS_T_FULL = WS_FRICTION_SHARE + 1  # several tanks in light contact: the tension
 WS_SHARES = WS_T_FULL + 1  # ... the light contacts' equations' right side, then their shares
 WS_M_OWN = WS_SHARES + 1  # ... how much the tank's own friction adds to its tension
 WS_M = WS_M_OWN + 1  # MAX_TANKS: ... row i: how much tank j's friction adds to tank i's tension
-WS_COLS = WS_M + MAX_TANKS
+WS_C_DDOT_RELEASED = WS_M + MAX_TANKS  # several tanks, some light: c_ddot_free with the shares solved again
+WS_COLS = WS_C_DDOT_RELEASED + 1
 
 # --- controls: piecewise-constant thruster force and torque, body axes ------------
 U_FORCE, U_TORQUE = 0, 3
@@ -528,20 +529,58 @@ def friction_share(tension, tension_frictionless, f_adh):
     """The share s of its friction at which a wall's tension is f_adh (light contact).
 
     The tension is linear in s (friction enters the multiplier's right side linearly):
-    T(s) = T(0) + s (T(1) - T(0)), so s = (f_adh - T(0)) / (T(1) - T(0)). A light contact
-    begins where T(1) = f_adh (s = 1) and ends there or at the release; past its end, on
-    a stage beyond the root, s > 1 continues the same smooth function. It is 0 where the
-    wall would pull even without friction (the drift correction alone can make it).
+    T(s) = T(0) + s (T(1) - T(0)), so s = (f_adh - T(0)) / (T(1) - T(0)), kept in [0, 1]: a
+    light contact begins where T(1) = f_adh (s = 1) and ends there or at the release; s is 0
+    where the wall would pull even without friction (T(0) >= f_adh: about to leave, or the
+    drift correction's pull), and 1 where it would not pull with friction in full (past the
+    light contact's end, on a stage beyond its root).
     """
     if tension_frictionless >= f_adh:
         return 0.0
+    if tension <= f_adh:
+        return 1.0
     return (f_adh - tension_frictionless) / (tension - tension_frictionless)
 
 
 @jitable
 def several_particles(y, p, mode, friction_on, ws, a_bm, omega_dot, thrust_i, r_b, b_terms):
     """`accelerations_and_wall` for a run of several tanks, given the bus's accelerations
-    before any wall force or friction: returns (a_bm, omega_dot) and fills ws[i] per tank.
+    before any wall force or friction: returns (a_bm, omega_dot) and fills ws[i] per tank
+    (`light_solved`).
+
+    With some particle in light contact and several on their walls, each one's c_ddot_free
+    (the release test's) is its normal acceleration in the mode without it, where the light
+    contacts' shares are solved again (`light_solved` in that mode): held at the shares of
+    the mode with it, a particle was released that then came straight back, every 1.5 us.
+
+    A function of its own, called and not inlined: its loops are compiled once, not once
+    in each kernel that inlines `accelerations_and_wall` (a one-tank run never enters it).
+    """
+    n_tanks = int(p[P_N_TANKS])
+    on_walls = 0
+    for i in range(n_tanks):
+        if on_wall(mode, i):
+            on_walls += 1
+    released_again = friction_on and (mode >> LIGHT_SHIFT) != 0 and on_walls > 1
+    if released_again:
+        for i in range(n_tanks):
+            if on_wall(mode, i):
+                freed = without_tank(mode, i)
+                a_i, omega_dot_i = light_solved(
+                    y, p, freed, friction_on, ws, a_bm, omega_dot, thrust_i, r_b, b_terms
+                )
+                ws[i, WS_C_DDOT_RELEASED] = free_normal_acceleration(y, p, ws, i, omega_dot_i)
+    a_bm, omega_dot = light_solved(y, p, mode, friction_on, ws, a_bm, omega_dot, thrust_i, r_b, b_terms)
+    if released_again:
+        for i in range(n_tanks):
+            if on_wall(mode, i):
+                ws[i, WS_C_DDOT_FREE] = ws[i, WS_C_DDOT_RELEASED]
+    return a_bm, omega_dot
+
+
+@jitable
+def light_solved(y, p, mode, friction_on, ws, a_bm, omega_dot, thrust_i, r_b, b_terms):
+    """`several_particles` in `mode`, each light contact's friction share solved.
 
     With particles in light contact the tensions are affine in their friction shares s:
     T(s) = T(1) + M (s - 1), M's column j what tank j's friction adds (found by evaluating
@@ -550,9 +589,6 @@ def several_particles(y, p, mode, friction_on, ws, a_bm, omega_dot, thrust_i, r_
     then each tank's tension with its own friction in full and the others' at their
     shares: the applied tension, or f_adh + M_ii (1 - s_i) in light contact (what the
     release test and the light contact's end read, as `one_particle` gives it for one tank).
-
-    A function of its own, called and not inlined: its loops are compiled once, not once
-    in each kernel that inlines `accelerations_and_wall` (a one-tank run never enters it).
     """
     n_tanks = int(p[P_N_TANKS])
     lightly = 0
@@ -596,10 +632,21 @@ def light_shares(ws, p, n_tanks, lightly):
     """The friction shares s of the tanks in light contact (bit mask `lightly`), into ws[:, WS_SHARES].
 
     They solve M_LL (s_L - 1) = f_adh,L - T(1)_L (Gauss-Jordan with partial pivoting, in
-    ws, over the light tanks' rows and columns of WS_M); a share below 0 is 0, where the
-    wall would pull even without that friction (`friction_share`), and a friction that
-    adds nothing to the tensions (a particle at rest on its wall) keeps its share 1.
+    ws, over the light tanks' rows and columns of WS_M), kept in [0, 1] as `friction_share`
+    keeps one; one light tank's is `friction_share`'s own. A friction that adds nothing to
+    the tensions (a particle at rest on its wall) keeps its share 1.
     """
+    light_count, only = 0, 0
+    for i in range(n_tanks):
+        if lightly & (1 << i):
+            light_count += 1
+            only = i
+    if light_count == 1:
+        t_full = ws[only, WS_T_FULL]
+        ws[only, WS_SHARES] = friction_share(
+            t_full, t_full - ws[only, WS_M_OWN], p[tank_param(only) + T_FADH]
+        )
+        return
     for i in range(n_tanks):
         if lightly & (1 << i):
             ws[i, WS_SHARES] = p[tank_param(i) + T_FADH] - ws[i, WS_T_FULL]
@@ -625,7 +672,7 @@ def light_shares(ws, p, n_tanks, lightly):
     for j in range(n_tanks):
         if lightly & (1 << j):
             pivot = ws[j, WS_M + j]
-            ws[j, WS_SHARES] = 1.0 if pivot == 0.0 else max(0.0, 1.0 + ws[j, WS_SHARES] / pivot)
+            ws[j, WS_SHARES] = 1.0 if pivot == 0.0 else min(1.0, max(0.0, 1.0 + ws[j, WS_SHARES] / pivot))
 
 
 @jitable
@@ -879,6 +926,12 @@ def normal_acceleration(y, p, u, mode, i, ws):
     each must then move inward with all of them released (`_driver.release_together`).
     """
     a_bm, omega_dot, g_m = accelerations_and_wall(y, p, u, mode, True, ws)
+    return free_normal_acceleration(y, p, ws, i, omega_dot)
+
+
+@jitable
+def free_normal_acceleration(y, p, ws, i, omega_dot):
+    """d2C/dt2 of free particle i, given the accelerations an evaluation left in ws and omega_dot."""
     rho_b, rhod_b, c = tank_geometry(y, p, i)
     G = constraint_gradient(c, p, i)
     n_i, lam_w = constraint_jacobian(y, p, rho_b, G)

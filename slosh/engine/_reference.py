@@ -181,7 +181,7 @@ def integrate_segment(
     t1: float,
     u: np.ndarray,
     output_times: np.ndarray,
-    release_enabled: bool = True,
+    release_enabled: bool | int = True,
     observers: tuple[str, ...] = OBSERVER_NAMES,
     stop_flag: np.ndarray | None = None,
     max_steps: int | None = None,

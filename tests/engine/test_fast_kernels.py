@@ -214,14 +214,14 @@ def test_a_segment_with_more_roots_than_the_first_buffer_keeps_every_root():
     A fast-tumbling bus with the particle held on the wall for 20 s crosses the watched
     observers 21 times in one segment (the first buffer holds 16): the fast engine must
     report the very roots the reference finds, at the same times, after the same steps.
-    The wall has no friction, so that no light contact ends the segment; this sliding
-    motion amplifies the engines' round-off differences (their end states differ by up to
-    2e-8 relative at 20 s; by 60 s their root times differ by 1e-7 s, while the fast
-    engine alone is unchanged).
+    (An adhesion force far above any tension keeps a light contact from ending the segment.
+    Longer, this sliding motion amplifies the engines' round-off differences: by 60 s their
+    root times differ by 1e-7 s, while the fast engine alone is unchanged.)
     """
     from slosh.engine import _reference
 
-    data = cases.isolated(friction=0.0)
+    data = cases.isolated(friction=40.0)
+    data["tanks"][0]["adhesion_force"] = 1e6  # N
     data["spacecraft"]["angular_velocity"] = [1.5, -0.8, 2.2]
     model = build_model(Scenario.model_validate(data), default_rtol=1e-10)
     y0 = model.y0.copy()
@@ -235,4 +235,4 @@ def test_a_segment_with_more_roots_than_the_first_buffer_keeps_every_root():
     assert [r[0] for r in fast_result.roots] == [r[0] for r in reference.roots]
     assert max(abs(a[1] - b[1]) for a, b in zip(fast_result.roots, reference.roots, strict=True)) < 1e-9
     assert fast_result.steps == reference.steps
-    np.testing.assert_allclose(fast_result.y_end, reference.y_end, rtol=1e-7, atol=1e-9)  # m, m/s, rad
+    np.testing.assert_allclose(fast_result.y_end, reference.y_end, rtol=1e-9, atol=1e-9)  # m, m/s, rad

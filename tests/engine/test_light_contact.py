@@ -12,6 +12,8 @@ and on the Apollo grid runs where a wall pulled (2.94 lbf) and where a particle 
 from __future__ import annotations
 
 import itertools
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -189,9 +191,10 @@ def _grid_run(sequence: str, fill: str, position: str, friction: float, duration
 
 def test_the_grid_run_whose_wall_pulled_2_9_lbf_slides_in_light_contact_instead():
     """Original sequence, fill 2, half:0.9@90, C_f 600: held with a pull of 2.94 lbf at 28.4-28.6 s
-    before light contacts; now its wall never pulls more than round-off."""
+    before light contacts; now its wall never pulls more than round-off, and it slides in light
+    contact (0.041 s of it: not a light contact's start that at once became a release)."""
     summary = simulate(_grid_run("original", "2", "half:0.9@90", 600.0, 30.0), history=False).summary
-    assert summary["light_contacts"] >= 1
+    assert summary["light_contacts"] >= 1 and summary["light_contact_time"] > 0.02
     assert summary["max_held_tension"] < 1e-9  # lbf
 
 
@@ -212,3 +215,52 @@ def test_the_grid_run_that_chattered_slides_in_light_contact_instead():
     assert quick_returns == []
     assert result.summary["light_contacts"] >= 1
     assert result.summary["max_held_tension"] < 1e-9
+
+
+# --- several tanks: the release test and the chattering guard per particle ---------------
+DATA = Path(__file__).parent / "data"
+
+
+def _data_run(name: str, engine: str, duration: float):
+    data = json.loads((DATA / f"{name}.json").read_text())
+    data["duration"] = duration
+    return simulate(Scenario.model_validate(data), history=True, engine=engine)
+
+
+def test_two_particles_that_chattered_are_held_by_the_guard_a_particle_at_a_time():
+    """Two tanks, C_f 4000, 20 s (found by a review among 420 random runs): with each release
+    tested at the light contacts' shares of the mode before it, one particle left and came back
+    at 6.2e-7 m/s every 1.45 us, 8,629 times (17,259 events), too far apart for the 1-us guard.
+    Its release is now tested with the shares solved again without it, and three returns in a
+    row below its rest speed hold that particle alone on its wall for 1 ms."""
+    result = _data_run("two_tanks_chatter", "fast", 20.0)
+    events = result.history.events
+    assert len(events) < 300, len(events)
+    assert result.summary["chatter_guard_trips"] >= 1
+    assert all(e.get("tanks") is None or len(e["tanks"]) == 1 for e in events if e["kind"] == "chatter_guard")
+    # no particle comes back below its rest speed more than CHATTER_RETURNS times in a row unheld
+    rest_speed = 1e-6  # m/s; the tanks' rest speeds (1e-6 a1 per second) are 1.6e-6 and 1.1e-6 m/s
+    for tank in range(2):
+        mine = [e for e in events if e.get("tank") == tank or tank in (e.get("tanks") or [])]
+        streak = 0
+        for before, after in itertools.pairwise(mine):
+            if after["kind"] == "chatter_guard":
+                streak = 0
+            elif before["kind"] == "separation" and after["kind"] == "contact":
+                streak = streak + 1 if after["normal_speed"] < rest_speed else 0
+                assert streak <= 3, (tank, after["t"])
+    assert result.summary["max_held_tension"] < 1e-9
+
+
+def test_both_engines_agree_on_a_four_tank_run_with_light_contacts():
+    """Four tanks, 5 s: light contacts that begin at a release's instant and one released
+    beside another's light contact. The light contacts were decided once per event, and the
+    engines, whose root finders pick one of two simultaneous roots by round-off, gave 0.416 s
+    and 0.107 s of light contact; the decision is now made again until it holds."""
+    fast = _data_run("four_tanks_light", "fast", 5.0)
+    reference = _data_run("four_tanks_light", "reference", 5.0)
+    assert [e["kind"] for e in fast.history.events] == [e["kind"] for e in reference.history.events]
+    assert fast.summary["light_contacts"] >= 3
+    assert fast.summary["light_contact_time"] == pytest.approx(
+        reference.summary["light_contact_time"], rel=1e-6
+    )
