@@ -87,7 +87,11 @@ def test_a_run_whose_thread_ignores_its_interrupt_fails_and_its_worker_is_replac
             [ok] = all_runs(c, healthy)
             assert ok["attempts"] == 1  # given back, not charged
             wait_until(lambda: not alive(before["pid"]), 10, "the wedged worker exited")
-            [after] = c.get("/v1/health").json()["worker_states"]
-            assert after["pid"] != before["pid"] and after["state"] in ("idle", "warming")
+
+            def replaced() -> bool:  # (its state can still say "computing" the healthy run a moment)
+                [after] = c.get("/v1/health").json()["worker_states"]
+                return after["pid"] != before["pid"] and after["state"] in ("idle", "warming")
+
+            wait_until(replaced, 30, "a new worker in the wedged one's place, idle")
     finally:
         svc.stop()
