@@ -298,23 +298,31 @@ class _Hybrid:
         start or end, while on one), then which of the particles left on their walls are in
         light contact, again until neither changes: each particle's light contact changes
         the others' tensions and free normal accelerations. Releases only ever remove
-        particles; where the light contacts find no fixed point in SETTLE_PASSES (two tanks'
-        each off when the other is on), those that kept changing are in light contact: one
-        whose wall would not pull anyway has its friction in full (its share 1), as in an
-        ordinary contact. The particles in `decided` keep their light contact as it is: their
+        particles; where the light contacts find no fixed point (a pass returns to an earlier
+        pass's mode, as two tanks each off when the other is on do, or SETTLE_PASSES pass),
+        every particle whose light contact changed is in one (one whose wall would not pull
+        anyway has its friction in full, its share 1, as in an ordinary contact) and the
+        separation test is made once more. The particles in `decided` keep their light contact as it is: their
         event just decided it, where the tension's sign is round-off's (deciding it again by
         the sign toggled it back and forth, 100,000 times in a four-tank run). The light
         contacts that begin or end are events once, for the mode it ends in."""
-        before = mode
+        before, seen, toggled, fixed = mode, {mode}, 0, False
         for _ in range(SETTLE_PASSES):
             released = self.separation_test(raw, t, y, u, mode)
             settled = self.light_contacts(y, u, released, decided)
             if settled == mode:
+                fixed = True
                 break
-            toggling = (settled ^ released) >> k.LIGHT_SHIFT
+            toggled |= (settled ^ released) >> k.LIGHT_SHIFT
             mode = settled
-        else:
-            mode |= toggling << k.LIGHT_SHIFT
+            if mode in seen:  # back to an earlier pass's mode: a cycle
+                break
+            seen.add(mode)
+        if not fixed:  # every particle whose light contact changed is in one, then the test once more
+            for i in range(self.model.n_tanks):
+                if (toggled >> i) & 1 and k.on_wall(mode, i):
+                    mode |= 1 << (k.LIGHT_SHIFT + i)
+            mode = self.separation_test(raw, t, y, u, mode)
         for i in range(self.model.n_tanks):
             bit = 1 << (k.LIGHT_SHIFT + i)
             if k.on_wall(mode, i) and bool(mode & bit) != bool(before & bit):
