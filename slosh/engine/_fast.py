@@ -61,7 +61,7 @@ from ._segment import OBSERVER_NAMES, SegmentResult
 # which invalidates the cache; an edit of either without it turns the cache off rather
 # than loading stale physics.
 PHYSICS_SOURCES = (Path(k.__file__), Path(ev.__file__))
-PHYSICS_SHA256 = "07d4f667f16c131330ed7f8cd7f53d6d359a0e6e1da3b7adaaf1223f710c87b5"
+PHYSICS_SHA256 = "c117cc527bfd1d3dc422bbbb4df3704cd0c1c8c5af1cc98873e033c3f6d1b2c6"
 _CACHE = hashlib.sha256(b"".join(path.read_bytes() for path in PHYSICS_SOURCES)).hexdigest() == PHYSICS_SHA256
 
 # --- DOP853 tables (numba freezes global arrays as constants) -------------------------

@@ -495,7 +495,7 @@ def one_particle(y, p, mode, friction_on, ws, a_bm, omega_dot, a_rel):
     jinv_lw = mat_vec(p, P_JINV, lam_w)
     denom = dot(n_i, n_i) * inv_mass + dot(lam_w, jinv_lw)
     stabilization = 2.0 * k_rate * c_dot + k_rate * k_rate * c_val
-    lam = -(dot(n_i, a_rel) + dot(lam_w, omega_dot) + ldn + stabilization) / denom
+    lam = wall_multiplier(n_i, lam_w, ldn, stabilization, denom, a_rel, omega_dot)
     tension = g_norm * lam
     share = 1.0
     f_adh = p[P_FADH]
@@ -503,13 +503,13 @@ def one_particle(y, p, mode, friction_on, ws, a_bm, omega_dot, a_rel):
         # Light contact: the wall force stays at f_adh and friction acts in the share
         # that holds it there (`friction_share`); the release test and the light
         # contact's end read the full-friction tension.
-        lam_0 = -(dot(n_i, a_rel_0) + dot(lam_w, omega_dot_0) + ldn + stabilization) / denom
+        lam_0 = wall_multiplier(n_i, lam_w, ldn, stabilization, denom, a_rel_0, omega_dot_0)
         share = friction_share(tension, g_norm * lam_0, f_adh)
         a_bm = axpy(share * inv_mb, f_i, a_bm_0)
         a_rel = axpy(-share * inv_mass, f_i, a_rel_0)
         omega_dot = axpy(share, domega, omega_dot_0)
         power = share * power
-        lam = -(dot(n_i, a_rel) + dot(lam_w, omega_dot) + ldn + stabilization) / denom
+        lam = wall_multiplier(n_i, lam_w, ldn, stabilization, denom, a_rel, omega_dot)
     a_bm = axpy(-lam * inv_mb, n_i, a_bm)
     omega_dot = axpy(lam, jinv_lw, omega_dot)
     ws_set(ws, 0, WS_A_REL, axpy(lam * inv_mass, n_i, a_rel))
@@ -522,6 +522,12 @@ def one_particle(y, p, mode, friction_on, ws, a_bm, omega_dot, a_rel):
     ws[0, WS_TENSION] = tension
     ws[0, WS_FRICTION_SHARE] = share
     return a_bm, omega_dot
+
+
+@inlined
+def wall_multiplier(n_i, lam_w, ldn, stabilization, denom, a_rel, omega_dot):
+    """One particle's multiplier lam, given its accelerations (a_rel, omega_dot) before the wall force."""
+    return -(dot(n_i, a_rel) + dot(lam_w, omega_dot) + ldn + stabilization) / denom
 
 
 @jitable
