@@ -38,12 +38,12 @@ BATCH = 8
 BATCH_STATEMENTS = 84
 # SQL statements of one status poll (GET /v1/sweeps/{id}): 6 measured, BEGIN/COMMIT included.
 POLL_STATEMENTS = 6
-# What compiling the fast engine type-infers (tests/engine/inline_size.py): 1,757 statements
+# What compiling the fast engine type-infers (tests/engine/inline_size.py): 1,839 statements
 # with numba's inlined copies counted at each call site (1,674 before light contacts), 2,743 at
-# 6fc2375 (a 108.8-s compile, 46.0 s at 1,674 statements, 50.8 s against 53.9 s for the tree
-# before light contacts in one sitting: bench/compile.py). And the functions Python calls in it,
-# compiled one signature each (14: `wall_release` joined for the light contact's start).
-INLINE_EXPANDED_STATEMENTS = 1_850
+# 6fc2375 (a 108.8-s compile; into a fresh cache, in one sitting of bench/compile.py, 50.8 CPU-s
+# now against 49.9 for the tree before light contacts, 18e4aa9). And the functions Python calls
+# in it, compiled one signature each (14: `wall_release` joined for the light contact's start).
+INLINE_EXPANDED_STATEMENTS = 1_930
 COMPILED_ENTRY_SIGNATURES = 14
 # The Apollo base case's stored history (preset's 1 s grid, every channel: 606 samples) and its
 # summary JSON, in bytes: 59,922 and 1,950 measured (62,270-byte blob in the SLH1 layout; 59,754
