@@ -70,6 +70,12 @@ MEANINGS: dict[str, tuple[type, str]] = {
         "Times the chattering guard held particles on their walls (a fast chatter, or particles that "
         "would leave together but not all inward).",
     ),
+    "unsolved_releases": (
+        int,
+        "Separation tests with several particles on their walls that found no set of them whose "
+        "release every particle's own test agrees with (their friction's coupling through the bus); "
+        "the most likely to leave then left first, the others tested again.",
+    ),
     "terminated_by": (str, "How the run ended: duration, stop_radius or event_limit."),
     "incomplete": (bool, "The run ended before its duration (its not-retrograde answer is unknown)."),
     "t_end": (float, "The simulated time the run reached."),

@@ -57,7 +57,7 @@ FREE_START_MARGIN = 1e-12
 # plastic and the particle slides (`_kernels.resting_rebound_speed`).
 REST_BAND = 1e-6
 # Particles on their walls whose release indicators agree to this fraction leave together
-# (`settle_on_wall`): for mirror-image tanks they differ by round-off only.
+# (`separation_test`): for mirror-image tanks they differ by round-off only.
 RELEASE_TIE = 1e-9
 # A run that reaches this many contact/separation events ends there, and says so.
 MAX_EVENTS = 200_000
@@ -125,6 +125,7 @@ class RawRun:
     projection_by_tank: dict[int, float] = field(default_factory=dict)
     impacts_by_tank: dict[int, float] = field(default_factory=dict)  # each wall's share of the losses
     chatter_guard_trips: int = 0
+    unsolved_releases: int = 0  # separation tests that found no stable release set
 
 
 class _Hybrid:
@@ -374,34 +375,94 @@ class _Hybrid:
             else:
                 mode = self.light_switch(raw, t, mode, tank)
         if leaving:
-            mode = self.release_together(raw, t, y, u, mode, leaving)
+            mode = self.separation_test(raw, t, y, u, mode, leaving=tuple(leaving))
         return mode
 
-    def separation_test(self, raw: RawRun, t: float, y: np.ndarray, u: np.ndarray, mode: int) -> int:
-        """The particles on their walls whose release indicator is positive leave.
+    def separation_test(
+        self, raw: RawRun, t: float, y: np.ndarray, u: np.ndarray, mode: int, leaving: tuple[int, ...] = ()
+    ) -> int:
+        """Which particles leave their walls at t, as one complementarity problem; returns the mode after.
 
-        With several particles on their walls, the one whose release indicator is the
-        most positive leaves first (with any whose indicator equals it to RELEASE_TIE: the
-        mirror images of a symmetric vehicle), and the test is made again for the others
-        (their multipliers change when it leaves).
+        The particles in `leaving` leave (a release root or a light contact's start decided
+        it); the others on their walls and not held are the candidates. The set R that
+        leaves is the first, smallest first and the most positive indicators first, after
+        which no single particle's test would change the mode (`stable_release`): each
+        candidate left on its wall stays there, each one in R has a reason to leave, and
+        with several in R each moves inward with all of them free. Candidates whose
+        indicators agree to RELEASE_TIE (mirror-image tanks) leave or stay together. One
+        particle on its wall: its indicator decides, as it always did. Where no R is stable
+        (counted, `unsolved_releases`), the most positive (or `leaving`) leave together as
+        before (`release_together`, whose guard may hold them) and the test is made again.
         """
-        while mode != k.MODE_FREE:
-            indicators = {
-                i: self.kern.release_indicator(y, self.p, u, mode, i, self.ws)
-                for i in range(self.model.n_tanks)
-                if k.on_wall(mode, i) and not self.held(i, t)
-            }
-            if not indicators:
-                break
-            most = max(indicators.values())
-            if most <= 0.0:
-                break
-            group = [tank for tank, value in indicators.items() if value >= most * (1.0 - RELEASE_TIE)]
-            released = self.release_together(raw, t, y, u, mode, group)
-            if released == mode:
-                break
-            mode = released
-        return mode
+        leaving = tuple(leaving)
+        indicator = self.indicator_cache(y, u)
+        candidates = [
+            i
+            for i in range(self.model.n_tanks)
+            if k.on_wall(mode, i) and not self.held(i, t) and i not in leaving
+        ]
+        values = {i: indicator(mode, i) for i in candidates}
+        if not leaving and (not values or max(values.values()) <= 0.0):
+            return mode
+        units = tied_units(values)
+        for size in range(0 if leaving else 1, len(units) + 1):
+            for chosen in combinations(units, size):
+                released = leaving + tuple(tank for unit in chosen for tank in unit)
+                if self.stable_release(y, u, mode, released, leaving, candidates, indicator):
+                    for tank in released:
+                        mode = self.release(raw, t, y, mode, tank)
+                    return mode
+        raw.unsolved_releases += 1
+        first = list(leaving) if leaving else list(units[0])
+        released = self.release_together(raw, t, y, u, mode, first)
+        if released == mode or released == k.MODE_FREE:
+            return released
+        return self.separation_test(raw, t, y, u, released)
+
+    def stable_release(
+        self,
+        y: np.ndarray,
+        u: np.ndarray,
+        mode: int,
+        released: tuple[int, ...],
+        leaving: tuple[int, ...],
+        candidates: list[int],
+        indicator: Callable[[int, int], float],
+    ) -> bool:
+        """Whether `released` may leave `mode` together: each particle left on its wall stays
+        (its indicator <= 0 with them gone), each released one has a reason to leave (its
+        indicator > 0, in `mode` or with the others of `released` gone; those of `leaving`
+        have theirs) and, with more than one leaving, each moves inward with all of them
+        free (d2C/dt2 < 0, `normal_acceleration`; one alone does by its indicator)."""
+        after = mode
+        for tank in released:
+            after = k.without_tank(after, tank)
+        for i in candidates:
+            if i not in released and indicator(after, i) > 0.0:
+                return False  # a particle left on its wall would leave
+        for j in released:
+            if j in leaving or indicator(mode, j) > 0.0:
+                continue
+            back = after | (mode & ((1 << j) | (1 << (k.LIGHT_SHIFT + j))))
+            if indicator(back, j) <= 0.0:
+                return False  # no reason for it to leave
+        if len(released) > 1:
+            for j in released:
+                if self.kern.normal_acceleration(y, self.p, u, after, j, self.ws) >= 0.0:
+                    return False  # it would not move inward
+        return True
+
+    def indicator_cache(self, y: np.ndarray, u: np.ndarray) -> Callable[[int, int], float]:
+        """release_indicator(y, mode, tank), each (mode, tank) evaluated once."""
+        seen: dict[tuple[int, int], float] = {}
+
+        def indicator(mode: int, tank: int) -> float:
+            key = (mode, tank)
+            if key not in seen:
+                seen[key] = self.kern.release_indicator(y, self.p, u, mode, tank, self.ws)
+            return seen[key]
+
+        return indicator
 
     def release_together(self, raw: RawRun, t: float, y: np.ndarray, u: np.ndarray, mode: int, group) -> int:
         """The particles of `group` leave their walls at one instant; returns the mode after.
@@ -564,7 +625,8 @@ class _Hybrid:
             if result.terminal == CONTACT:
                 mode = self.contact(raw, t, y, u, mode, result.terminal_tank)
             elif result.terminal == RELEASE:  # with the other particles leaving at that instant
-                mode = self.release_together(raw, t, y, u, mode, [result.terminal_tank, *result.tied_tanks])
+                roots = (result.terminal_tank, *result.tied_tanks)
+                mode = self.separation_test(raw, t, y, u, mode, leaving=roots)
                 if mode != k.MODE_FREE:
                     mode = self.settle_on_wall(raw, t, y, u, mode)
             elif result.terminal == LIGHT:
@@ -605,6 +667,21 @@ class _Hybrid:
         raw.rows_t.append(np.asarray(t, dtype=float))
         raw.rows_y.append(np.asarray(y, dtype=float).copy())
         raw.rows_mode.append(np.full(len(t), float(mode)))
+
+
+def tied_units(values: dict[int, float]) -> list[tuple[int, ...]]:
+    """The tanks of `values` (release indicators), most positive first, those whose
+    indicators agree to RELEASE_TIE (relative) in one unit: mirror-image tanks."""
+    order = sorted(values, key=lambda tank: -values[tank])
+    units: list[list[int]] = []
+    for tank in order:
+        if units:
+            last = values[units[-1][0]]
+            if abs(values[tank] - last) <= RELEASE_TIE * max(abs(values[tank]), abs(last)):
+                units[-1].append(tank)
+                continue
+        units.append([tank])
+    return [tuple(unit) for unit in units]
 
 
 def impact_impulses(K: np.ndarray, w_n: np.ndarray, restitution: np.ndarray, held: np.ndarray) -> np.ndarray:
