@@ -36,7 +36,14 @@ from slosh.scenario.schema import MAX_TANKS as SCHEMA_MAX_TANKS
 
 from . import _fast, _kernels, _reference
 from ._driver import COMPLETE_ENDINGS, Integrator, run_hybrid
-from ._limits import Interrupt, NumericalError, RunHaltedError, RunInterruptedError, StepLimitError
+from ._limits import (
+    ContactError,
+    Interrupt,
+    NumericalError,
+    RunHaltedError,
+    RunInterruptedError,
+    StepLimitError,
+)
 from ._model import build_model
 from ._results import (
     HISTORY_CHANNELS,
@@ -68,6 +75,7 @@ __all__ = [
     "HISTORY_CHANNELS",
     "SUMMARY_FIELDS",
     "TANK_SUMMARY_FIELDS",
+    "ContactError",
     "History",
     "Interrupt",
     "NumericalError",

@@ -24,6 +24,7 @@ from ._limits import (
     HALT_INTERRUPT,
     HALT_NUMERICAL,
     HALT_STEP_LIMIT,
+    ContactError,
     Interrupt,
     NumericalError,
     RunInterruptedError,
@@ -229,7 +230,12 @@ class _Hybrid:
         after_mode = mode | sum(1 << j for j in hitting)
         held = np.zeros(len(walls), dtype=bool)  # in contact, leaving too slowly to get off
         while True:
-            impulses = impact_impulses(K, w_n, restitution, held)
+            try:
+                impulses = impact_impulses(K, w_n, restitution, held)
+            except np.linalg.LinAlgError as error:
+                raise ContactError(
+                    f"the impact at the walls of tanks {walls}", t, m.duration, raw.steps
+                ) from error
             y[:] = before
             for j, P in zip(walls, impulses, strict=True):
                 kern.apply_impulse(y, p, j, P)
@@ -691,7 +697,9 @@ def impact_impulses(K: np.ndarray, w_n: np.ndarray, restitution: np.ndarray, hel
     w_n+ = -e w_n, or P = 0 and w_n+ <= -e w_n; at a `held` wall P takes any sign and
     w_n+ = -e w_n. K is symmetric positive definite, so the solution is unique; it is found
     by trying the sets of walls that take an impulse, the largest first (at most 2^8 small
-    solves, for an event that is rare).
+    solves, for an event that is rare). Where none solves it (a K that is not positive
+    definite, which round-off could make of a nearly singular one) it raises LinAlgError:
+    the unconstrained solve it once fell back to could have a wall pull.
     """
     n = len(w_n)
     need = (1.0 + restitution) * w_n
@@ -708,7 +716,10 @@ def impact_impulses(K: np.ndarray, w_n: np.ndarray, restitution: np.ndarray, hel
             others = [a for a in range(n) if a not in active]
             if all(K[a] @ impulses - need[a] >= -slack for a in others):
                 return impulses
-    return np.linalg.solve(K, need)  # not reached for a positive definite K
+    raise np.linalg.LinAlgError(  # not reached for a positive definite K
+        "no set of walls solves the impact's complementarity problem"
+        " (its coupling matrix is not positive definite)"
+    )
 
 
 def run_hybrid(

@@ -104,3 +104,19 @@ class NumericalError(RunHaltedError):
             steps,
         )
         self.what = what
+
+
+class ContactError(NumericalError):
+    """The contact rules found no answer at t: an impact's complementarity problem that no set
+    of walls solves (its matrix, symmetric positive definite in exact arithmetic, is not).
+    A numerical failure, filed as one; `what` says which impact."""
+
+    def __init__(self, what: str, t: float, duration: float, steps: int) -> None:
+        RunHaltedError.__init__(
+            self,
+            f"numerical: {what} has no solution at t = {t:.6g} s of {duration:.6g} s after {steps} steps",
+            t,
+            duration,
+            steps,
+        )
+        self.what = what

@@ -278,6 +278,31 @@ def test_impact_impulses_solve_the_complementarity_problem():
         assert 0.5 * P @ (w_n + after) >= -slack
 
 
+def test_an_impact_no_set_of_walls_solves_is_a_named_failure_not_a_pulling_wall(monkeypatch):
+    """A coupling matrix that is not positive definite (here -1 at one wall, as a nearly
+    singular one could come out of round-off) has no complementarity solution: the solver
+    once fell back to the unconstrained solve, a pull of -1 here; it raises, and a run whose
+    impact it cannot solve fails with ContactError (a NumericalError) at the impact."""
+    from slosh.engine import ContactError, NumericalError, _driver
+    from slosh.engine._driver import impact_impulses
+
+    with pytest.raises(np.linalg.LinAlgError):
+        impact_impulses(np.array([[-1.0]]), np.array([1.0]), np.zeros(1), np.zeros(1, dtype=bool))
+    data = cases.mirrored_pair(duration=0.2, friction=0.0)
+    for tank in data["tanks"]:
+        tank["particle"]["position"] = [1.2, 0.0, 0.0]  # on the wall, at the +x pole, approaching it
+        tank["particle"]["velocity"] = [0.5, 0.0, 0.0]
+
+    def unsolvable(*args):
+        raise np.linalg.LinAlgError("no set of walls solves it")
+
+    monkeypatch.setattr(_driver, "impact_impulses", unsolvable)
+    wanted = r"the impact at the walls of tanks \[\d, \d\] has no solution"
+    with pytest.raises(ContactError, match=wanted) as failed:
+        simulate(Scenario.model_validate(data), history=False)
+    assert isinstance(failed.value, NumericalError) and failed.value.t == 0.0
+
+
 def test_a_simultaneous_impact_with_mixed_restitution_never_pulls_nor_makes_energy(engine):
     """Two particles hitting their walls at t = 0, one elastic and one plastic, through a light
     bus: solved as one system with both impulses free in sign, the plastic one pulled and the
