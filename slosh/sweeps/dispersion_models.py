@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, JsonValue, model_validator
+from pydantic import BaseModel, ConfigDict, Field, JsonValue, ValidationInfo, field_validator, model_validator
 
 from slosh.scenario.units import with_unit, with_unit_phrase
 
@@ -294,14 +294,18 @@ class Verify(_Strict):
     rtol_factor: float = Field(
         default=0.01,
         gt=0.0,
-        lt=1.0,
-        description=with_unit("dimensionless", "Their rtol: this times the run's."),
+        le=1.0,
+        description=with_unit(
+            "dimensionless", "Their rtol: this times the run's (1: the step cap alone tightened)."
+        ),
     )
     max_step_factor: float = Field(
         default=0.25,
         gt=0.0,
         le=1.0,
-        description=with_unit("dimensionless", "Their solver.max_step: this times the run's."),
+        description=with_unit(
+            "dimensionless", "Their solver.max_step: this times the run's (not 1 with rtol_factor 1)."
+        ),
     )
     seed: int | None = Field(
         default=None,
@@ -309,3 +313,11 @@ class Verify(_Strict):
         lt=2**63,
         description=with_unit("dimensionless", "Picks the subset; default: the dispersions' seed."),
     )
+
+
+    @field_validator("max_step_factor")
+    @classmethod
+    def _tightens_something(cls, value: float, info: ValidationInfo) -> float:
+        if value == 1.0 and info.data.get("rtol_factor") == 1.0:
+            raise ValueError("with rtol_factor 1 the re-run would be the run itself: tighten one of them")
+        return value

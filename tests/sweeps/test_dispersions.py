@@ -247,6 +247,23 @@ def test_verify_picks_a_seeded_subset_and_tightens_the_solver():
     assert doc["solver"]["rtol"] == pytest.approx(1e-10) and doc["solver"]["max_step"] == pytest.approx(0.025)
 
 
+def test_verify_may_tighten_the_step_cap_alone_but_not_nothing():
+    """rtol_factor 1 keeps the run's rtol (the step cap's own effect, docs/model.md "Settled
+    runs"); with max_step_factor 1 too the re-run would be the run itself, refused at the field."""
+    from pydantic import ValidationError
+
+    from slosh.sweeps.dispersion_models import Verify
+
+    v = Verify.model_validate({"fraction": 1, "rtol_factor": 1, "max_step_factor": 0.02})
+    doc = tightened(short_scenario(), v, "fast")
+    assert doc["solver"]["rtol"] == pytest.approx(1e-8) and doc["solver"]["max_step"] == pytest.approx(0.002)
+    with pytest.raises(ValidationError) as refused:
+        Verify.model_validate({"fraction": 1, "rtol_factor": 1, "max_step_factor": 1})
+    assert [e["loc"] for e in refused.value.errors()] == [("max_step_factor",)]
+    with pytest.raises(ValidationError):
+        Verify.model_validate({"fraction": 1, "rtol_factor": 1.01})
+
+
 def test_the_mc_preset_expands_and_validates():
     preset = get_preset("apollo-sm-jettison-mc")
     d = Dispersions.model_validate(preset["dispersions"])
