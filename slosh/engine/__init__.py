@@ -11,7 +11,8 @@ Public surface:
 - `warm_up()`: compile (or load from numba's cache) the fast engine, once per process;
   `fast_engine_state()` says beforehand which it will do, `fast_engine_compilations()` afterwards
 - `ENGINES`, `ENGINE_VERSION`, `HISTORY_CHANNELS`, `SUMMARY_FIELDS`, `TANK_SUMMARY_FIELDS` (the
-  summary's per-tank entries, `tanks`)
+  summary's per-tank entries, `tanks`), all derived from `summary_fields.SUMMARY`, where each
+  summary field's name, type, quantity kind and meaning are defined once
 - `COMPLETE_ENDINGS`: the `terminated_by` values of a run that reached its end (others: `incomplete`)
 
 The machinery lives in private modules: `_kernels` (the physics on flat arrays),
@@ -45,15 +46,8 @@ from ._limits import (
     StepLimitError,
 )
 from ._model import build_model
-from ._results import (
-    HISTORY_CHANNELS,
-    SUMMARY_FIELDS,
-    TANK_SUMMARY_FIELDS,
-    History,
-    build_history,
-    convert_summary,
-    summarize,
-)
+from ._results import HISTORY_CHANNELS, History, build_history, convert_summary, summarize
+from .summary_fields import SUMMARY_FIELDS, TANK_SUMMARY_FIELDS
 
 ENGINE_VERSION = "0.1.0"
 # The file in numba's cache folder that a compiling process holds locked (`warm_up`).

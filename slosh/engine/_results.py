@@ -17,57 +17,7 @@ from slosh.scenario import UnitSystem, from_si_factor, unit_name
 from . import _kernels as k
 from ._driver import COMPLETE_ENDINGS, Mark, RawRun
 from ._segment import COS_DOWN, SDOT_DOWN, SDOT_UP, SPEED_PEAK, SPEED_TROUGH
-
-# summary field -> quantity kind (None: not a physical quantity, no unit)
-SUMMARY_FIELDS: dict[str, str | None] = {
-    "retrograde": None,
-    "retrograde_time": "time",
-    "min_separation_speed": "velocity",
-    "min_separation_speed_time": "time",
-    "closest_approach": "length",
-    "closest_approach_time": "time",
-    "final_separation_distance": "length",
-    "final_separation_speed": "velocity",
-    "cos_theta_negative_time": "time",
-    "contacts": None,
-    "separations": None,
-    "grazes": None,
-    "last_contact_time": "time",
-    "energy_dissipated_friction": "energy",
-    "energy_dissipated_impacts": "energy",
-    "energy_dissipated_projection": "energy",
-    "max_constraint_violation": "dimensionless",
-    "max_normal_speed": "velocity",
-    "max_held_tension": "force",
-    "light_contacts": None,
-    "light_contact_time": "time",
-    "chatter_guard_trips": None,
-    "unsolved_releases": None,
-    "terminated_by": None,
-    "incomplete": None,
-    "t_end": "time",
-    "rtol": None,
-    "steps": None,
-    "rhs_evaluations": None,
-    "wall_time": "time",
-    "engine": None,
-    "engine_version": None,
-}
-
-# per-tank summary field (the summary's `tanks`, one entry per tank) -> quantity kind;
-# the totals over the tanks are the summary's own fields of these names
-TANK_SUMMARY_FIELDS: dict[str, str | None] = {
-    name: SUMMARY_FIELDS[name]
-    for name in (
-        "contacts",
-        "separations",
-        "grazes",
-        "last_contact_time",
-        "energy_dissipated_friction",
-        "energy_dissipated_impacts",
-        "energy_dissipated_projection",
-    )
-}
+from .summary_fields import SUMMARY_FIELDS, TANK_SUMMARY_FIELDS
 
 # history channel -> (quantity kind, number of columns)
 HISTORY_CHANNELS: dict[str, tuple[str, int]] = {

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from slosh.app.summary_model import MEANINGS, RunSummary
+from slosh.app.summary_model import RunSummary
 from slosh.engine import SUMMARY_FIELDS, TANK_SUMMARY_FIELDS, simulate
+from slosh.engine.summary_fields import MEANINGS
 from slosh.scenario import Scenario
 from tests.service_helpers import short_scenario
 
