@@ -278,7 +278,7 @@ def _combine(K, table, row, n_terms, out):
                 out[i] += K[j, i] * c
 
 
-# --- BEGIN GENERATED (tests/engine/_dop853_source.py) ---
+# --- BEGIN GENERATED (scripts/dop853_source.py) ---
 
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)

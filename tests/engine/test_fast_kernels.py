@@ -8,6 +8,7 @@ plain computation on thousands of random inputs.
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import math
 from pathlib import Path
 
@@ -20,16 +21,26 @@ from slosh.engine import _kernels as k
 from slosh.engine._model import build_model
 from slosh.scenario import Scenario
 
-from . import _dop853_source, cases
+from . import cases
 
 N = k.N_STATE
 STATES = 1000  # random states per mode and gravity (the Python kernels take about a second a thousand)
 NP = fast.padded_width(N)  # 32: the stepper's buffers for one tank
 
 
+def _generator():
+    """scripts/dop853_source.py, imported by path (scripts/ is not a package)."""
+    path = Path(__file__).resolve().parents[2] / "scripts" / "dop853_source.py"
+    spec = importlib.util.spec_from_file_location("dop853_source", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def test_the_generated_source_in_fast_is_current():
+    """`python scripts/dop853_source.py --write` regenerates it."""
     text = Path(fast.__file__).read_text()
-    assert _dop853_source.source() in text
+    assert _generator().source() in text
 
 
 def test_the_recorded_physics_digest_is_current():

@@ -1,11 +1,18 @@
 """The source of `_fast`'s unrolled DOP853 combinations, from scipy's coefficient tables.
 
-`_fast.py` holds this text between its BEGIN/END GENERATED markers (numba caches only
-functions with a source file); test_fast_kernels checks that it is current and that the
-functions give exactly what the generic `_fast._combine` gives.
+`slosh/engine/_fast.py` holds this text between its BEGIN/END GENERATED markers (numba
+caches only functions with a source file); tests/engine/test_fast_kernels.py checks that it
+is current and that the functions give exactly what the generic `_fast._combine` gives.
+Printed by default; `--write` puts it into _fast.py (after a change here or in SciPy's
+tables, then update nothing else: the compile cache keys on _fast.py):
+
+    .venv/bin/python scripts/dop853_source.py [--write]
 """
 
 from __future__ import annotations
+
+import sys
+from pathlib import Path
 
 from scipy.integrate._ivp import dop853_coefficients as coef
 
@@ -28,7 +35,7 @@ def _sum(name: str, row, n_terms: int, indent: str = "        ") -> list[str]:
 def source() -> str:
     out = []
     emit = out.append
-    emit("# --- BEGIN GENERATED (tests/engine/_dop853_source.py) ---")
+    emit(BEGIN)
     for s in range(1, N_STAGES_EXTENDED):
         if s == N_STAGES:
             continue  # stage 12's state is the step's solution (_rk_solution)
@@ -102,11 +109,28 @@ def source() -> str:
         emit(f"        F[{3 + r}, i] = h * d{r}")
     emit("")
     emit("")
-    emit("# --- END GENERATED ---")
+    emit(END)
     return "\n".join(out) + "\n"
 
 
 JIT = '@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)'
+BEGIN = "# --- BEGIN GENERATED (scripts/dop853_source.py) ---"
+END = "# --- END GENERATED ---"
+FAST = Path(__file__).resolve().parents[1] / "slosh" / "engine" / "_fast.py"
+
+
+def write(path: Path = FAST) -> bool:
+    """Put source() between path's markers; whether that changed the file."""
+    text = path.read_text()
+    start, end = text.index("# --- BEGIN GENERATED"), text.index(END) + len(END) + 1
+    new = text[:start] + source() + text[end:]
+    if new != text:
+        path.write_text(new)
+    return new != text
+
 
 if __name__ == "__main__":
-    print(source(), end="")
+    if "--write" in sys.argv[1:]:
+        print("updated" if write() else "already current", FAST)
+    else:
+        print(source(), end="")
