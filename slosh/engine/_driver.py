@@ -385,7 +385,14 @@ class _Hybrid:
         return mode
 
     def separation_test(
-        self, raw: RawRun, t: float, y: np.ndarray, u: np.ndarray, mode: int, leaving: tuple[int, ...] = ()
+        self,
+        raw: RawRun,
+        t: float,
+        y: np.ndarray,
+        u: np.ndarray,
+        mode: int,
+        leaving: tuple[int, ...] = (),
+        counted: bool = False,
     ) -> int:
         """Which particles leave their walls at t, as one complementarity problem; returns the mode after.
 
@@ -397,8 +404,9 @@ class _Hybrid:
         with several in R each moves inward with all of them free. Candidates whose
         indicators agree to RELEASE_TIE (mirror-image tanks) leave or stay together. One
         particle on its wall: its indicator decides, as it always did. Where no R is stable
-        (counted, `unsolved_releases`), the most positive (or `leaving`) leave together as
-        before (`release_together`, whose guard may hold them) and the test is made again.
+        (counted once, `unsolved_releases`), the most positive (or `leaving`) leave together
+        as before (`release_together`, whose guard may hold them) and the test is made again.
+        A hold the chattering guard trips while R leaves keeps the rest of R on its walls.
         """
         leaving = tuple(leaving)
         indicator = self.indicator_cache(y, u)
@@ -416,14 +424,16 @@ class _Hybrid:
                 released = leaving + tuple(tank for unit in chosen for tank in unit)
                 if self.stable_release(y, u, mode, released, leaving, candidates, indicator):
                     for tank in released:
-                        mode = self.release(raw, t, y, mode, tank)
+                        if not self.held(tank, t):
+                            mode = self.release(raw, t, y, mode, tank)
                     return mode
-        raw.unsolved_releases += 1
+        if not counted:
+            raw.unsolved_releases += 1
         first = list(leaving) if leaving else list(units[0])
         released = self.release_together(raw, t, y, u, mode, first)
         if released == mode or released == k.MODE_FREE:
             return released
-        return self.separation_test(raw, t, y, u, released)
+        return self.separation_test(raw, t, y, u, released, counted=True)
 
     def stable_release(
         self,

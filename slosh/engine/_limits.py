@@ -108,13 +108,14 @@ class NumericalError(RunHaltedError):
 
 class ContactError(NumericalError):
     """The contact rules found no answer at t: an impact's complementarity problem that no set
-    of walls solves (its matrix, symmetric positive definite in exact arithmetic, is not).
+    of walls solves, or whose small solves fail (its matrix, symmetric positive definite in
+    exact arithmetic, is not).
     A numerical failure, filed as one; `what` says which impact."""
 
     def __init__(self, what: str, t: float, duration: float, steps: int) -> None:
         RunHaltedError.__init__(
             self,
-            f"numerical: {what} has no solution at t = {t:.6g} s of {duration:.6g} s after {steps} steps",
+            f"numerical: {what} could not be solved at t = {t:.6g} s of {duration:.6g} s after {steps} steps",
             t,
             duration,
             steps,

@@ -141,8 +141,9 @@ SUMMARY: tuple[SummaryField, ...] = (
         int,
         None,
         "Separation tests with several particles on their walls that found no set of them whose "
-        "release every particle's own test agrees with (their friction's coupling through the bus); "
-        "the most likely to leave then left first, the others tested again.",
+        "release every particle's own test agrees with (friction's coupling through the bus, or "
+        "mirror-image particles that would not all move inward together); the most likely to leave "
+        "then left first (or were held by the chattering guard), the others tested again.",
     ),
     SummaryField("terminated_by", str, None, "How the run ended: duration, stop_radius or event_limit."),
     SummaryField(

@@ -19,8 +19,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from slosh.engine import _kernels as k
 from slosh.engine import simulate
-from slosh.engine._driver import RELEASE_TIE, RawRun, _Hybrid, tied_units
+from slosh.engine._driver import CHATTER_SWITCHES, RELEASE_TIE, RawRun, _Hybrid, tied_units
 from slosh.scenario import Scenario
 
 DATA = Path(__file__).parent / "data"
@@ -45,7 +46,9 @@ class TableKernels:
         pass
 
 
-def _decide(n_tanks: int, mode: int, indicators: dict, normal: dict | None = None, leaving=(), held=()):
+def _decide(
+    n_tanks: int, mode: int, indicators: dict, normal: dict | None = None, leaving=(), held=(), recent=()
+):
     """The engine's separation test on the tables; returns (mode after, the run's record)."""
     hybrid = _Hybrid.__new__(_Hybrid)
     hybrid.model = SimpleNamespace(n_tanks=n_tanks)
@@ -53,7 +56,7 @@ def _decide(n_tanks: int, mode: int, indicators: dict, normal: dict | None = Non
     hybrid.kern = TableKernels(indicators, normal or {})
     hybrid.held_until = np.array([1.0 if i in held else -np.inf for i in range(n_tanks)])
     hybrid.just_left = [False] * n_tanks
-    hybrid.recent_switches = []
+    hybrid.recent_switches = list(recent)  # earlier switches, for the 1-us guard
     raw = RawRun(model=hybrid.model, t_end=0.0, y_end=np.zeros(1), terminated_by="duration")
     after = hybrid.separation_test(raw, 0.0, np.zeros(1), np.zeros(3), mode, leaving=tuple(leaving))
     return after, raw
@@ -79,7 +82,7 @@ def test_a_particle_that_pulls_only_once_another_has_left_leaves_with_it():
     indicators = {(BOTH, 0): 0.5, (BOTH, 1): -0.3, (0b10, 1): 0.2, (0b01, 0): 0.1}
     normal = {(0b00, 0): -1.0, (0b00, 1): -0.5}
     after, raw = _decide(2, BOTH, indicators, normal)
-    assert after == 0 and sorted(_released(raw)) == [0, 1]
+    assert after == 0 and sorted(_released(raw)) == [0, 1] and raw.unsolved_releases == 0
 
 
 def test_a_particle_with_no_reason_to_leave_is_not_released_to_quiet_another():
@@ -89,7 +92,36 @@ def test_a_particle_with_no_reason_to_leave_is_not_released_to_quiet_another():
     indicators = {(BOTH, 0): 0.5, (BOTH, 1): -0.3, (0b10, 1): 0.2, (0b01, 0): -0.1}
     normal = {(0b00, 0): -1.0, (0b00, 1): -0.5}
     after, raw = _decide(2, BOTH, indicators, normal)
-    assert after == 0 and sorted(_released(raw)) == [0, 1]
+    assert after == 0 and sorted(_released(raw)) == [0, 1] and raw.unsolved_releases == 0
+
+
+def test_a_guard_hold_tripped_while_a_set_leaves_keeps_the_rest_on_their_walls():
+    """The cascade of the test above, with 19 switches just made: 0's release is the 20th
+    within 1 us and trips the guard, which holds every particle, so 1 stays."""
+    indicators = {(BOTH, 0): 0.5, (BOTH, 1): -0.3, (0b10, 1): 0.2, (0b01, 0): 0.1}
+    normal = {(0b00, 0): -1.0, (0b00, 1): -0.5}
+    after, raw = _decide(2, BOTH, indicators, normal, recent=[0.0] * (CHATTER_SWITCHES - 1))
+    assert after == 0b10 and _released(raw) == [0] and raw.chatter_guard_trips == 1
+
+
+def test_the_fewest_particles_leave_where_more_could():
+    """0 alone leaving lets 1's wall push, so 1 stays, though both leaving (each pulling, each
+    moving inward) would be consistent too: the smallest stable set is taken."""
+    indicators = {(BOTH, 0): 0.5, (BOTH, 1): 0.1, (0b10, 1): -0.2, (0b01, 0): 0.4}
+    normal = {(0b00, 0): -1.0, (0b00, 1): -1.0}
+    after, raw = _decide(2, BOTH, indicators, normal)
+    assert after == 0b10 and _released(raw) == [0] and raw.unsolved_releases == 0
+
+
+def test_a_released_particle_put_back_keeps_its_light_contact():
+    """1 (in light contact) has a reason to leave only with 0 gone; the mode it is tested in
+    then has its wall and its light-contact bit (the table knows no other)."""
+    light_1 = 1 << (k.LIGHT_SHIFT + 1)
+    mode = BOTH | light_1
+    indicators = {(mode, 0): 0.5, (mode, 1): -0.3, (0b10 | light_1, 1): 0.2, (0b01, 0): -0.1}
+    normal = {(0b00, 0): -1.0, (0b00, 1): -0.5}
+    after, raw = _decide(2, mode, indicators, normal)
+    assert after == 0 and sorted(_released(raw)) == [0, 1] and raw.unsolved_releases == 0
 
 
 def test_mirror_images_leave_together_not_one_of_them():
@@ -113,7 +145,23 @@ def test_particles_that_must_leave_leave_with_the_ones_their_leaving_releases():
     }  # fmt: skip
     normal = {(0b010, 0): -1.0, (0b010, 2): -0.3}
     after, raw = _decide(3, THREE, indicators, normal, leaving=(0,))
-    assert after == 0b010 and sorted(_released(raw)) == [0, 2]
+    assert after == 0b010 and sorted(_released(raw)) == [0, 2] and raw.unsolved_releases == 0
+
+
+def test_a_particle_that_must_leave_leaves_alone_where_the_others_stay():
+    """A release root for 0 with 1 pushing whether or not 0 is there: 0 alone, no search beyond."""
+    indicators = {(BOTH, 1): -0.4, (0b10, 1): -0.2}
+    after, raw = _decide(2, BOTH, indicators, {}, leaving=(0,))
+    assert after == 0b10 and _released(raw) == [0] and raw.unsolved_releases == 0
+
+
+def test_with_no_stable_set_the_particles_that_must_leave_leave_first():
+    """A root for 0; with 0 gone 1 pulls, but with both free 0 would not move inward: no set is
+    stable. 0 (the root's) leaves first, then 1 is tested again and leaves; counted once."""
+    indicators = {(BOTH, 1): -0.5, (0b10, 1): 0.3}
+    normal = {(0b00, 0): 0.2, (0b00, 1): -1.0}
+    after, raw = _decide(2, BOTH, indicators, normal, leaving=(0,))
+    assert after == 0 and _released(raw) == [0, 1] and raw.unsolved_releases == 1
 
 
 def test_a_held_particle_stays_and_is_not_asked():
@@ -129,8 +177,7 @@ def test_no_stable_set_is_counted_and_the_most_positive_leaves_first():
     indicators = {(BOTH, 0): -0.2, (BOTH, 1): 0.5, (0b01, 0): 0.3, (0b10, 1): 0.4}
     normal = {(0b00, 0): -1.0, (0b00, 1): 0.2}
     after, raw = _decide(2, BOTH, indicators, normal)
-    assert raw.unsolved_releases >= 1
-    assert _released(raw)[0] == 1
+    assert after == 0 and _released(raw) == [1, 0] and raw.unsolved_releases == 1
 
 
 @pytest.mark.parametrize(("value", "expected"), [(0.1, 0), (-0.1, 1), (0.0, 1)])

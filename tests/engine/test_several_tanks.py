@@ -297,7 +297,7 @@ def test_an_impact_no_set_of_walls_solves_is_a_named_failure_not_a_pulling_wall(
         raise np.linalg.LinAlgError("no set of walls solves it")
 
     monkeypatch.setattr(_driver, "impact_impulses", unsolvable)
-    wanted = r"the impact at the walls of tanks \[\d, \d\] has no solution"
+    wanted = r"the impact at the walls of tanks \[\d, \d\] could not be solved"
     with pytest.raises(ContactError, match=wanted) as failed:
         simulate(Scenario.model_validate(data), history=False)
     assert isinstance(failed.value, NumericalError) and failed.value.t == 0.0
