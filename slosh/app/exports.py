@@ -31,6 +31,7 @@ from slosh.engine import SUMMARY_FIELDS
 from slosh.scenario import unit_name
 from slosh.store import Store
 
+from . import negotiation
 from .summary_model import column_type
 
 PAGE = 500  # runs read and written at a time
@@ -39,50 +40,10 @@ PARQUET_MEDIA_TYPE = "application/vnd.apache.parquet"
 BASE_COLUMNS = ("run_id", "index", "nominal", "status", "terminated_by", "settled")
 
 
-def _media_ranges(accept: str) -> list[tuple[str, float]]:
-    """The (media range, q) pairs of an Accept header; a malformed q counts as 0."""
-    out = []
-    for part in accept.split(","):
-        media, *params = (p.strip() for p in part.split(";"))
-        q = 1.0
-        for param in params:
-            key, _, value = param.partition("=")
-            if key.strip().lower() == "q":
-                try:
-                    q = float(value)
-                except ValueError:
-                    q = 0.0
-        if media:
-            out.append((media.lower(), q))
-    return out
-
-
-def _preference(media_type: str, ranges: list[tuple[str, float]]) -> tuple[float, int]:
-    """(q, specificity) of the most specific range that matches `media_type` (RFC 9110,
-    12.5.1): 2 for the type itself, 1 for `type/*`, 0 for `*/*`; (0, -1) for none."""
-    kind = media_type.split("/")[0]
-    best = (0.0, -1)
-    for media, q in ranges:
-        rank = 2 if media == media_type else 1 if media == f"{kind}/*" else 0 if media == "*/*" else -1
-        if rank > best[1]:
-            best = (q, rank)
-    return best
-
-
 def negotiated(accept: str, offered: tuple[str, ...] = (CSV_MEDIA_TYPE, PARQUET_MEDIA_TYPE)) -> str | None:
     """The table format `Accept` asks for, of those `offered` beside JSON (`GET .../runs`:
-    CSV or Parquet), or None for JSON: a table only where its q is above JSON's, or equal
-    and named more specifically (`text/csv, */*;q=0.8` is CSV; `text/csv, application/json` JSON)."""
-    if not accept.strip():
-        return None
-    ranges = _media_ranges(accept)
-    json_pref = _preference("application/json", ranges)
-    best, chosen = json_pref, None
-    for media_type in offered:
-        pref = _preference(media_type, ranges)
-        if pref[0] > 0 and pref > best:
-            best, chosen = pref, media_type
-    return chosen
+    CSV or Parquet), or None for JSON (slosh.app.negotiation)."""
+    return negotiation.negotiated(accept, "application/json", offered)
 
 
 @dataclass(frozen=True)

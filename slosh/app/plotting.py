@@ -12,14 +12,16 @@ from slosh.settings import Settings
 from slosh.store import RunStatus, Store
 from slosh.store.blobs import StoredHistory, decode_from
 
+from . import negotiation
 from .problems import ApiError
 from .service import find_sweep, level_index, level_selection, sweep_status
 
 
 def media_type(fmt: str | None, accept: str) -> str:
-    """`format=` wins; else Accept: image/svg+xml gives SVG; else PNG."""
+    """`format=` wins; else SVG where Accept prefers image/svg+xml to PNG
+    (slosh.app.negotiation: `image/svg+xml;q=0` is PNG); else PNG."""
     if fmt is None:
-        return "svg" if "image/svg+xml" in accept and "image/png" not in accept else "png"
+        return "svg" if negotiation.negotiated(accept, "image/png", ("image/svg+xml",)) else "png"
     return fmt
 
 

@@ -93,6 +93,32 @@ def test_svg_by_format_or_accept(anon, sweep, name):
     svg_root(r.content)
 
 
+@pytest.mark.parametrize(
+    ("accept", "expected"),
+    [
+        ("image/svg+xml", "svg"),
+        ("image/svg+xml;q=0", "png"),  # refused: the SVG was served before one negotiation
+        ("image/svg+xml, image/png", "png"),  # a tie keeps the default
+        ("image/png;q=0.5, image/svg+xml", "svg"),
+        ("image/*;q=0.9, image/svg+xml", "svg"),
+        ("*/*", "png"),
+        ("", "png"),
+    ],
+)
+def test_the_plot_format_is_negotiated_by_q(accept, expected):
+    """Plots and tables share one negotiation (slosh.app.negotiation): SVG only where Accept
+    prefers it to PNG."""
+    from slosh.app.plotting import media_type
+
+    assert media_type(None, accept) == expected
+    assert media_type("svg", "image/svg+xml;q=0") == "svg"  # format= wins
+
+
+def test_a_refused_svg_gets_png(anon, sweep):
+    r = anon.get(f"/v1/sweeps/{sweep['id']}/plots/hill", headers={"Accept": "image/svg+xml;q=0, */*"})
+    assert r.status_code == 200 and r.headers["content-type"] == "image/png"
+
+
 def test_axes_carry_units(anon, sweep):
     """SVG text is kept as text: the axis labels name their units."""
     text = anon.get(f"/v1/sweeps/{sweep['id']}/plots/separation_distance", params={"format": "svg"}).text
