@@ -44,11 +44,13 @@ def free_port() -> int:
 
 
 def wait_for_service(client: httpx.Client, workers: int, *, timeout: float) -> None:
-    """Until the API answers and every worker has started (compiled); RuntimeError after `timeout` s."""
+    """Until the API answers and `workers` workers take work (past "warming": the engine
+    compiled or loaded from numba's cache); RuntimeError after `timeout` s."""
     deadline = time.monotonic() + timeout
     while True:
         try:
-            if client.get("/v1/health").json().get("workers", 0) >= workers:
+            states = client.get("/v1/health").json().get("worker_states", [])
+            if sum(w.get("state") != "warming" for w in states) >= workers:
                 return
         except httpx.TransportError:
             pass

@@ -43,7 +43,7 @@ def main() -> None:
     from pathlib import Path
 
     import slosh.engine as engine
-    from slosh.app import service
+    from slosh.app.services import submission
     from slosh.engine import _fast
     from slosh.settings import Settings
     from slosh.sweeps import SweepRequest
@@ -68,7 +68,7 @@ def main() -> None:
         settings = Settings(db=str(Path(folder) / "slosh.db"), workers=0)
         worker = process.Worker(settings)
         request = SweepRequest.model_validate({"preset": "apollo-sm-jettison"})
-        service.submit_sweep(worker.store, settings, request, None)
+        submission.submit_sweep(worker.store, settings, request, None)
         if args.profile:  # in this thread, so that cProfile sees the computation
             worker.process = lambda claim: process.charge_budget(
                 process.compute(claim, engine.Interrupt()), settings.run_timeout_seconds

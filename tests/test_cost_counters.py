@@ -14,7 +14,8 @@ import sys
 from fastapi.testclient import TestClient
 
 import slosh.engine as engine
-from slosh.app import create_app, service
+from slosh.app import create_app
+from slosh.app.services import submission
 from slosh.engine import simulate, warm_up
 from slosh.presets import get_preset
 from slosh.scenario import Scenario
@@ -149,7 +150,7 @@ def test_a_worker_makes_few_calls_per_run_outside_the_engine(tmp_path):
     worker = synchronous_worker(settings)
     grid = small_grid(cf=[100.0, 200.0, 300.0, 400.0])  # x 2 fills: 8 runs
     request = SweepRequest.model_validate({"scenario": short_scenario(), "grid": grid})
-    service.submit_sweep(worker.store, settings, request, None)
+    submission.submit_sweep(worker.store, settings, request, None)
     claims = claimed(worker, BATCH)
     calls = _calls_outside(lambda: worker.process_batch(claims), engine.simulate.__code__)
     worker._pool.shutdown()

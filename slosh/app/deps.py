@@ -330,7 +330,7 @@ async def reject_unknown_query(request: Request) -> None:
 
 async def factor_levels(request: Request) -> list[tuple[str, str]]:
     """The query's factor-level terms: every (name, value) the route does not declare, bar the
-    `sample.` terms. slosh.app.service.level_selection checks them against the sweep."""
+    `sample.` terms. slosh.app.services.run_filters.level_selection checks them against the sweep."""
     declared = _shape(request).declared
     pairs = request.query_params.multi_items()
     return [(k, v) for k, v in pairs if k not in declared and not k.startswith("sample.")]
@@ -340,7 +340,7 @@ FactorLevels = Annotated[list[tuple[str, str]], Depends(factor_levels)]
 
 
 async def sample_terms(request: Request) -> str:
-    """The raw query, for its `sample.NAME<op>VALUE` terms (slosh.app.service.sample_filters
+    """The raw query, for its `sample.NAME<op>VALUE` terms (slosh.app.services.run_filters.sample_filters
     parses them once the sweep's variables are known; `<` and `>` do not split as `=` does)."""
     return request.url.query
 
@@ -370,7 +370,7 @@ Termination = Literal[TERMINATIONS]  # the known `terminated_by` values (slosh.s
 
 @dataclass(frozen=True)
 class RunFilterTerms:
-    """The run filters of a query as written; slosh.app.service.resolve_filters turns them
+    """The run filters of a query as written; slosh.app.services.run_filters.resolve_filters turns them
     into the store's filters once the sweep's factors and variables are known."""
 
     status: RunStatus | None

@@ -14,7 +14,8 @@ from slosh.store.blobs import StoredHistory, decode_from
 
 from . import negotiation
 from .problems import ApiError
-from .service import find_sweep, level_index, level_selection, sweep_status
+from .services.run_filters import level_index, level_selection
+from .services.sweeps import find_sweep, sweep_status
 
 
 def media_type(fmt: str | None, accept: str) -> str:

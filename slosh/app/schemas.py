@@ -15,7 +15,7 @@ from slosh.sweeps.models import HistorySpec
 
 from .summary_model import RunSummary
 
-# A sweep's status is named as a run's (slosh.app.service.sweep_status).
+# A sweep's status is named as a run's (slosh.app.services.sweeps.sweep_status).
 SweepStatus = RunStatus
 IntervalMethod = Literal["wilson", "clopper-pearson", "jeffreys"]
 

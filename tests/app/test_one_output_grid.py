@@ -13,7 +13,8 @@ import io
 import numpy as np
 import pytest
 
-from slosh.app import create_app, service
+from slosh.app import create_app
+from slosh.app.services import submission
 from slosh.engine import simulate, warm_up
 from slosh.presets import get_preset
 from slosh.scenario import Scenario
@@ -43,7 +44,7 @@ def finished(tmp_path_factory) -> tuple[InProcess, str, float]:
     settings = Settings(db=str(db), workers=0)
     worker = synchronous_worker(settings)
     request = SweepRequest.model_validate({"scenario": _separating_scenario(), "include_nominal": True})
-    sweep, _ = service.submit_sweep(worker.store, settings, request, None)
+    sweep, _ = submission.submit_sweep(worker.store, settings, request, None)
     worker.process_batch(claimed(worker, 8))
     worker._pool.shutdown()
     interval = float(_separating_scenario()["output"]["interval"])

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from slosh.app import service
+from slosh.app.services import tallies
 from slosh.store import NewRun, Store
 from slosh.store.reports import TallyCounts
 from slosh.store.schema import RunRole
@@ -98,7 +98,7 @@ def test_the_tally_counts_a_run_whose_flag_the_rerun_flipped_apart(sweep):
     total = store.tally(row["seq"], [])["total"]
     # retrograde: runs 0 and 5; not retrograde: 2 and 4 (4's re-run failed); unsettled: 1 and 3
     assert total == TallyCounts(runs=6, retrograde=2, incomplete=0, not_retrograde=2, failed=0, unsettled=2)
-    tally = service.tally(store, row, ["C_f"])
+    tally = tallies.tally(store, row, ["C_f"])
     assert tally["fraction"] == 0.5
     widened = intervals.retrograde_interval(2, 2, 2).as_dict()
     assert tally["interval"] == widened != intervals.retrograde_interval(3, 3, 0).as_dict()
@@ -152,7 +152,7 @@ def test_the_tally_is_complete_only_once_the_reruns_are_done(tmp_path):
     )
     grid, rerun = sorted(store.claim("W", batch=2, **LEASE), key=lambda c: "-v" in c.run_id)
     assert store.complete(grid, "W", _summary(True), None)
-    assert service.tally(store, store.get_sweep("p"), [])["complete"] is False  # its re-run may flip it
+    assert tallies.tally(store, store.get_sweep("p"), [])["complete"] is False  # its re-run may flip it
     assert store.complete(rerun, "W", _summary(False), None)
-    tally = service.tally(store, store.get_sweep("p"), [])
+    tally = tallies.tally(store, store.get_sweep("p"), [])
     assert tally["complete"] is True and (tally["retrograde"], tally["unsettled"]) == (0, 1)

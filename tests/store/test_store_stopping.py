@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 
-from slosh.app.service import sweep_resource
+from slosh.app.services.sweeps import sweep_resource
 from slosh.store import NewRun, RunStatus, Store
 from slosh.store.blobs import encode
 from slosh.worker.process import apply_stop_rules
@@ -170,7 +170,7 @@ def test_a_sweep_without_a_rule_is_never_stopped(tmp_path):
 
 def test_a_failed_run_is_unknown_in_the_tallys_interval(tmp_path):
     """3 runs came back, 5 did not, 2 failed: between 3 and 5 of the 10 came back."""
-    from slosh.app.service import tally
+    from slosh.app.services.tallies import tally
     from slosh.sweeps.intervals import proportion_interval
 
     store = Store(str(tmp_path / "s.db"))

@@ -13,10 +13,11 @@ from starlette.concurrency import run_in_threadpool
 from slosh.scenario.units import with_unit
 from slosh.store import RunStatus
 
-from .. import finite_json, service
+from .. import finite_json
 from ..deps import StoreDep
 from ..lifecycle import Shutdown
 from ..problems import problem_responses
+from ..services import sweeps
 from . import data_router
 
 router = data_router(prefix="/v1/sweeps", tags=["sweeps"])
@@ -60,7 +61,7 @@ async def sweep_events(
     shutdown: Shutdown = request.app.state.shutdown
     # The first state is read before the response starts: a resuming client compares its
     # Last-Event-ID with the sweep as it was when it asked.
-    row = await run_in_threadpool(service.find_sweep, store, sweep_id)
+    row = await run_in_threadpool(sweeps.find_sweep, store, sweep_id)
     try:
         seen = int(last_event_id) if last_event_id is not None else -1
     except ValueError:
@@ -72,7 +73,7 @@ async def sweep_events(
         beat = time.monotonic()
         yield "retry: 1000\n\n"
         while True:
-            resource = service.sweep_resource(row)
+            resource = sweeps.sweep_resource(row)
             position = _position(resource)
             done = resource["status"] in TERMINAL
             key = json.dumps([resource[k] for k in ("status", "runs", "nominal", "verify", "warnings")])

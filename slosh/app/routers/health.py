@@ -6,10 +6,10 @@ from fastapi import APIRouter
 
 import slosh
 
-from .. import service
 from ..deps import SettingsDep, StoreDep
 from ..problems import problem_responses
 from ..schemas import Health
+from ..services import worker_states
 from ..strict_json import StrictRoute
 
 # The one router without ReadKey: liveness stays open under SLOSH_PROTECT_READS.
@@ -19,8 +19,8 @@ router = APIRouter(prefix="/v1", tags=["health"], route_class=StrictRoute)
 @router.get("/health", response_model=Health, responses=problem_responses())
 def health(store: StoreDep, settings: SettingsDep) -> dict:
     """Liveness plus what the queue and the workers are doing."""
-    workers = service.live_workers(store, settings)
-    compute = service.compute_state(workers)
+    workers = worker_states.live_workers(store, settings)
+    compute = worker_states.compute_state(workers)
     if settings.protect_reads:  # open to all: states and seconds, nothing that names a run or host
         workers = [{**w, "id": None, "host": None, "pid": None, "run_id": None} for w in workers]
     return {

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from fastapi import Request, Response
 
-from .. import exports, service
+from .. import exports
 from ..deps import Channels, SettingsDep, StoreDep, WindowEnd, WindowStart, etag_json
 from ..problems import ApiError, problem_responses
 from ..schemas import HistoryOut, RunDetail
+from ..services import histories
 from . import data_router
 
 router = data_router(prefix="/v1/runs", tags=["runs"])
@@ -44,12 +45,12 @@ def read_history(
     end: WindowEnd = None,
 ) -> Response:
     """Columnar JSON; `Accept: text/csv` gives CSV."""
-    history = service.select_history(
-        service.load_history(store, run_id), channels, start, end, settings.max_history_points
+    history = histories.select_history(
+        histories.load_history(store, run_id), channels, start, end, settings.max_history_points
     )
     if exports.negotiated(request.headers.get("accept", ""), (exports.CSV_MEDIA_TYPE,)) is not None:
-        return Response(service.history_csv(history), media_type="text/csv", headers={"Vary": "Accept"})
-    # HistoryOut by construction (service.history_json); not validated again: 200,000 values
-    response = etag_json(request, service.history_json(run_id, history), None)
+        return Response(histories.history_csv(history), media_type="text/csv", headers={"Vary": "Accept"})
+    # HistoryOut by construction (histories.history_json); not validated again: 200,000 values
+    response = etag_json(request, histories.history_json(run_id, history), None)
     response.headers["Vary"] = "Accept"
     return response

@@ -11,7 +11,7 @@ from slosh.scenario.units import with_unit
 from slosh.store import RunRole
 from slosh.sweeps import SweepRequest, convergence
 
-from .. import exports, history_exports, service
+from .. import exports, history_exports
 from ..deps import (
     ApiKey,
     Channels,
@@ -33,6 +33,7 @@ from ..deps import (
 from ..finite_json import FiniteJSONResponse
 from ..problems import ApiError, problem_responses
 from ..schemas import ConvergenceOut, RunPage, SensitivityOut, SweepOut, SweepPage, TallyOut
+from ..services import run_filters, submission, sweeps, tallies, worker_states
 from . import data_router
 
 router = data_router(prefix="/v1/sweeps", tags=["sweeps"])
@@ -55,10 +56,10 @@ def create_sweep(
     idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key", max_length=200)] = None,
 ) -> FiniteJSONResponse:
     """Expand and validate the grid, queue every run, answer 202 with the sweep's Location."""
-    resource, _ = service.submit_sweep(
+    resource, _ = submission.submit_sweep(
         store, settings, body, idempotency_key, submitted=submitted, reserved_names=reserved
     )
-    waiting = service.not_ready_warning(service.live_workers(store, settings))
+    waiting = worker_states.not_ready_warning(worker_states.live_workers(store, settings))
     if waiting is not None:
         resource = {**resource, "warnings": [*resource["warnings"], waiting]}
     body = SweepOut.model_validate(resource).model_dump(mode="json", exclude_unset=True)
@@ -72,7 +73,7 @@ def list_sweeps(store: StoreDep, page: PageDep) -> dict:
     more = len(rows) > page.size
     rows = rows[: page.size]
     return {
-        "sweeps": [service.sweep_resource(r) for r in rows],
+        "sweeps": [sweeps.sweep_resource(r) for r in rows],
         "next_page_token": Page.token(rows[-1]["seq"]) if more else None,
     }
 
@@ -80,7 +81,7 @@ def list_sweeps(store: StoreDep, page: PageDep) -> dict:
 @router.get("/{sweep_id}", response_model=SweepOut, responses={**NOT_MODIFIED, **problem_responses(404)})
 def read_sweep(sweep_id: str, request: Request, store: StoreDep) -> Response:
     """The sweep and its run counts (ETag; If-None-Match gives 304)."""
-    return etag_json(request, service.sweep_resource(service.find_sweep(store, sweep_id)), SweepOut)
+    return etag_json(request, sweeps.sweep_resource(sweeps.find_sweep(store, sweep_id)), SweepOut)
 
 
 @router.post(
@@ -93,7 +94,7 @@ def cancel_sweep(sweep_id: str, store: StoreDep) -> dict:
     """Cancel queued and running runs at once (running ones stop within about a second). Idempotent."""
     if not store.cancel_sweep(sweep_id):
         raise ApiError(404, f"no sweep {sweep_id!r}")
-    return service.sweep_resource(service.find_sweep(store, sweep_id))
+    return sweeps.sweep_resource(sweeps.find_sweep(store, sweep_id))
 
 
 @router.delete("/{sweep_id}", status_code=204, dependencies=[ApiKey], responses=problem_responses(401, 404))
@@ -109,7 +110,7 @@ def delete_sweep(sweep_id: str, store: StoreDep) -> Response:
 
 
 def _runs_page(store, sweep_id: str, page: Page, *, nominal: bool, **filters) -> dict:
-    row = service.find_sweep(store, sweep_id)
+    row = sweeps.find_sweep(store, sweep_id)
     runs = store.list_runs(
         row["seq"],
         nominal=nominal,
@@ -124,7 +125,7 @@ def _runs_page(store, sweep_id: str, page: Page, *, nominal: bool, **filters) ->
 
 def _export(store, row: dict, filters: RunFilterTerms, media_type: str) -> StreamingResponse:
     """The runs as CSV or Parquet (slosh.app.exports), streamed."""
-    resolved = service.resolve_filters(filters, row)
+    resolved = run_filters.resolve_filters(filters, row)
     cols = exports.columns(row, exports.summary_units(store, row))
     runs = exports.pages(store, row, resolved)
     if media_type == exports.PARQUET_MEDIA_TYPE:
@@ -159,7 +160,7 @@ def list_runs(
     (op one of = != < <= > >=, e.g. `sample.C_f>=300`; a rotation by its angle in degrees).
     `Accept: text/csv` or `application/vnd.apache.parquet` gives the whole table instead
     (as `.../runs.csv`, `.../runs.parquet`)."""
-    row = service.find_sweep(store, sweep_id)
+    row = sweeps.find_sweep(store, sweep_id)
     media_type = exports.negotiated(request.headers.get("accept", ""))
     if media_type is not None:
         for name in ("page_size", "page_token"):  # a table is whole: paging would be ignored
@@ -168,7 +169,7 @@ def list_runs(
                 raise ApiError(422, msg, slug="validation", errors=[{"loc": ["query", name], "msg": msg}])
         response: Response = _export(store, row, filters, media_type)
     else:
-        body = _runs_page(store, sweep_id, page, nominal=False, **service.resolve_filters(filters, row))
+        body = _runs_page(store, sweep_id, page, nominal=False, **run_filters.resolve_filters(filters, row))
         response = FiniteJSONResponse(RunPage.model_validate(body).model_dump(mode="json"))
     response.headers["Vary"] = "Accept"  # one URL, two representations: caches must key on Accept
     return response
@@ -177,13 +178,13 @@ def list_runs(
 @router.get("/{sweep_id}/runs.csv", response_class=StreamingResponse, responses=EXPORT_RESPONSES)
 def export_runs_csv(sweep_id: str, store: StoreDep, filters: RunFilters) -> StreamingResponse:
     """Every run (grid, then nominal) as one CSV table, units in the header; the filters of `.../runs`."""
-    return _export(store, service.find_sweep(store, sweep_id), filters, exports.CSV_MEDIA_TYPE)
+    return _export(store, sweeps.find_sweep(store, sweep_id), filters, exports.CSV_MEDIA_TYPE)
 
 
 @router.get("/{sweep_id}/runs.parquet", response_class=StreamingResponse, responses=EXPORT_RESPONSES)
 def export_runs_parquet(sweep_id: str, store: StoreDep, filters: RunFilters) -> StreamingResponse:
     """Every run (grid, then nominal) as one Parquet table, units in the field metadata."""
-    return _export(store, service.find_sweep(store, sweep_id), filters, exports.PARQUET_MEDIA_TYPE)
+    return _export(store, sweeps.find_sweep(store, sweep_id), filters, exports.PARQUET_MEDIA_TYPE)
 
 
 async def history_window(
@@ -216,8 +217,8 @@ def export_histories_netcdf(
 ) -> Response:
     """The stored histories of the succeeded runs as one NetCDF file: dims run x time, a
     variable per channel with its units, factors as coordinates; the filters of `.../runs`."""
-    row = service.find_sweep(store, sweep_id)
-    resolved = service.resolve_filters(filters, row)
+    row = sweeps.find_sweep(store, sweep_id)
+    resolved = run_filters.resolve_filters(filters, row)
     body = history_exports.netcdf(store, row, resolved, window, settings.max_export_values)
     disposition = f'attachment; filename="{row["id"]}-histories.nc"'
     return Response(
@@ -232,8 +233,8 @@ def export_histories_parquet(
     sweep_id: str, store: StoreDep, settings: SettingsDep, filters: RunFilters, window: HistoryWindow
 ) -> StreamingResponse:
     """The stored histories in long format (one row per run and time), streamed a run at a time."""
-    row = service.find_sweep(store, sweep_id)
-    resolved = service.resolve_filters(filters, row)
+    row = sweeps.find_sweep(store, sweep_id)
+    resolved = run_filters.resolve_filters(filters, row)
     body = history_exports.parquet(store, row, resolved, window, settings.max_export_values)
     disposition = f'attachment; filename="{row["id"]}-histories.parquet"'
     return StreamingResponse(
@@ -274,14 +275,14 @@ def read_tally(
     (`?fill=3&sequence=original`) and drawn values (`sample.C_f>=300`) restrict the runs
     counted, as on `.../runs`; `complete` and `pending` are then those runs'.
     """
-    row = service.find_sweep(store, sweep_id)
+    row = sweeps.find_sweep(store, sweep_id)
     names = by if by else [f["name"] for f in row["factors"]]
-    tally = service.tally(
+    tally = tallies.tally(
         store,
         row,
         names,
-        levels=service.level_selection(row, levels),
-        sample=service.sample_filters(query, row["variables"], row["factors"]),
+        levels=run_filters.level_selection(row, levels),
+        sample=run_filters.sample_filters(query, row["variables"], row["factors"]),
         method=choice.method,
         confidence=choice.confidence,
     )
@@ -300,8 +301,8 @@ def read_sensitivity(sweep_id: str, request: Request, store: StoreDep, levels: F
     continuous ones, over the succeeded runs whose answer is known (docs/service.md).
     Factor levels as query parameters (`?sequence=original&fill=3`) test within them.
     """
-    row = service.find_sweep(store, sweep_id)
-    return etag_json(request, service.sensitivity_of(store, row, levels), SensitivityOut)
+    row = sweeps.find_sweep(store, sweep_id)
+    return etag_json(request, tallies.sensitivity_of(store, row, levels), SensitivityOut)
 
 
 @router.get(
@@ -330,8 +331,8 @@ def read_convergence(
     grid); with the stop rule and where it stopped (docs/service.md, "Convergence and
     stopping early").
     """
-    row = service.find_sweep(store, sweep_id)
-    result = service.convergence(
+    row = sweeps.find_sweep(store, sweep_id)
+    result = tallies.convergence(
         store, row, points=points, method=choice.method, confidence=choice.confidence
     )
     return etag_json(request, result, ConvergenceOut)
