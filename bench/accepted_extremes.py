@@ -19,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from hypothesis import HealthCheck, given, settings
 
 from slosh.engine import warm_up
-from slosh.worker.process import STOP_GRACE_SECONDS
+from slosh.execution.compute import STOP_GRACE_SECONDS
 from tests.engine.extremes import ENDINGS, drawn_scenarios, run_capped, validate
 
 GRACE = STOP_GRACE_SECONDS

@@ -202,8 +202,8 @@ def _worker(args: argparse.Namespace) -> int:
     import logging
     import signal
 
+    from slosh.executors.supervisor import Supervisor
     from slosh.store import Store
-    from slosh.worker import Supervisor
 
     settings = _settings(args)
     logging.basicConfig(

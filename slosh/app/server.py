@@ -55,7 +55,7 @@ def _ignore(signum: int, frame: FrameType | None) -> None:
 def serve(settings: Settings) -> int:
     """Run the API and its executor (SLOSH_WORKERS workers, or the Dask executor) until
     SIGTERM/SIGINT; the exit status."""
-    from slosh.worker import Supervisor
+    from slosh.executors.supervisor import Supervisor
 
     from .factory import create_app
 

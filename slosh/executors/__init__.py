@@ -1,7 +1,7 @@
 """Executors: what computes the runs that the queue hands out.
 
 An executor sits between the queue (slosh.store, the one source of truth, on the
-service's machine) and the compute (slosh.worker.process.compute, the same function
+service's machine) and the compute (slosh.execution.compute.compute, the same function
 whatever the executor):
 
 - `local` (the default): SLOSH_WORKERS worker processes on this machine

@@ -82,9 +82,10 @@ import uuid
 
 from distributed import Client, Future, KilledWorker
 
+from slosh.execution.compute import SHUTDOWN, TIMEOUT, Outcome
+from slosh.execution.leases import LeaseHolder, die_with_parent, run_process
 from slosh.settings import Settings
 from slosh.store import Claim
-from slosh.worker.process import SHUTDOWN, TIMEOUT, LeaseHolder, Outcome, _die_with_parent, run_process
 
 from .remote import PLUGIN_NAME, EngineReady, TaskResult, expected_versions, run_task, task_input, task_key
 
@@ -267,7 +268,7 @@ class DaskExecutor(LeaseHolder):
     def run(self) -> int:
         """Work until told to stop; returns the exit status."""
         if self.parent_pid is not None:
-            _die_with_parent()
+            die_with_parent()
             if self._parent_gone():
                 return 0
         self._warming = True  # until the first scheduler answers, a signal exits at once

@@ -8,7 +8,7 @@ and only the executor (slosh.executors.dask) touches it.
 
 Why it is built this way:
 
-- Determinism: the task calls `slosh.worker.process.compute`, the very function a local
+- Determinism: the task calls `slosh.execution.compute.compute`, the very function a local
   worker calls, on the same `Claim` (rebuilt from JSON, which gives back the same floats:
   Python writes the shortest repr that reads back exactly). Same engine, same inputs:
   the summary and the history blob are bit-identical to the local executor's, but for
@@ -16,7 +16,7 @@ Why it is built this way:
   the machine that computed the run (cpu, platform, and the library versions if they
   differ; each summary says what computed it).
 - Budgets: the task computes in the Dask worker's thread and a watcher thread beside it
-  reads that thread's CPU clock (`_ThreadClock`, as a local worker does) every
+  reads that thread's CPU clock (`ThreadClock`, as a local worker does) every
   `_WATCH_SECONDS`; past SLOSH_RUN_TIMEOUT_SECONDS it raises the engine's `Interrupt`,
   and the run fails with terminated_by "budget" (`charge_budget`, the local worker's
   wording). `solver.max_steps` is the engine's own limit, the same everywhere. A task
@@ -144,7 +144,7 @@ def _still_wanted() -> tuple[Callable[[], bool], str | None]:
 def run_task(task: str) -> TaskResult:
     """Compute one run on this worker as a local worker would; see the module docstring."""
     from slosh.engine import Interrupt, warm_up
-    from slosh.worker.process import STOP_GRACE_SECONDS, TIMEOUT, _ThreadClock, charge_budget, compute
+    from slosh.execution.compute import STOP_GRACE_SECONDS, TIMEOUT, ThreadClock, charge_budget, compute
 
     spec = json.loads(task)
     check_versions(spec["versions"])
@@ -153,7 +153,7 @@ def run_task(task: str) -> TaskResult:
     budget = float(spec["run_timeout_seconds"])
     wanted, address = _still_wanted()
     interrupt = Interrupt()
-    clock = _ThreadClock()
+    clock = ThreadClock()
     done = threading.Event()
 
     def watch() -> None:
@@ -196,7 +196,7 @@ def _exit_wedged(claim: Claim, why: str | None) -> None:
     with KilledWorker's count ("gave up after N Dask workers died")."""
     import os
 
-    from slosh.worker.process import EXIT_WEDGED, STOP_GRACE_SECONDS
+    from slosh.execution.compute import EXIT_WEDGED, STOP_GRACE_SECONDS
 
     log.error(
         "slosh: run %s did not stop within %g s of its interrupt (%s); this Dask worker exits",

@@ -25,7 +25,7 @@ matplotlib.use("Agg")
 import numpy as np
 from matplotlib.figure import Figure
 
-from slosh.store.blobs import StoredHistory
+from slosh.stored_history import StoredHistory
 
 FORMATS = {"png": "image/png", "svg": "image/svg+xml"}
 SIZE = (9.0, 5.0)  # inches; at DPI 100 a PNG is 900 x 500

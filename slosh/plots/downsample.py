@@ -16,7 +16,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from slosh.store.blobs import StoredHistory
+from slosh.stored_history import StoredHistory
 
 BUCKETS = 1000  # about one per pixel column of a 900-px-wide figure
 

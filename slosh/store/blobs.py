@@ -20,26 +20,17 @@ import json
 import struct
 import zlib
 from collections.abc import Iterable
-from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
+
+from slosh.stored_history import StoredHistory
 
 MAGIC = b"SLH2"  # written; SLH1 (the same without shuffling, zlib level 6) is still read
 MAGIC_UNSHUFFLED = b"SLH1"
 MAGICS = (MAGIC, MAGIC_UNSHUFFLED)
 READ_BYTES = 1 << 20  # compressed bytes read at a time by decode_from
 INFLATE_BYTES = 4 << 20  # most raw bytes inflated at a time (zeros inflate ~1000-fold)
-
-
-@dataclass
-class StoredHistory:
-    """A decoded history: sample times, named channels, units and events."""
-
-    t: np.ndarray
-    channels: dict[str, np.ndarray]
-    units: dict[str, str] = field(default_factory=dict)
-    events: list[dict] = field(default_factory=list)
 
 
 def _jsonable(value: object) -> object:

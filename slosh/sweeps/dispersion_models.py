@@ -314,7 +314,6 @@ class Verify(_Strict):
         description=with_unit("dimensionless", "Picks the subset; default: the dispersions' seed."),
     )
 
-
     @field_validator("max_step_factor")
     @classmethod
     def _tightens_something(cls, value: float, info: ValidationInfo) -> float:

@@ -26,30 +26,8 @@ from slosh.scenario.nominal import nominal_document
 
 from . import paths
 from .dispersion_models import Dispersions
-from .models import Grid
+from .models import ExpandedRun, Grid, GridError
 from .sampled import EXTREME_QUANTILES, Prepared, dispersed_run, prepare
-
-
-class GridError(Exception):
-    """A grid that parses but cannot be expanded into valid runs (422), or is too big (413)."""
-
-    def __init__(self, errors: list[dict], status: int = 422, detail: str | None = None) -> None:
-        self.errors = errors
-        self.status = status
-        self.detail = detail or "; ".join(e["msg"] for e in errors)
-        super().__init__(self.detail)
-
-
-@dataclass
-class ExpandedRun:
-    """One run of the sweep: its resolved scenario document and which level of each factor made it."""
-
-    index: int
-    scenario: dict
-    factors: dict[str, Any]
-    levels: list[int]
-    nominal: bool = False
-    sample: dict[str, Any] | None = None
 
 
 @dataclass

@@ -1,9 +1,11 @@
-"""The sweep request body (docs/service.md), validated once with pydantic v2."""
+"""The sweep request body (docs/service.md), validated once with pydantic v2; and what
+expanding it gives, each run (`ExpandedRun`), or why it cannot (`GridError`)."""
 
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from dataclasses import dataclass
+from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, JsonValue, field_validator, model_validator
 from pydantic_core import InitErrorDetails, PydanticCustomError, ValidationError
@@ -18,6 +20,28 @@ from .history import CHANNEL_NAMES
 
 # Integrators a sweep may ask for; the worker passes the name to simulate().
 ENGINES: tuple[str, ...] = tuple(sorted(ENGINE_NAMES))
+
+
+class GridError(Exception):
+    """A grid that parses but cannot be expanded into valid runs (422), or is too big (413)."""
+
+    def __init__(self, errors: list[dict], status: int = 422, detail: str | None = None) -> None:
+        self.errors = errors
+        self.status = status
+        self.detail = detail or "; ".join(e["msg"] for e in errors)
+        super().__init__(self.detail)
+
+
+@dataclass
+class ExpandedRun:
+    """One run of the sweep: its resolved scenario document and which level of each factor made it."""
+
+    index: int
+    scenario: dict
+    factors: dict[str, Any]
+    levels: list[int]
+    nominal: bool = False
+    sample: dict[str, Any] | None = None
 
 
 class _Strict(BaseModel):

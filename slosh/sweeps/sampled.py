@@ -20,7 +20,7 @@ from __future__ import annotations
 import json
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from pydantic import ValidationError
@@ -30,9 +30,7 @@ from slosh.scenario import Scenario
 from . import dispersions as sampling
 from . import paths
 from .dispersion_models import Ball, Choice, Dispersions, Normal, Rotation, Variable
-
-if TYPE_CHECKING:
-    from .grid import ExpandedRun
+from .models import ExpandedRun, GridError
 
 # The quantiles at which each variable's possible values are checked.
 EXTREME_QUANTILES = (1e-9, 1.0 - 1e-9)
@@ -42,9 +40,7 @@ def _loc(k: int, *rest: Any) -> list:
     return ["body", "dispersions", "variables", k, *rest]
 
 
-def _error(loc: list, msg: str):
-    from .grid import GridError
-
+def _error(loc: list, msg: str) -> GridError:
     return GridError([{"loc": loc, "msg": msg}])
 
 
@@ -184,8 +180,6 @@ def dispersed_run(
     cell: ExpandedRun, c: int, s: int, cells: int, prepared: Prepared, describe: Callable[[int], str]
 ) -> tuple[ExpandedRun, Scenario]:
     """Sample s in grid cell c (run s * cells + c), validated; with its model."""
-    from .grid import ExpandedRun
-
     variables, parts = prepared.variables, prepared.parts
     draws = {v.name: prepared.drawn.values[v.name][s] for v in variables}
     record = prepared.drawn.sample(s)

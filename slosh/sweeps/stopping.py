@@ -1,7 +1,7 @@
 """The stop rule (request `stop_when`): the shortest index-ordered prefix whose interval is narrow enough.
 
 Pure: the store reads the outcomes and writes the stop (slosh.store.sweeps), the worker
-calls this in between (slosh.worker.process.apply_stop_rules). Definitions:
+calls this in between (slosh.execution.leases.apply_stop_rules). Definitions:
 
 - The *prefix of length n* is the grid runs of index < n. With dispersions run
   i = s * C + c is sample s in grid cell c, so a prefix of k * C runs is k whole replicas

@@ -20,7 +20,7 @@ from slosh.scenario import DEFAULT_RTOL, Scenario
 
 from .dispersion_models import Verify
 from .dispersions import VERIFY_STREAM
-from .grid import ExpandedRun, GridError
+from .models import ExpandedRun, GridError
 
 
 def chosen_indices(n_runs: int, verify: Verify, seed: int) -> list[int]:

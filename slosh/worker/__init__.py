@@ -1,6 +1,5 @@
-"""Worker processes (claim -> simulate -> store) and the supervisor that keeps N of them alive."""
+"""Worker processes: claim -> simulate -> store (slosh.executors.supervisor keeps N alive)."""
 
 from .process import Worker
-from .supervisor import Supervisor
 
-__all__ = ["Supervisor", "Worker"]
+__all__ = ["Worker"]

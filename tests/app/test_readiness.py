@@ -6,9 +6,9 @@ from __future__ import annotations
 import pytest
 
 from slosh.app import create_app
+from slosh.execution.leases import COMPUTING, IDLE, WARMING
 from slosh.settings import Settings
 from slosh.store import Store
-from slosh.worker.process import COMPUTING, IDLE, WARMING
 from tests.service_helpers import InProcess, short_scenario, small_grid
 
 

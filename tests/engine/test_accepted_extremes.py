@@ -16,7 +16,7 @@ from __future__ import annotations
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 
-from slosh.worker.process import STOP_GRACE_SECONDS
+from slosh.execution.compute import STOP_GRACE_SECONDS
 from tests.engine.extremes import ENDINGS, drawn_scenarios, run_capped, validate
 
 CAP = 0.5  # s of computing before the interrupt

@@ -5,9 +5,9 @@ from __future__ import annotations
 import time
 
 from slosh.app.services.sweeps import sweep_resource
+from slosh.execution.leases import apply_stop_rules
 from slosh.store import NewRun, RunStatus, Store
 from slosh.store.blobs import encode
-from slosh.worker.process import apply_stop_rules
 from tests.service_helpers import db_rows
 
 LEASE = dict(lease_seconds=60.0, max_attempts=3)

@@ -4,7 +4,7 @@ slow after the engine is not taken for wedged: real `slosh serve`.
 Both engines read the interrupt before every step and every retry of one, so no scenario
 is known to make them ignore it; the backstop for an unknown one is tested here with a
 compute function that never stops (a busy loop, like a stuck compiled loop, burning CPU),
-put in place of `slosh.worker.process.compute` in the worker processes by a
+put in place of `slosh.execution.compute.compute` in the worker processes by a
 `sitecustomize` module on their PYTHONPATH, for runs whose scenario lasts WEDGE_DURATION.
 
 What the worker must do: interrupt the run at its budget, see after STOP_GRACE_SECONDS
@@ -15,7 +15,7 @@ computes the other runs. /v1/health shows the run computing, then over budget.
 
 from __future__ import annotations
 
-from slosh.worker.process import STOP_GRACE_SECONDS
+from slosh.execution.compute import STOP_GRACE_SECONDS
 from tests.service_helpers import Service, all_runs, short_scenario, sitecustomize_path, wait_for
 from tests.worker.test_worker_faults import alive, wait_until
 
@@ -25,7 +25,7 @@ SLOW_DURATION = 5.432  # s: one that computes for real, then spends CPU seconds 
 SITECUSTOMIZE = f"""
 import time
 
-import slosh.worker.process as process
+import slosh.execution.compute as process  # before slosh.worker.process binds it
 
 _compute = process.compute
 

@@ -2,7 +2,8 @@
 
 Which processes: SLOSH_WORKERS local workers (`python -m slosh.worker`), or with
 SLOSH_EXECUTOR=dask the one Dask executor (`python -m slosh.executors.dask`), supervised
-the same way (slosh.executors.command / processes).
+the same way (slosh.executors.command / processes). It lives with the executors, which say
+what to start: a worker process knows nothing of them.
 """
 
 from __future__ import annotations
@@ -14,8 +15,9 @@ import subprocess
 import threading
 import time
 
-from slosh import executors
 from slosh.settings import Settings
+
+from . import command, processes
 
 log = logging.getLogger("slosh.supervisor")
 # How long after its grace period a worker that has not exited is killed.
@@ -39,7 +41,7 @@ class Supervisor:
 
     def __init__(self, settings: Settings, count: int | None = None) -> None:
         self.settings = settings
-        self.count = executors.processes(settings) if count is None else count
+        self.count = processes(settings) if count is None else count
         self.procs: list[subprocess.Popen] = []
         self.stopping = threading.Event()
         self.restarts = 0
@@ -47,7 +49,7 @@ class Supervisor:
         self._started: dict[int, float] = {}
 
     def _spawn(self) -> subprocess.Popen:
-        proc = subprocess.Popen(executors.command(self.settings, os.getpid()), env=worker_env(self.settings))
+        proc = subprocess.Popen(command(self.settings, os.getpid()), env=worker_env(self.settings))
         log.info("supervisor: started %s pid %s", "the Dask executor" if self.settings.executor == "dask"
                  else "worker", proc.pid)  # fmt: skip
         self._started[proc.pid] = time.monotonic()
