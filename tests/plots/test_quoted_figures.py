@@ -72,7 +72,7 @@ def test_a_crowded_map_prints_fractions_only(nx, ny):
 
 def test_a_cell_with_failed_runs_is_quoted_as_the_tally_quotes_it():
     """8 succeeded (3 came back, 5 did not) and 2 failed: the tally's interval, 3 to 5 of 10."""
-    from slosh.plots import _heatmap_text
+    from slosh.plots.heatmap import _heatmap_text
     from slosh.sweeps.intervals import proportion_interval
 
     text, _size = _heatmap_text(TallyCounts(8, 3, 0, 5, 2), (400.0, 400.0))
