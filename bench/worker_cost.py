@@ -45,6 +45,7 @@ def main() -> None:
     import slosh.engine as engine
     from slosh.app.services import submission
     from slosh.engine import _fast
+    from slosh.execution import compute as computing
     from slosh.settings import Settings
     from slosh.sweeps import SweepRequest
     from slosh.worker import process
@@ -70,8 +71,8 @@ def main() -> None:
         request = SweepRequest.model_validate({"preset": "apollo-sm-jettison"})
         submission.submit_sweep(worker.store, settings, request, None)
         if args.profile:  # in this thread, so that cProfile sees the computation
-            worker.process = lambda claim: process.charge_budget(
-                process.compute(claim, engine.Interrupt()), settings.run_timeout_seconds
+            worker.process = lambda claim: computing.charge_budget(
+                computing.compute(claim, engine.Interrupt()), settings.run_timeout_seconds
             )
         profiler = cProfile.Profile()
         done, started = 0, time.process_time()

@@ -137,11 +137,12 @@ def synchronous_worker(settings):
     """A worker of `settings`' store that computes each claim in the calling thread (a profile
     or a trace sees it), with the worker's own validation, summary, encoding and fenced writes."""
     from slosh.engine import Interrupt
+    from slosh.execution import compute as computing
     from slosh.worker import process
 
     worker = process.Worker(settings)
-    worker.process = lambda claim: process.charge_budget(
-        process.compute(claim, Interrupt()), settings.run_timeout_seconds
+    worker.process = lambda claim: computing.charge_budget(
+        computing.compute(claim, Interrupt()), settings.run_timeout_seconds
     )
     return worker
 

@@ -1,6 +1,7 @@
 """The packages' imports only point down: each may import the ones listed for it and no other,
 and the graph has no cycle (so a newcomer can read the layers bottom up). Imports inside
-functions count too. A new dependency is a change of this table, made on purpose."""
+functions count too; what it cannot see is an import by name at run time
+(`importlib.import_module`). A new dependency is a change of this table, made on purpose."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ SLOSH = Path(__file__).resolve().parents[1] / "slosh"
 # package (or top-level module) -> the slosh packages it may import; `slosh` itself (its
 # version) is open to all
 ALLOWED: dict[str, set[str]] = {
+    "__init__": set(),  # slosh itself: its version, nothing else
     "scenario": set(),
     "stored_history": set(),
     "provenance": set(),
@@ -42,6 +44,10 @@ ALLOWED: dict[str, set[str]] = {
 }
 
 
+def _is_module(name: str) -> bool:
+    return (SLOSH / name).is_dir() or (SLOSH / f"{name}.py").is_file()
+
+
 def imported_packages(path: Path) -> set[str]:
     """The slosh packages a module imports, relative imports resolved, at any depth of it."""
     parts = path.relative_to(SLOSH.parent).with_suffix("").parts
@@ -52,7 +58,10 @@ def imported_packages(path: Path) -> set[str]:
         elif isinstance(node, ast.ImportFrom):
             base = ".".join(parts[: len(parts) - node.level] + ((node.module,) if node.module else ()))
             module = base if node.level else node.module or ""
-            names = [f"slosh.{a.name}" for a in node.names] if module == "slosh" else [module]
+            if module == "slosh":  # `from slosh import store` imports a package; `__version__` none
+                names = [f"slosh.{a.name}" for a in node.names if _is_module(a.name)]
+            else:
+                names = [module]
         else:
             continue
         out |= {name.split(".")[1] for name in names if name.startswith("slosh.")}
@@ -62,9 +71,7 @@ def imported_packages(path: Path) -> set[str]:
 def graph() -> dict[str, set[str]]:
     edges: dict[str, set[str]] = {}
     for path in SLOSH.rglob("*.py"):
-        package = path.relative_to(SLOSH).with_suffix("").parts[0]
-        if package == "__init__":
-            continue
+        package = path.relative_to(SLOSH).with_suffix("").parts[0]  # slosh/__init__.py: "__init__"
         edges.setdefault(package, set()).update(imported_packages(path) - {package})
     return edges
 

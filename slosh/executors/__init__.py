@@ -12,7 +12,7 @@ whatever the executor):
   completion. SLOSH_EXECUTOR=dask and SLOSH_DASK_SCHEDULER=tcp://host:8786 pick it
   (`slosh serve --executor dask --scheduler tcp://host:8786`); docs/scale-out.md.
 
-`slosh serve` and `slosh worker` start and supervise either (slosh.worker.Supervisor):
+`slosh serve` and `slosh worker` start and supervise either (slosh.executors.supervisor):
 `command` and `processes` say what to start. Nothing here imports `distributed`, an
 optional dependency (`pip install 'slosh[dask]'`).
 """

@@ -15,9 +15,8 @@ import subprocess
 import threading
 import time
 
+from slosh import executors
 from slosh.settings import Settings
-
-from . import command, processes
 
 log = logging.getLogger("slosh.supervisor")
 # How long after its grace period a worker that has not exited is killed.
@@ -41,7 +40,7 @@ class Supervisor:
 
     def __init__(self, settings: Settings, count: int | None = None) -> None:
         self.settings = settings
-        self.count = processes(settings) if count is None else count
+        self.count = executors.processes(settings) if count is None else count
         self.procs: list[subprocess.Popen] = []
         self.stopping = threading.Event()
         self.restarts = 0
@@ -49,7 +48,7 @@ class Supervisor:
         self._started: dict[int, float] = {}
 
     def _spawn(self) -> subprocess.Popen:
-        proc = subprocess.Popen(command(self.settings, os.getpid()), env=worker_env(self.settings))
+        proc = subprocess.Popen(executors.command(self.settings, os.getpid()), env=worker_env(self.settings))
         log.info("supervisor: started %s pid %s", "the Dask executor" if self.settings.executor == "dask"
                  else "worker", proc.pid)  # fmt: skip
         self._started[proc.pid] = time.monotonic()

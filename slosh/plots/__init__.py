@@ -22,20 +22,47 @@ from collections.abc import Sequence
 
 from matplotlib.figure import Figure
 
-from ._common import FORMATS, STYLES, Trace, _encode
+from slosh.stored_history import StoredHistory
+
+from ._common import (
+    BAND_PERCENTILES,
+    DPI,
+    FORMATS,
+    INCOMPLETE,
+    INCOMPLETE_LS,
+    KEEP_OUT,
+    NOMINAL,
+    PROGRADE,
+    RETRO,
+    SIZE,
+    STYLES,
+    Trace,
+    _encode,
+)
 from .channels import (
     BAND_PLOTS,
     CHANNEL_PLOTS,
     DEFAULT_END,
+    TANK_CHANNELS,
     TANK_PLOTS,
     TRACE_CHANNELS,
+    Band,
     channel_figure,
+    channel_vs_time,
     percentile_band,
     plot_channels,
     tank_channel,
 )
 from .heatmap import heatmap_figure, retrograde_heatmap
-from .hill import HILL_PAIRS, hill_figure, hill_window
+from .hill import (
+    HILL_AXES,
+    HILL_PAIRS,
+    HILL_ZOOM,
+    KEEP_OUT_MARGIN,
+    hill_figure,
+    hill_projections,
+    hill_window,
+)
 from .histogram import closest_approach_histogram, histogram_figure, threshold_fraction
 
 # ----- the names the service exposes -------------------------------------------------------
@@ -110,24 +137,41 @@ DESCRIPTIONS = {
 }
 
 __all__ = [
+    "BAND_PERCENTILES",
     "BAND_PLOTS",
     "CHANNEL_PLOTS",
     "DEFAULT_END",
     "DESCRIPTIONS",
+    "DPI",
     "FORMATS",
+    "HILL_AXES",
     "HILL_PAIRS",
+    "HILL_ZOOM",
+    "INCOMPLETE",
+    "INCOMPLETE_LS",
+    "KEEP_OUT",
+    "KEEP_OUT_MARGIN",
+    "NOMINAL",
+    "PROGRADE",
+    "RETRO",
     "RUN_PLOTS",
+    "SIZE",
     "STYLES",
     "SWEEP_PLOTS",
+    "TANK_CHANNELS",
     "TANK_PLOTS",
     "TRACE_CHANNELS",
     "TRACE_PLOTS",
+    "Band",
+    "StoredHistory",
     "Trace",
     "channel_figure",
+    "channel_vs_time",
     "closest_approach_histogram",
     "cos_theta",
     "heatmap_figure",
     "hill_figure",
+    "hill_projections",
     "hill_window",
     "histogram_figure",
     "particle_x",

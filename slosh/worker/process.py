@@ -56,6 +56,7 @@ import threading
 import time
 from typing import Any
 
+from slosh.execution import compute as computing
 from slosh.execution.compute import (
     EXIT_WEDGED,
     SHUTDOWN,
@@ -64,7 +65,6 @@ from slosh.execution.compute import (
     Outcome,
     ThreadClock,
     charge_budget,
-    compute,
 )
 from slosh.execution.leases import (
     COMPUTING,
@@ -191,7 +191,8 @@ class Worker(LeaseHolder):
             self._computing = (claim, interrupt, clock)
         stop_seen: float | None = None  # when this loop first saw the interrupt requested
         try:
-            future = self._pool.submit(clock.run, compute, claim, interrupt)
+            # computing.compute is read at each call: one patch point for local and Dask workers
+            future = self._pool.submit(clock.run, computing.compute, claim, interrupt)
             while True:
                 try:
                     outcome = future.result(timeout=_WATCH_SECONDS)

@@ -117,6 +117,7 @@ def test_the_plot_format_is_negotiated_by_q(accept, expected):
 def test_a_refused_svg_gets_png(anon, sweep):
     r = anon.get(f"/v1/sweeps/{sweep['id']}/plots/hill", headers={"Accept": "image/svg+xml;q=0, */*"})
     assert r.status_code == 200 and r.headers["content-type"] == "image/png"
+    assert r.headers["vary"] == "Accept"  # a cache keeps the PNG and the SVG apart
 
 
 def test_axes_carry_units(anon, sweep):

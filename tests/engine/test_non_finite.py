@@ -16,11 +16,11 @@ import threading
 import pytest
 
 from slosh.engine import Interrupt, NumericalError, simulate
+from slosh.execution import compute as process
 from slosh.presets import get_preset
 from slosh.scenario import Scenario
 from slosh.store import Claim
 from slosh.store.schema import NUMERICAL, TERMINATIONS
-from slosh.worker import process
 
 
 def apollo(**changes) -> Scenario:

@@ -25,7 +25,7 @@ SLOW_DURATION = 5.432  # s: one that computes for real, then spends CPU seconds 
 SITECUSTOMIZE = f"""
 import time
 
-import slosh.execution.compute as process  # before slosh.worker.process binds it
+import slosh.execution.compute as process  # the one patch point: both executors read it at call time
 
 _compute = process.compute
 

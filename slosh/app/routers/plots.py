@@ -69,7 +69,8 @@ Tank = Annotated[
 
 
 def _image(body: bytes, fmt: str) -> Response:
-    return Response(body, media_type=plots.FORMATS[fmt], headers={"Cache-Control": "max-age=60"})
+    headers = {"Cache-Control": "max-age=60", "Vary": "Accept"}  # PNG or SVG by Accept (negotiation)
+    return Response(body, media_type=plots.FORMATS[fmt], headers=headers)
 
 
 @router.get(

@@ -338,6 +338,8 @@ function renderPlotFilters(sweep) {
 
 // ----- the tally ----------------------------------------------------------------------------
 
+let tallyTicket = 0;  // the latest tally asked for: an earlier answer that arrives later is not drawn
+
 async function drawTally(sweep) {
   const box = $("#tally");
   if (!TERMINAL.includes(sweep.status) && sweep.runs.succeeded === 0) {
@@ -348,15 +350,17 @@ async function drawTally(sweep) {
   const a = $("#tally-a").value, b = $("#tally-b").value;
   const by = [a, b].filter((x, i, all) => x && all.indexOf(x) === i);
   const q = new URLSearchParams(); by.forEach((n) => q.append("by", n));
-  q.set("method", $("#tally-method").value); q.set("confidence", $("#tally-confidence").value);
+  const asked = { method: $("#tally-method").value, confidence: $("#tally-confidence").value };
+  q.set("method", asked.method); q.set("confidence", asked.confidence);
+  const ticket = ++tallyTicket;
   const t = await api(`/v1/sweeps/${sweep.id}/tally?${q}`);
-  if (current !== sweep.id) return;
+  if (current !== sweep.id || ticket !== tallyTicket) return;
   const parts = [];
   if (t.complete === false) {
     parts.push(el("p", { id: "tally-partial", class: "warn" }, `Sweep not finished: ${t.pending} runs pending; counts are partial`));
   }
   parts.push(el("p", { id: "tally-total" }, `Retrograde: ${t.retrograde} of ${t.runs} runs`));
-  const method = `${METHOD_NAMES[$("#tally-method").value]} ${Math.round(100 * Number($("#tally-confidence").value))} %`;
+  const method = `${METHOD_NAMES[asked.method]} ${Math.round(100 * Number(asked.confidence))} %`;  // what this answer is
   parts.push(el("p", { id: "tally-fraction" }, `Retrograde fraction: ${fractionText(t)} ${intervalText(t)}`,
     el("span", { class: "muted" }, ` (over the runs whose answer is known; interval: ${method}${t.incomplete ? ", covering every way the incomplete runs could have gone" : ""})`)));
   if (t.incomplete) {
