@@ -170,6 +170,31 @@ def _norm(x, n):
 
 
 @numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
+def _select_initial_step(y, f, interval, rtol, atol, max_step, scale, ytmp, ybuf, p, u, mode, ws, n):
+    """scipy's common.select_initial_step for DOP853 (error order 7): the first step's size,
+    from f(y) and one more evaluation (into ybuf); `interval` is t1 - t0."""
+    interval = abs(interval)
+    for i in range(n):
+        scale[i] = atol[i] + abs(y[i]) * rtol
+    for i in range(n):
+        ytmp[i] = y[i] / scale[i]
+    d0 = _norm(ytmp, n)
+    for i in range(n):
+        ytmp[i] = f[i] / scale[i]
+    d1 = _norm(ytmp, n)
+    h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
+    h0 = min(h0, interval)
+    for i in range(n):
+        ytmp[i] = y[i] + h0 * f[i]
+    k.rhs_into_and_wall(ytmp, p, u, mode, ybuf, ws)
+    for i in range(n):
+        ytmp[i] = (ybuf[i] - f[i]) / scale[i]
+    d2 = _norm(ytmp, n) / h0
+    h1 = max(1e-6, h0 * 1e-3) if d1 <= 1e-15 and d2 <= 1e-15 else (0.01 / max(d1, d2)) ** (1 / (7 + 1))
+    return min(100 * h0, h1, interval, max_step)
+
+
+@numba.njit(cache=_CACHE, error_model="numpy", _nrt=False)
 def _dense_eval(t, t_old, h, y_old, F, out):
     """Dop853DenseOutput._call_impl at one time, into `out`.
 
@@ -1118,27 +1143,8 @@ def _integrate(
                 0.0, 0.0, 0.0, NON_FINITE_START,
             )  # fmt: skip
 
-    # --- select_initial_step ---------------------------------------------------------
-    interval = abs(t1 - t0)
-    for i in range(n):
-        scale[i] = atol[i] + abs(y[i]) * rtol
-    for i in range(n):
-        ytmp[i] = y[i] / scale[i]
-    d0 = _norm(ytmp, n)
-    for i in range(n):
-        ytmp[i] = f[i] / scale[i]
-    d1 = _norm(ytmp, n)
-    h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
-    h0 = min(h0, interval)
-    for i in range(n):
-        ytmp[i] = y[i] + h0 * f[i]
-    k.rhs_into_and_wall(ytmp, p, u, mode, ybuf, ws)
+    h_abs = _select_initial_step(y, f, t1 - t0, rtol, atol, max_step, scale, ytmp, ybuf, p, u, mode, ws, n)
     nfev += 1
-    for i in range(n):
-        ytmp[i] = (ybuf[i] - f[i]) / scale[i]
-    d2 = _norm(ytmp, n) / h0
-    h1 = max(1e-6, h0 * 1e-3) if d1 <= 1e-15 and d2 <= 1e-15 else (0.01 / max(d1, d2)) ** (1 / (7 + 1))
-    h_abs = min(100 * h0, h1, interval, max_step)
 
     for j in range(n_ev):
         node_g[0, j] = ev.event_value(kinds[j], y, p, u, mode, stop_radius, ws)
