@@ -43,12 +43,15 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import functools
+import hashlib
 import json
 import logging
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 from distributed import WorkerPlugin
 
@@ -68,12 +71,36 @@ class VersionMismatchError(RuntimeError):
     """This Dask worker's slosh or engine is not the executor's: it would compute other numbers."""
 
 
+# The sources a run's numbers come from besides the compiled physics: the driver (jump rules,
+# the release search), the model, the summary, the scenario's validation and units, and what
+# a task keeps of the history and how it encodes it.
+RESULT_SOURCES = ("engine", "scenario", "execution/compute.py", "sweeps/history.py", "store/blobs.py")
+
+
+@functools.cache
+def sources_digest() -> str:
+    """sha256 of the RESULT_SOURCES' Python files (in path order), once per process."""
+    root = Path(slosh.__file__).parent
+    digest = hashlib.sha256()
+    for name in RESULT_SOURCES:
+        for path in sorted((root / name).rglob("*.py")) if (root / name).is_dir() else [root / name]:
+            digest.update(path.relative_to(root).as_posix().encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
 def expected_versions() -> dict[str, str]:
     """What must match between the executor and a worker for results to be identical: the
-    package, the engine and the digest of the compiled physics."""
+    package, the engine, the digest of the compiled physics, and that of the Python sources
+    the results come from (a worker with another driver passed the first three)."""
     from slosh.engine import ENGINE_VERSION, _fast
 
-    return {"slosh": slosh.__version__, "engine": ENGINE_VERSION, "physics": _fast.PHYSICS_SHA256}
+    return {
+        "slosh": slosh.__version__,
+        "engine": ENGINE_VERSION,
+        "physics": _fast.PHYSICS_SHA256,
+        "sources": sources_digest(),
+    }
 
 
 def check_versions(expected: dict[str, str]) -> None:
