@@ -43,8 +43,9 @@ TWO_RUNS = {"factors": [{"name": "C_f", "path": "tanks.0.friction_coefficient", 
 
 def long_rigid_bus() -> dict:
     """A rigid bus (no particle, so no contact events): after the thrusters stop, one segment
-    of 6 million steps, seconds in the engine without a return to Python (1.3-2 us a step)."""
-    scenario = apollo(600.0, max_step=0.0001)
+    of 2.4 million steps, seconds in the engine without a return to Python (1.3-2 us a step:
+    3-5 s, several of the tests' 0.5-s leases)."""
+    scenario = apollo(600.0, max_step=0.00025)
     scenario["tanks"] = []
     return scenario
 
