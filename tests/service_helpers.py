@@ -124,7 +124,7 @@ def warm_engine_cache() -> None:
     """Compile the fast engine once, here, before any worker process starts.
 
     On a fresh checkout numba's on-disk cache is empty and every worker would compile
-    the engine itself (46 s on two cores, and they would wait for one another on the
+    the engine itself (52-55 s on two cores, and they would wait for one another on the
     cache's compile lock); compiled here first, the workers load it from the cache in
     a fraction of a second.
     """
