@@ -172,7 +172,8 @@ class Service:
         self.url = f"http://127.0.0.1:{self.port}"
 
     def start(self) -> Service:
-        """Start it and wait until the API answers and every worker has registered."""
+        """Start it and wait until the API answers and every worker takes work (past warming:
+        a service stopped while its workers still load the engine waits on their exits)."""
         workers = int(self.env["SLOSH_WORKERS"])
         if workers:
             warm_engine_cache()
@@ -183,7 +184,8 @@ class Service:
                 raise RuntimeError(f"slosh serve exited with {self.proc.returncode}")
             try:
                 health = httpx.get(f"{self.url}/v1/health", timeout=1)
-                if health.status_code == 200 and health.json()["workers"] >= workers:
+                ready = [w for w in health.json().get("worker_states", []) if w["state"] != "warming"]
+                if health.status_code == 200 and len(ready) >= workers:
                     return self
             except httpx.HTTPError:
                 pass

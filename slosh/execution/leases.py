@@ -112,9 +112,13 @@ class LeaseHolder:
         return self.parent_pid is not None and os.getppid() != self.parent_pid
 
     def _on_term(self, signum: int, frame: object) -> None:
+        # Recorded first, also while warming: a signal that lands while numba loads its cache
+        # runs this handler inside one of llvmlite's ctypes callbacks, which swallows the
+        # SystemExit below ("Exception ignored"); the record still stops the loop before it
+        # claims anything, where the worker would otherwise wait for its supervisor's SIGKILL.
+        self._signals.append(time.monotonic())
         if self._warming:  # nothing claimed yet: leave now rather than after the compilation
             raise SystemExit(0)
-        self._signals.append(time.monotonic())
 
     def _stop_now(self) -> None:
         """As a second signal does: release the current run at once."""
