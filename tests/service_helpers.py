@@ -9,6 +9,7 @@ import socket
 import sqlite3
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -205,6 +206,51 @@ class Service:
         if self.proc is None:
             return 0
         return terminate(self.proc)
+
+
+class ThreadedApi:
+    """The API alone, without workers, served by uvicorn in a thread of the test process.
+
+    For the tests whose workers are their own `slosh worker` processes: a `slosh serve`
+    subprocess with no workers would cost an interpreter start and 2 s of imports, and
+    is no more the service under test than this (the workers are).
+    """
+
+    def __init__(self, db: Path, **settings) -> None:
+        from slosh.settings import Settings
+
+        self.db = db
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.settings = Settings(db=str(db), workers=0, **settings)
+        self._server = None
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> ThreadedApi:
+        import uvicorn
+
+        from slosh.app.factory import create_app
+
+        app = create_app(self.settings)
+        config = uvicorn.Config(app, host="127.0.0.1", port=self.port, log_level="warning")
+        self._server = uvicorn.Server(config)
+        self._thread = threading.Thread(target=self._server.run, name="api", daemon=True)
+        self._thread.start()
+        deadline = time.monotonic() + 30
+        while not self._server.started:
+            if not self._thread.is_alive() or time.monotonic() > deadline:
+                raise RuntimeError("the in-process API did not start")
+            time.sleep(0.02)
+        return self
+
+    def client(self, **headers: str) -> httpx.Client:
+        return httpx.Client(base_url=self.url, timeout=30, headers=headers)
+
+    def stop(self) -> int:
+        if self._server is not None and self._thread is not None:
+            self._server.should_exit = True
+            self._thread.join(30)
+        return 0
 
 
 class Workers:

@@ -394,6 +394,7 @@ def test_history_over_the_limit_is_413(client, done_sweep):
 
 def test_cancel_and_delete(idle_client):
     c = idle_client
+    queued = c.get("/v1/health").json()["queue"]["queued"]  # other tests' runs on the shared idle service
     r = c.post(
         "/v1/sweeps", json={"scenario": short_scenario(), "grid": small_grid([100.0, 200.0, 300.0], 3)}
     )
@@ -408,7 +409,7 @@ def test_cancel_and_delete(idle_client):
     assert r.json()["runs"]["cancelled"] == 9 and r.json()["runs"]["queued"] == 0
     again = c.post(f"/v1/sweeps/{sid}/cancel")
     assert again.status_code == 200 and again.json()["runs"] == r.json()["runs"]  # idempotent
-    assert c.get("/v1/health").json()["queue"]["queued"] == 0
+    assert c.get("/v1/health").json()["queue"]["queued"] == queued
     assert c.delete(f"/v1/sweeps/{sid}").status_code == 204
     assert_problem(c.get(f"/v1/sweeps/{sid}"), 404)
     assert_problem(c.get(f"/v1/runs/{run['id']}"), 404)
@@ -417,10 +418,10 @@ def test_cancel_and_delete(idle_client):
     # DELETE does not wait for a cancel: a sweep with queued runs goes at once, runs and all
     r = c.post("/v1/sweeps", json={"scenario": short_scenario(), "grid": small_grid()})
     sid = r.json()["id"]
-    assert c.get("/v1/health").json()["queue"]["queued"] == 6
+    assert c.get("/v1/health").json()["queue"]["queued"] == queued + 6
     assert c.delete(f"/v1/sweeps/{sid}").status_code == 204
     assert_problem(c.get(f"/v1/sweeps/{sid}"), 404)
-    assert c.get("/v1/health").json()["queue"]["queued"] == 0
+    assert c.get("/v1/health").json()["queue"]["queued"] == queued
 
 
 def test_the_apollo_submission_is_accepted_whole(idle_client):

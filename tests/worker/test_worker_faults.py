@@ -17,6 +17,7 @@ import time
 from slosh.store import NewRun, Store
 from tests.service_helpers import (
     Service,
+    ThreadedApi,
     Workers,
     all_runs,
     comparable,
@@ -69,7 +70,7 @@ def results(db) -> list[tuple]:
 
 def test_sigkill_a_worker_mid_sweep(tmp_path):
     db = tmp_path / "slosh.db"
-    api = Service(db, workers=0).start()
+    api = ThreadedApi(db).start()
     workers = Workers(db, 2)  # workers join from another process
     try:
         with api.client() as c:
@@ -146,7 +147,7 @@ def test_kill_and_restart_serve_mid_sweep(tmp_path):
 
 def test_sigterm_finishes_or_releases(tmp_path):
     db = tmp_path / "slosh.db"
-    api = Service(db, workers=0).start()
+    api = ThreadedApi(db).start()
     try:
         with api.client() as c:
             sid = c.post("/v1/sweeps", json=sweep_body("term")).json()["id"]

@@ -22,7 +22,16 @@ import time
 from datetime import datetime
 
 from slosh.presets import get_preset
-from tests.service_helpers import Service, Workers, all_runs, db_rows, short_scenario, small_grid, wait_for
+from tests.service_helpers import (
+    Service,
+    ThreadedApi,
+    Workers,
+    all_runs,
+    db_rows,
+    short_scenario,
+    small_grid,
+    wait_for,
+)
 from tests.worker.test_worker_faults import alive, sweep_body, wait_until
 
 LEASE = {"SLOSH_LEASE_SECONDS": "0.5", "SLOSH_HEARTBEAT_SECONDS": "0.1"}
@@ -162,7 +171,7 @@ def test_cancel_and_delete_stop_runaway_runs_and_free_both_cpus(tmp_path):
 def test_a_poison_run_fails_alone(tmp_path):
     """Whenever run 3 computes, its worker is killed: it fails after 3 attempts, alone."""
     db = tmp_path / "slosh.db"
-    api = Service(db, workers=0).start()
+    api = ThreadedApi(db).start()
     workers = Workers(db, 1, SLOSH_CLAIM_BATCH="8")
     try:
         with api.client() as c:
@@ -222,7 +231,7 @@ def test_sigterm_of_serve_lets_the_current_run_finish_within_the_grace(tmp_path)
 
 def test_sigterm_stops_a_worker_mid_run_within_its_grace(tmp_path):
     db = tmp_path / "slosh.db"
-    api = Service(db, workers=0).start()
+    api = ThreadedApi(db).start()
     try:
         with api.client() as c:
             c.post("/v1/sweeps", json={"scenario": RUNAWAY, "include_nominal": False})
@@ -240,7 +249,7 @@ def test_sigterm_stops_a_worker_mid_run_within_its_grace(tmp_path):
 def test_a_finished_result_is_stored_while_a_long_run_of_its_batch_computes(tmp_path):
     """SLOSH_FLUSH_SECONDS bounds how long a result waits in its worker, long runs or not."""
     db = tmp_path / "slosh.db"
-    api = Service(db, workers=0).start()
+    api = ThreadedApi(db).start()
     try:
         with api.client() as c:
             grid = {
@@ -273,7 +282,7 @@ def test_repeated_signals_mid_run_stop_the_worker_at_once(tmp_path):
     """A second signal releases at once, however many follow (signals sent within a
     microsecond merge into one; these come 2 ms apart, so several handlers run)."""
     db = tmp_path / "slosh.db"
-    api = Service(db, workers=0).start()
+    api = ThreadedApi(db).start()
     try:
         with api.client() as c:
             c.post("/v1/sweeps", json={"scenario": RUNAWAY, "include_nominal": False})
