@@ -9,6 +9,7 @@ and at this commit; a change that lowers one should lower its pin too.
 from __future__ import annotations
 
 import json
+import subprocess
 import sys
 
 from fastapi.testclient import TestClient
@@ -157,3 +158,14 @@ def test_a_worker_makes_few_calls_per_run_outside_the_engine(tmp_path):
     stored = worker.store._conn().execute("SELECT count(*) FROM results").fetchone()[0]
     assert len(claims) == BATCH and stored == BATCH
     assert calls / BATCH <= CALLS_PER_RUN_OUTSIDE_THE_ENGINE, calls / BATCH
+
+
+def test_a_slosh_command_imports_no_scipy_numba_or_matplotlib():
+    """`slosh submit`, `tally`, `list` and the rest start in a fifth of a second (0.18 s of
+    imports measured; 0.53 s at 6fc2375, where the scenario package imported SciPy for
+    tank sizing). The libraries of the engine, the statistics and the plots are imported
+    where they are used."""
+    code = "import sys, slosh.cli; print(sorted({m.split('.')[0] for m in sys.modules} & set(sys.argv[1:])))"
+    heavy = ["matplotlib", "numba", "pandas", "pyarrow", "scipy", "xarray"]
+    done = subprocess.run([sys.executable, "-c", code, *heavy], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "[]", done.stdout

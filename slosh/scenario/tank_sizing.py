@@ -35,9 +35,6 @@ import sys
 from dataclasses import dataclass
 from typing import Literal
 
-from scipy.integrate import quad
-from scipy.optimize import brentq
-
 from .units import DEGREES, unit_name
 
 TankKind = Literal["capsule", "sphere"]
@@ -197,6 +194,8 @@ def _lying_depth_half(target: float, ell: float) -> float:
 
 
 def _root(residual, lo: float, hi: float) -> float:
+    from scipy.optimize import brentq  # here, not at import: scipy costs every `slosh` command 0.3 s
+
     return brentq(
         residual,
         lo,
@@ -299,6 +298,7 @@ def lying_moment_by_quadrature(R: float, L: float, d: float) -> tuple[float, flo
     at depth d, by `quad` over the depth: the horizontal cross-section at height y above the
     lowest point (a rectangle 2w x L and a disk of radius w, w = sqrt(y (2R - y))) times
     (R - y). The check on `circular_segment` and `spherical_cap`."""
+    from scipy.integrate import quad
 
     def area(y: float) -> float:
         w = math.sqrt(max(y * (2.0 * R - y), 0.0))
@@ -314,6 +314,8 @@ def standing_moment_by_quadrature(R: float, L: float, h: float) -> tuple[float, 
     """Volume and first moment about the mid-plane (below it positive) of the standing capsule's
     liquid at height h, by `quad` over the height of the disk cross-sections (a check on the
     closed forms; the kinks where cap meets cylinder are given as break points)."""
+    from scipy.integrate import quad
+
     half = 0.5 * L + R
 
     def area(z: float) -> float:  # z above the bottom pole
