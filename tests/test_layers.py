@@ -6,6 +6,7 @@ functions count too; what it cannot see is an import by name at run time
 from __future__ import annotations
 
 import ast
+from functools import cache
 from graphlib import CycleError, TopologicalSorter
 from pathlib import Path
 
@@ -69,6 +70,7 @@ def imported_packages(path: Path) -> set[str]:
     return out
 
 
+@cache  # one parse of the sources for all the tests (0.5 s each)
 def graph() -> dict[str, set[str]]:
     edges: dict[str, set[str]] = {}
     for path in SLOSH.rglob("*.py"):
