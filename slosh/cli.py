@@ -227,9 +227,9 @@ def _serve(args: argparse.Namespace) -> int:
     (or, with SLOSH_EXECUTOR=dask, the one process that sends the runs to a Dask cluster)."""
     import logging
 
+    settings = _settings(args)  # a refused setting exits at once, before the app's 2 s of imports
     from slosh.app.server import serve
 
-    settings = _settings(args)
     logging.basicConfig(
         level=settings.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s"
     )
