@@ -19,7 +19,10 @@ RETROGRADE_BACK = {-1000.0, -500.0}
 ONSET = {-1000.0: 20.0, -500.0: 30.0}  # s: 10 s + 10 s * (1000 N / -F_back), either mass
 
 
-@pytest.fixture(scope="package")
+# The two services live for the whole test process, not the package: a process that takes
+# whole files (pytest-xdist --dist loadfile) goes in and out of tests/app, and a package
+# fixture was stopped and started again (4 s, three processes) at each return.
+@pytest.fixture(scope="session")
 def service(tmp_path_factory):
     """API key set, two embedded workers, small limits (so that 413 is cheap to reach)."""
     db = tmp_path_factory.mktemp("api") / "slosh.db"
@@ -34,7 +37,7 @@ def service(tmp_path_factory):
     svc.stop()
 
 
-@pytest.fixture(scope="package")
+@pytest.fixture(scope="session")
 def idle(tmp_path_factory):
     """No workers, no API key: queued runs stay queued (for the state-conflict tests)."""
     db = tmp_path_factory.mktemp("idle") / "slosh.db"
@@ -61,7 +64,7 @@ def idle_client(idle):
         yield c
 
 
-@pytest.fixture(scope="package")
+@pytest.fixture(scope="session")
 def there_and_back(service):
     """A sweep where some runs do come back, which ones known in closed form: a rigid bus
     (no particle, no gravity) pushed out for 10 s, then braked by F_back until 60 s, comes
