@@ -121,20 +121,20 @@ class Worker(LeaseHolder):
                 return 0
         from slosh.engine import warm_up
 
-        self._warming = True
-        # seen as "warming" in /v1/health (its heartbeats say so) while the engine compiles
-        self.store.register_worker(self.id, os.getpid(), socket.gethostname(), state=WARMING)
+        self._warming = True  # from here a signal exits at once (SystemExit): unregister on the way
         done = threading.Event()
-        beat = threading.Thread(target=self._heartbeat_loop, args=(done,), name="heartbeat", daemon=True)
-        beat.start()
-        log.info("worker %s: readying the fast engine (minutes of compile unless cached)", self.id)
         try:
+            # seen as "warming" in /v1/health (its heartbeats say so) while the engine compiles
+            self.store.register_worker(self.id, os.getpid(), socket.gethostname(), state=WARMING)
+            beat = threading.Thread(target=self._heartbeat_loop, args=(done,), name="heartbeat", daemon=True)
+            beat.start()
+            log.info("worker %s: readying the fast engine (minutes of compile unless cached)", self.id)
             seconds = warm_up()  # compile (or load from cache) before taking work: never inside a run
+            self._warming = False
         except BaseException:
             done.set()
             self.store.unregister_worker(self.id)
             raise
-        self._warming = False
         self.store.register_worker(self.id, os.getpid(), socket.gethostname(), state=IDLE)
         log.info("worker %s started on %s (engine ready in %.1f s)", self.id, self.settings.db, seconds)
         try:

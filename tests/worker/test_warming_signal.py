@@ -14,18 +14,19 @@ import signal
 import sys
 import threading
 
+import pytest
+
 import slosh.engine
 from slosh.app.factory import create_app
-from slosh.settings import Settings
 from slosh.worker.process import Worker
-from tests.service_helpers import InProcess, db_rows, short_scenario
+from tests.service_helpers import InProcess, clean_settings, db_rows, short_scenario
 
 CALLBACK = ctypes.CFUNCTYPE(None)
 
 
 def test_a_signal_inside_a_ctypes_callback_while_warming_stops_the_worker(tmp_path, monkeypatch):
     db = tmp_path / "slosh.db"
-    settings = Settings(db=str(db), workers=0, poll_seconds=0.01)
+    settings = clean_settings(db=str(db), workers=0, poll_seconds=0.01)
     posted = InProcess(create_app(settings), db).post("/v1/sweeps", json={"scenario": short_scenario()})
     assert posted.status_code == 202, posted.text
     worker = Worker(settings)
@@ -41,9 +42,30 @@ def test_a_signal_inside_a_ctypes_callback_while_warming_stops_the_worker(tmp_pa
     answer: list[int] = []
     loop = threading.Thread(target=lambda: answer.append(worker.run()), daemon=True)
     loop.start()
-    loop.join(10)
-    assert not loop.is_alive(), "the worker lost the signal and waits for work"
+    try:
+        loop.join(10)
+        assert not loop.is_alive(), "the worker lost the signal and waits for work"
+    finally:
+        worker._stop_now()  # a worker that lost it must not go on computing in the test process
+        loop.join(30)
     assert answer == [0]
     assert [s.exc_type for s in swallowed] == [SystemExit]  # the circumstance: its exit was lost
     assert db_rows(db, "SELECT id FROM workers") == []  # unregistered on the way out
     assert db_rows(db, "SELECT status, tries FROM runs") == [("queued", 0)] * 2  # nothing claimed
+
+
+def test_a_signal_right_after_the_warming_registration_unregisters_the_worker(tmp_path, monkeypatch):
+    """The signal lands as the worker has just said it is warming (before the engine load):
+    it exits at once, and /v1/health does not go on listing a worker that is gone."""
+    db = tmp_path / "slosh.db"
+    worker = Worker(clean_settings(db=str(db), workers=0))
+    register = worker.store.register_worker
+
+    def register_then_signal(*args, **kwargs) -> None:
+        register(*args, **kwargs)
+        worker._on_term(signal.SIGTERM, None)  # raises SystemExit: the worker is warming
+
+    monkeypatch.setattr(worker.store, "register_worker", register_then_signal)
+    with pytest.raises(SystemExit):
+        worker.run()
+    assert db_rows(db, "SELECT id FROM workers") == []
