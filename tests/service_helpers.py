@@ -209,18 +209,6 @@ class Service:
         return terminate(self.proc)
 
 
-def clean_settings(**values):
-    """Settings of these values and the defaults, none from a developer's SLOSH_* variables
-    (what `_clean_env` does for the subprocesses; Settings reads the environment)."""
-    from slosh.settings import Settings
-
-    saved = {name: os.environ.pop(name) for name in list(os.environ) if name.startswith("SLOSH_")}
-    try:
-        return Settings(**values)
-    finally:
-        os.environ.update(saved)
-
-
 class ThreadedApi:
     """The API alone, without workers, served by uvicorn in a thread of the test process.
 
@@ -230,10 +218,12 @@ class ThreadedApi:
     """
 
     def __init__(self, db: Path, **settings) -> None:
+        from slosh.settings import Settings
+
         self.db = db
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
-        self.settings = clean_settings(db=str(db), workers=0, **settings)
+        self.settings = Settings(db=str(db), workers=0, **settings)
         self._server = None
         self._thread: threading.Thread | None = None
 

@@ -18,15 +18,16 @@ import pytest
 
 import slosh.engine
 from slosh.app.factory import create_app
+from slosh.settings import Settings
 from slosh.worker.process import Worker
-from tests.service_helpers import InProcess, clean_settings, db_rows, short_scenario
+from tests.service_helpers import InProcess, db_rows, short_scenario
 
 CALLBACK = ctypes.CFUNCTYPE(None)
 
 
 def test_a_signal_inside_a_ctypes_callback_while_warming_stops_the_worker(tmp_path, monkeypatch):
     db = tmp_path / "slosh.db"
-    settings = clean_settings(db=str(db), workers=0, poll_seconds=0.01)
+    settings = Settings(db=str(db), workers=0, poll_seconds=0.01)
     posted = InProcess(create_app(settings), db).post("/v1/sweeps", json={"scenario": short_scenario()})
     assert posted.status_code == 202, posted.text
     worker = Worker(settings)
@@ -58,7 +59,7 @@ def test_a_signal_right_after_the_warming_registration_unregisters_the_worker(tm
     """The signal lands as the worker has just said it is warming (before the engine load):
     it exits at once, and /v1/health does not go on listing a worker that is gone."""
     db = tmp_path / "slosh.db"
-    worker = Worker(clean_settings(db=str(db), workers=0))
+    worker = Worker(Settings(db=str(db), workers=0))
     register = worker.store.register_worker
 
     def register_then_signal(*args, **kwargs) -> None:
